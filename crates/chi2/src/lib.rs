@@ -1,0 +1,1 @@
+//! Chi-square goodness-of-fit tests for direction samplers.

@@ -1,0 +1,1 @@
+//! Integrators: `path` (and the guided ones of later issues), sharing one path-vertex loop.
