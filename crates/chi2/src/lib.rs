@@ -150,10 +150,18 @@ pub fn test_directions(
             (y.atan2(x), z.clamp(-1.0, 1.0))
         }))
     };
-    let res = run(config, (-pi, pi), (-1.0, 1.0), &mut points, &mut err, |phi, z| pdf(to_dir(phi, z)), |d: (f64, f64)| {
-        // Reject non-unit vectors outright: the pdf is over directions.
-        d.0.is_finite() && d.1.is_finite()
-    });
+    let res = run(
+        config,
+        (-pi, pi),
+        (-1.0, 1.0),
+        &mut points,
+        &mut err,
+        |phi, z| pdf(to_dir(phi, z)),
+        |d: (f64, f64)| {
+            // Reject non-unit vectors outright: the pdf is over directions.
+            d.0.is_finite() && d.1.is_finite()
+        },
+    );
     if let Some(e) = err {
         return Err(Failure::InvalidSample(e));
     }
@@ -174,9 +182,22 @@ pub fn test_planar(
         let u = [rng.next_f32(), rng.next_f32(), rng.next_f32()];
         Some(sample(u).map(|p| (p[0] as f64, p[1] as f64)))
     };
-    let res = run(config, x_range, y_range, &mut points, &mut err, |x, y| pdf([x, y]), |p: (f64, f64)| {
-        p.0.is_finite() && p.1.is_finite() && p.0 >= x_range.0 && p.0 <= x_range.1 && p.1 >= y_range.0 && p.1 <= y_range.1
-    });
+    let res = run(
+        config,
+        x_range,
+        y_range,
+        &mut points,
+        &mut err,
+        |x, y| pdf([x, y]),
+        |p: (f64, f64)| {
+            p.0.is_finite()
+                && p.1.is_finite()
+                && p.0 >= x_range.0
+                && p.0 <= x_range.1
+                && p.1 >= y_range.0
+                && p.1 <= y_range.1
+        },
+    );
     if let Some(e) = err {
         return Err(Failure::InvalidSample(e));
     }
@@ -303,7 +324,17 @@ fn integrate_1d(f: &dyn Fn(f64) -> f64, a: f64, b: f64, eps: f64, depth: u32) ->
 }
 
 #[allow(clippy::too_many_arguments)]
-fn simpson_step(f: &dyn Fn(f64) -> f64, a: f64, b: f64, fa: f64, fm: f64, fb: f64, whole: f64, eps: f64, depth: u32) -> f64 {
+fn simpson_step(
+    f: &dyn Fn(f64) -> f64,
+    a: f64,
+    b: f64,
+    fa: f64,
+    fm: f64,
+    fb: f64,
+    whole: f64,
+    eps: f64,
+    depth: u32,
+) -> f64 {
     let m = 0.5 * (a + b);
     let (lm, rm) = (0.5 * (a + m), 0.5 * (m + b));
     let (flm, frm) = (f(lm), f(rm));
@@ -408,7 +439,7 @@ mod tests {
     fn gamma_matches_known_values() {
         // P(1, x) = 1 − e^{−x}; P(0.5, x) = erf(√x).
         for x in [0.1, 1.0, 3.0, 10.0] {
-            assert!((regularized_gamma_p(1.0, x) - (1.0 - (-x as f64).exp())).abs() < 1e-10);
+            assert!((regularized_gamma_p(1.0, x) - (1.0 - (-x).exp())).abs() < 1e-10);
         }
         // erf(1) = 0.8427007929497149
         assert!((regularized_gamma_p(0.5, 1.0) - 0.842_700_792_949_714_9).abs() < 1e-10);

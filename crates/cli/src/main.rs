@@ -1,1 +1,52 @@
-fn main() {}
+//! `pathguide`: render Mitsuba 3 scenes with path guiding, and compare images.
+
+mod compare;
+mod render_cmd;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// A fast CPU path-guiding renderer for Mitsuba 3 scenes.
+#[derive(Parser)]
+#[command(name = "pathguide", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene to OUT.exr (float32 linear RGB) and a tone-mapped OUT.png.
+    Render(render_cmd::RenderArgs),
+    /// Compare an image with a reference: relMSE, trimmed relMSE, MSE, MAPE, mean ratios.
+    Compare(compare::CompareArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            // Help and version go to stdout with status 0; usage errors are one line.
+            if !e.use_stderr() {
+                let _ = e.print();
+                return ExitCode::SUCCESS;
+            }
+            let msg = e.to_string();
+            let first = msg.lines().next().unwrap_or("invalid arguments").trim_start_matches("error: ");
+            eprintln!("pathguide: {first} (see pathguide --help)");
+            return ExitCode::from(2);
+        }
+    };
+    let result = match cli.command {
+        Command::Render(a) => render_cmd::run(a),
+        Command::Compare(a) => compare::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("pathguide: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

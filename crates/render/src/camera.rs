@@ -62,31 +62,31 @@ impl Camera {
         }
         let aspect = width as f32 / height as f32;
         let axis = props.string("fov_axis", "x")?;
-        let fov = match (props.float_opt("fov")?, props.string_opt("focal_length")?) {
-            (Some(_), Some(_)) => return Err(props.plugin_error("give either 'fov' or 'focal_length', not both")),
-            (Some(f), None) => f,
-            (None, focal) => {
-                // Mitsuba: a 35 mm-equivalent focal length over the diagonal of a 36×24 mm film.
-                let s = focal.unwrap_or_else(|| "50mm".to_string());
-                let mm: f32 = s
-                    .trim()
-                    .trim_end_matches("mm")
-                    .trim()
-                    .parse()
-                    .map_err(|_| props.error("focal_length", format!("cannot parse '{s}' (want e.g. \"50mm\")")))?;
-                if !(mm > 0.0) {
-                    return Err(props.error("focal_length", "must be positive"));
+        let fov =
+            match (props.float_opt("fov")?, props.string_opt("focal_length")?) {
+                (Some(_), Some(_)) => return Err(props.plugin_error("give either 'fov' or 'focal_length', not both")),
+                (Some(f), None) => f,
+                (None, focal) => {
+                    // Mitsuba: a 35 mm-equivalent focal length over the diagonal of a 36×24 mm film.
+                    let s = focal.unwrap_or_else(|| "50mm".to_string());
+                    let mm: f32 =
+                        s.trim().trim_end_matches("mm").trim().parse().map_err(|_| {
+                            props.error("focal_length", format!("cannot parse '{s}' (want e.g. \"50mm\")"))
+                        })?;
+                    if !(mm > 0.0) {
+                        return Err(props.error("focal_length", "must be positive"));
+                    }
+                    let diagonal_mm = (36.0f32 * 36.0 + 24.0 * 24.0).sqrt();
+                    let fov_diag = 2.0 * (diagonal_mm / (2.0 * mm)).atan().to_degrees();
+                    fov_x_degrees(fov_diag, "diagonal", aspect).unwrap_or(fov_diag)
                 }
-                let diagonal_mm = (36.0f32 * 36.0 + 24.0 * 24.0).sqrt();
-                let fov_diag = 2.0 * (diagonal_mm / (2.0 * mm)).atan().to_degrees();
-                fov_x_degrees(fov_diag, "diagonal", aspect).unwrap_or(fov_diag)
-            }
-        };
+            };
         if !(fov > 0.0 && fov < 180.0) {
             return Err(props.error("fov", format!("must be in (0, 180) degrees, got {fov}")));
         }
-        let fov_x = fov_x_degrees(fov, &axis, aspect)
-            .ok_or_else(|| props.error("fov_axis", format!("unknown axis '{axis}' (x, y, diagonal, smaller, larger)")))?;
+        let fov_x = fov_x_degrees(fov, &axis, aspect).ok_or_else(|| {
+            props.error("fov_axis", format!("unknown axis '{axis}' (x, y, diagonal, smaller, larger)"))
+        })?;
         let near_clip = props.float("near_clip", 1e-2)?;
         let far_clip = props.float("far_clip", 1e4)?;
         if !(near_clip > 0.0 && far_clip > near_clip) {
@@ -96,7 +96,8 @@ impl Camera {
         if !to_world.is_finite() || to_world.determinant() == 0.0 {
             return Err(props.error("to_world", "singular or non-finite transform"));
         }
-        let offset = Vec2::new(props.float("principal_point_offset_x", 0.0)?, props.float("principal_point_offset_y", 0.0)?);
+        let offset =
+            Vec2::new(props.float("principal_point_offset_x", 0.0)?, props.float("principal_point_offset_y", 0.0)?);
         Ok(Camera {
             to_world,
             origin: to_world.transform_point3(Vec3::ZERO),

@@ -1,14 +1,93 @@
-//! The `hdrfilm` film: size, reconstruction filter, accumulation and EXR/PNG output.
-//! (Filled in by the renderer core.)
+//! The `hdrfilm` film: size, reconstruction filter, deterministic accumulation, EXR/PNG output.
+//!
+//! Parameters of `hdrfilm`: `width` (768), `height` (576), `pixel_format` (`rgb`, `rgba`: only
+//! RGB is written), `component_format` (`float16`/`float32`: always float32 here),
+//! `file_format` (`openexr`), `crop_offset_x/y`, `crop_width/height` (refused unless they
+//! cover the whole film), `sample_border` (false), `rfilter` (nested; default `gaussian`, as in
+//! Mitsuba). Filters: `box` (radius 0.5), `tent` (`radius`, 1), `gaussian` (`stddev`, 0.5;
+//! radius 4·stddev).
+//!
+//! Determinism: samples are splatted into per-tile buffers that are merged in a fixed order, so
+//! the image never depends on the number of threads.
 
-use crate::error::Result;
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::math::Vec2;
 use crate::scene::properties::Properties;
+use crate::spectrum::{linear_to_srgb, Rgb};
 
 /// The film's reconstruction filter (Mitsuba's `rfilter`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Filter {
     /// `box`: radius 0.5, each sample counts only in its own pixel.
     Box,
+    /// `tent` with the given radius.
+    Tent {
+        /// Radius in pixels.
+        radius: f32,
+    },
+    /// `gaussian` with the given standard deviation (radius 4σ), Mitsuba's windowed form.
+    Gaussian {
+        /// Standard deviation in pixels.
+        stddev: f32,
+    },
+}
+
+impl Filter {
+    /// Support radius in pixels.
+    pub fn radius(&self) -> f32 {
+        match *self {
+            Filter::Box => 0.5,
+            Filter::Tent { radius } => radius,
+            Filter::Gaussian { stddev } => 4.0 * stddev,
+        }
+    }
+
+    /// The 1D filter weight at offset `x` (the 2D filter is separable).
+    #[inline]
+    pub fn eval_1d(&self, x: f32) -> f32 {
+        match *self {
+            Filter::Box => {
+                if x.abs() <= 0.5 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            Filter::Tent { radius } => (1.0 - x.abs() / radius).max(0.0),
+            Filter::Gaussian { stddev } => {
+                let alpha = -1.0 / (2.0 * stddev * stddev);
+                let r = 4.0 * stddev;
+                let bias = (alpha * r * r).exp();
+                ((alpha * x * x).exp() - bias).max(0.0)
+            }
+        }
+    }
+
+    /// Build from an `<rfilter>` element.
+    pub fn from_props(props: &Properties) -> Result<Filter> {
+        let f = match props.plugin.as_str() {
+            "box" => Filter::Box,
+            "tent" => {
+                let radius = props.float("radius", 1.0)?;
+                if !(radius > 0.0 && radius < 64.0) {
+                    return Err(props.error("radius", "must be in (0, 64)"));
+                }
+                Filter::Tent { radius }
+            }
+            "gaussian" => {
+                let stddev = props.float("stddev", 0.5)?;
+                if !(stddev > 0.0 && stddev < 16.0) {
+                    return Err(props.error("stddev", "must be in (0, 16)"));
+                }
+                Filter::Gaussian { stddev }
+            }
+            other => return Err(props.plugin_error(format!("unsupported rfilter '{other}' (box, tent, gaussian)"))),
+        };
+        props.check_unused()?;
+        Ok(f)
+    }
 }
 
 /// Film size and filter as the scene declares them.
@@ -22,10 +101,368 @@ pub struct FilmSpec {
     pub filter: Filter,
 }
 
+/// Largest accepted film side.
+pub const MAX_FILM_SIDE: u32 = 1 << 15;
+
 impl FilmSpec {
-    /// Build from `<film type="hdrfilm">` and its optional nested `<rfilter>` plugin name/properties.
+    /// Build from `<film type="hdrfilm">` and its optional nested `<rfilter>`.
     pub fn from_props(props: &Properties, rfilter: Option<&Properties>) -> Result<FilmSpec> {
-        let _ = rfilter;
-        Ok(FilmSpec { width: props.int("width", 768)? as u32, height: props.int("height", 576)? as u32, filter: Filter::Box })
+        if props.plugin != "hdrfilm" {
+            return Err(props.plugin_error("only the 'hdrfilm' film is supported"));
+        }
+        let width = props.int("width", 768)?;
+        let height = props.int("height", 576)?;
+        for (name, v) in [("width", width), ("height", height)] {
+            if v < 1 || v > MAX_FILM_SIDE as i64 {
+                return Err(props.error(name, format!("must be between 1 and {MAX_FILM_SIDE}, got {v}")));
+            }
+        }
+        let pf = props.string("pixel_format", "rgb")?;
+        if !matches!(pf.as_str(), "rgb" | "rgba" | "luminance" | "luminance_alpha" | "xyz" | "xyza") {
+            return Err(props.error("pixel_format", format!("unknown pixel format '{pf}'")));
+        }
+        let cf = props.string("component_format", "float16")?;
+        if !matches!(cf.as_str(), "float16" | "float32" | "uint32") {
+            return Err(props.error("component_format", format!("unknown component format '{cf}'")));
+        }
+        let ff = props.string("file_format", "openexr")?;
+        if !matches!(ff.as_str(), "openexr" | "exr") {
+            return Err(props.error("file_format", format!("unsupported file format '{ff}' (openexr)")));
+        }
+        let cx = props.int("crop_offset_x", 0)?;
+        let cy = props.int("crop_offset_y", 0)?;
+        let cw = props.int("crop_width", width)?;
+        let ch = props.int("crop_height", height)?;
+        if cx != 0 || cy != 0 || cw != width || ch != height {
+            return Err(props.plugin_error("crop windows are not supported"));
+        }
+        if props.bool("sample_border", false)? {
+            return Err(props.error("sample_border", "sample_border=true is not supported"));
+        }
+        let filter = match rfilter {
+            Some(r) => Filter::from_props(r)?,
+            None => Filter::Gaussian { stddev: 0.5 },
+        };
+        props.check_unused()?;
+        Ok(FilmSpec { width: width as u32, height: height as u32, filter })
+    }
+}
+
+/// A rectangle of pixels with a filter margin, filled by one worker.
+pub struct TileBuffer {
+    /// Left pixel of the tile (without margin).
+    pub x0: u32,
+    /// Top pixel of the tile (without margin).
+    pub y0: u32,
+    /// Tile width (without margin).
+    pub w: u32,
+    /// Tile height (without margin).
+    pub h: u32,
+    margin: u32,
+    /// Per pixel of the tile plus margin: weighted sums of r, g, b, the weight, and r², g², b².
+    data: Vec<[f64; 7]>,
+}
+
+impl TileBuffer {
+    /// A zeroed tile.
+    pub fn new(x0: u32, y0: u32, w: u32, h: u32, filter: &Filter) -> TileBuffer {
+        let margin = (filter.radius() - 0.5).ceil().max(0.0) as u32;
+        let (bw, bh) = (w + 2 * margin, h + 2 * margin);
+        TileBuffer { x0, y0, w, h, margin, data: vec![[0.0; 7]; (bw * bh) as usize] }
+    }
+
+    /// Splat a radiance sample at continuous film position `pos` (pixels) of a sample generated
+    /// inside pixel (`px`, `py`) of this tile.
+    #[inline]
+    pub fn add(&mut self, filter: &Filter, pos: Vec2, value: Rgb) {
+        let bw = self.w + 2 * self.margin;
+        if let Filter::Box = filter {
+            // The sample lies in its own pixel: no neighbours.
+            let ix = (pos.x.floor() as i64 - self.x0 as i64 + self.margin as i64) as usize;
+            let iy = (pos.y.floor() as i64 - self.y0 as i64 + self.margin as i64) as usize;
+            let d = &mut self.data[iy * bw as usize + ix];
+            accumulate(d, 1.0, value);
+            return;
+        }
+        let r = filter.radius();
+        let lo_x = (pos.x - 0.5 - r).ceil() as i64;
+        let hi_x = (pos.x - 0.5 + r).floor() as i64;
+        let lo_y = (pos.y - 0.5 - r).ceil() as i64;
+        let hi_y = (pos.y - 0.5 + r).floor() as i64;
+        let ox = self.x0 as i64 - self.margin as i64;
+        let oy = self.y0 as i64 - self.margin as i64;
+        let bh = (self.h + 2 * self.margin) as i64;
+        for y in lo_y..=hi_y {
+            let ty = y - oy;
+            if ty < 0 || ty >= bh {
+                continue;
+            }
+            let wy = filter.eval_1d(y as f32 + 0.5 - pos.y);
+            if wy == 0.0 {
+                continue;
+            }
+            for x in lo_x..=hi_x {
+                let tx = x - ox;
+                if tx < 0 || tx >= bw as i64 {
+                    continue;
+                }
+                let w = (wy * filter.eval_1d(x as f32 + 0.5 - pos.x)) as f64;
+                if w == 0.0 {
+                    continue;
+                }
+                accumulate(&mut self.data[ty as usize * bw as usize + tx as usize], w, value);
+            }
+        }
+    }
+}
+
+#[inline]
+fn accumulate(d: &mut [f64; 7], w: f64, v: Rgb) {
+    let (r, g, b) = (v.x as f64, v.y as f64, v.z as f64);
+    d[0] += w * r;
+    d[1] += w * g;
+    d[2] += w * b;
+    d[3] += w;
+    d[4] += w * r * r;
+    d[5] += w * g * g;
+    d[6] += w * b * b;
+}
+
+/// The accumulated image: weighted sums per pixel.
+#[derive(Clone, Debug)]
+pub struct Film {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Reconstruction filter.
+    pub filter: Filter,
+    sums: Vec<[f64; 7]>,
+}
+
+impl Film {
+    /// An empty film.
+    pub fn new(spec: &FilmSpec) -> Film {
+        Film {
+            width: spec.width,
+            height: spec.height,
+            filter: spec.filter,
+            sums: vec![[0.0; 7]; (spec.width * spec.height) as usize],
+        }
+    }
+
+    /// Add a tile's sums into the film (callers merge tiles in a fixed order).
+    pub fn merge(&mut self, tile: &TileBuffer) {
+        let bw = tile.w + 2 * tile.margin;
+        let bh = tile.h + 2 * tile.margin;
+        for ty in 0..bh {
+            let y = tile.y0 as i64 + ty as i64 - tile.margin as i64;
+            if y < 0 || y >= self.height as i64 {
+                continue;
+            }
+            for tx in 0..bw {
+                let x = tile.x0 as i64 + tx as i64 - tile.margin as i64;
+                if x < 0 || x >= self.width as i64 {
+                    continue;
+                }
+                let s = tile.data[(ty * bw + tx) as usize];
+                let d = &mut self.sums[y as usize * self.width as usize + x as usize];
+                for (dc, sc) in d.iter_mut().zip(s) {
+                    *dc += sc;
+                }
+            }
+        }
+    }
+
+    /// The developed image (weighted means), row-major from the top-left pixel.
+    pub fn develop(&self) -> Image {
+        let data = self
+            .sums
+            .iter()
+            .map(|s| {
+                if s[3] > 0.0 {
+                    Rgb::new((s[0] / s[3]) as f32, (s[1] / s[3]) as f32, (s[2] / s[3]) as f32)
+                } else {
+                    Rgb::ZERO
+                }
+            })
+            .collect();
+        Image { width: self.width, height: self.height, data }
+    }
+
+    /// Per-pixel variance of the developed pixel value, (E[L²] − E[L]²)/n per channel with n the
+    /// summed filter weight (exact for the box filter, an approximation for wider filters).
+    pub fn develop_variance(&self) -> Image {
+        let data = self
+            .sums
+            .iter()
+            .map(|s| {
+                if s[3] > 0.0 {
+                    let n = s[3];
+                    let var = |c: usize| (((s[4 + c] / n) - (s[c] / n) * (s[c] / n)).max(0.0) / n) as f32;
+                    Rgb::new(var(0), var(1), var(2))
+                } else {
+                    Rgb::ZERO
+                }
+            })
+            .collect();
+        Image { width: self.width, height: self.height, data }
+    }
+}
+
+/// A linear RGB float image, row-major from the top-left pixel.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Pixels.
+    pub data: Vec<Rgb>,
+}
+
+impl Image {
+    /// A black image.
+    pub fn new(width: u32, height: u32) -> Image {
+        Image { width, height, data: vec![Rgb::ZERO; (width * height) as usize] }
+    }
+
+    /// Mean over pixels, per channel (f64 accumulation).
+    pub fn mean(&self) -> [f64; 3] {
+        let mut m = [0.0f64; 3];
+        for p in &self.data {
+            m[0] += p.x as f64;
+            m[1] += p.y as f64;
+            m[2] += p.z as f64;
+        }
+        let n = self.data.len().max(1) as f64;
+        [m[0] / n, m[1] / n, m[2] / n]
+    }
+
+    /// Read an OpenEXR file's RGB channels (A and others ignored; Y alone is broadcast).
+    pub fn read_exr(path: &Path) -> Result<Image> {
+        use exr::prelude::{ReadChannels, ReadLayers};
+        let err = |e: exr::error::Error| Error::in_file(path, format!("cannot read EXR: {e}"));
+        let image = exr::prelude::read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .all_channels()
+            .first_valid_layer()
+            .all_attributes()
+            .from_file(path)
+            .map_err(err)?;
+        let layer = &image.layer_data;
+        let size = layer.size;
+        let (w, h) = (size.width(), size.height());
+        if w == 0 || h == 0 {
+            return Err(Error::in_file(path, "empty EXR image"));
+        }
+        let find = |names: &[&str]| {
+            layer.channel_data.list.iter().position(|c| names.iter().any(|n| c.name.eq_case_insensitive(n)))
+        };
+        let (r, g, b) = match (find(&["R"]), find(&["G"]), find(&["B"]), find(&["Y"])) {
+            (Some(r), Some(g), Some(b), _) => (r, g, b),
+            (_, _, _, Some(y)) => (y, y, y),
+            _ => return Err(Error::in_file(path, "EXR has neither R, G, B nor Y channels")),
+        };
+        let chan = |i: usize| -> Vec<f32> { layer.channel_data.list[i].sample_data.values_as_f32().collect() };
+        let (cr, cg, cb) = (chan(r), chan(g), chan(b));
+        let data = (0..w * h).map(|i| Rgb::new(cr[i], cg[i], cb[i])).collect();
+        Ok(Image { width: w as u32, height: h as u32, data })
+    }
+
+    /// Write float32 linear RGB OpenEXR, atomically (temporary file, then rename).
+    pub fn write_exr(&self, path: &Path) -> Result<()> {
+        use exr::prelude::WritableImage;
+        let tmp = temp_path(path);
+        let (w, h) = (self.width as usize, self.height as usize);
+        let data = &self.data;
+        let channels = exr::prelude::SpecificChannels::rgb(|pos: exr::prelude::Vec2<usize>| {
+            let p = data[pos.y() * w + pos.x()];
+            (p.x, p.y, p.z)
+        });
+        let image = exr::image::Image::from_channels((w, h), channels);
+        image.write().to_file(&tmp).map_err(|e| Error::in_file(path, format!("cannot write EXR: {e}")))?;
+        std::fs::rename(&tmp, path).map_err(|e| Error::in_file(path, format!("cannot write: {e}")))
+    }
+
+    /// Write a tone-mapped (clamped, sRGB-encoded) 8-bit PNG preview, atomically.
+    pub fn write_png(&self, path: &Path) -> Result<()> {
+        let mut buf = Vec::with_capacity(self.data.len() * 3);
+        for p in &self.data {
+            for v in [p.x, p.y, p.z] {
+                let v = if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 };
+                buf.push((linear_to_srgb(v) * 255.0 + 0.5) as u8);
+            }
+        }
+        let tmp = temp_path(path);
+        image::save_buffer_with_format(
+            &tmp,
+            &buf,
+            self.width,
+            self.height,
+            image::ColorType::Rgb8,
+            image::ImageFormat::Png,
+        )
+        .map_err(|e| Error::in_file(path, format!("cannot write PNG: {e}")))?;
+        std::fs::rename(&tmp, path).map_err(|e| Error::in_file(path, format!("cannot write: {e}")))
+    }
+}
+
+fn temp_path(path: &Path) -> std::path::PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn filters_are_normalisable_and_local() {
+        for f in [Filter::Box, Filter::Tent { radius: 1.0 }, Filter::Gaussian { stddev: 0.5 }] {
+            assert!(f.eval_1d(0.0) > 0.0);
+            assert_eq!(f.eval_1d(f.radius() + 1e-3), 0.0);
+            assert!(f.eval_1d(0.3) <= f.eval_1d(0.0));
+        }
+    }
+
+    #[test]
+    fn box_filter_averages_samples_of_a_pixel() {
+        let spec = FilmSpec { width: 4, height: 3, filter: Filter::Box };
+        let mut film = Film::new(&spec);
+        let mut tile = TileBuffer::new(0, 0, 4, 3, &spec.filter);
+        tile.add(&spec.filter, Vec2::new(1.2, 2.7), Rgb::new(1.0, 2.0, 3.0));
+        tile.add(&spec.filter, Vec2::new(1.9, 2.1), Rgb::new(3.0, 2.0, 1.0));
+        film.merge(&tile);
+        let img = film.develop();
+        assert_eq!(img.data[2 * 4 + 1], Rgb::new(2.0, 2.0, 2.0));
+        assert_eq!(img.data[0], Rgb::ZERO);
+    }
+
+    #[test]
+    fn gaussian_filter_reaches_across_tiles() {
+        let spec = FilmSpec { width: 4, height: 1, filter: Filter::Gaussian { stddev: 0.5 } };
+        let mut film = Film::new(&spec);
+        let mut left = TileBuffer::new(0, 0, 2, 1, &spec.filter);
+        left.add(&spec.filter, Vec2::new(1.9, 0.5), Rgb::ONE);
+        film.merge(&left);
+        let img = film.develop();
+        // The sample near the tile border also lands in pixel 2 (right tile).
+        assert!(img.data[2].x > 0.0);
+        assert_eq!(img.data[2], Rgb::ONE);
+    }
+
+    #[test]
+    fn exr_round_trip() {
+        let dir = std::env::temp_dir().join(format!("pathguide-film-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.exr");
+        let mut img = Image::new(3, 2);
+        img.data[4] = Rgb::new(0.25, 1.5, 1e3);
+        img.write_exr(&path).unwrap();
+        let back = Image::read_exr(&path).unwrap();
+        assert_eq!(back, img);
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -11,6 +11,7 @@ pub mod film;
 pub mod geometry;
 pub mod integrator;
 pub mod math;
+pub mod metrics;
 pub mod sampler;
 pub mod scene;
 pub mod spectrum;

@@ -27,6 +27,7 @@ pub fn square_to_uniform_disk_concentric(u: Vec2) -> Vec2 {
     if r1 == 0.0 && r2 == 0.0 {
         return Vec2::ZERO;
     }
-    let (r, phi) = if r1 * r1 > r2 * r2 { (r1, (PI / 4.0) * (r2 / r1)) } else { (r2, PI / 2.0 - (r1 / r2) * (PI / 4.0)) };
+    let (r, phi) =
+        if r1 * r1 > r2 * r2 { (r1, (PI / 4.0) * (r2 / r1)) } else { (r2, PI / 2.0 - (r1 / r2) * (PI / 4.0)) };
     Vec2::new(r * phi.cos(), r * phi.sin())
 }

@@ -1,1 +1,226 @@
-//! Integrators: `path` (and the guided ones of later issues), sharing one path-vertex loop.
+//! Integrators and the render driver they share.
+//!
+//! The driver renders whole passes over the image: in each pass every pixel takes the next
+//! `spp_per_pass` samples of its own deterministic streams; tiles are rendered in parallel and
+//! merged in a fixed order, so the image depends only on scene, sample count and seed.
+
+pub mod path;
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::film::{Film, Image, TileBuffer};
+use crate::math::Vec2;
+use crate::sampler::Sampler;
+use crate::scene::properties::Properties;
+use crate::scene::Scene;
+use crate::spectrum::{is_finite, Rgb};
+use path::PathSettings;
+
+/// `--opt key=value` style overrides of integrator parameters.
+pub type Options = Vec<(String, String)>;
+
+/// An integrator, chosen by name.
+#[derive(Clone, Debug)]
+pub enum Integrator {
+    /// Unidirectional path tracing with NEE and MIS (Mitsuba's `path`).
+    Path(PathSettings),
+}
+
+/// Names of the integrators `Integrator::new` accepts.
+pub const INTEGRATORS: &[&str] = &["path"];
+
+impl Integrator {
+    /// Build the integrator `name` from the scene's `<integrator>` properties (used only when
+    /// the scene names the same plugin) and command-line overrides (`max_depth` etc.).
+    pub fn new(name: &str, scene_props: Option<&Properties>, overrides: &Options) -> Result<Integrator> {
+        let mut props = match scene_props {
+            Some(p) if p.plugin == name => p.clone(),
+            _ => Properties::new(name, Default::default()),
+        };
+        apply_overrides(&mut props, overrides)?;
+        let integrator = match name {
+            "path" => Integrator::Path(PathSettings::from_props(&props)?),
+            other => {
+                return Err(Error::msg(format!("unknown integrator '{other}' (available: {})", INTEGRATORS.join(", "))))
+            }
+        };
+        props.check_unused()?;
+        Ok(integrator)
+    }
+
+    /// The integrator's name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Integrator::Path(_) => "path",
+        }
+    }
+
+    /// Radiance of one camera sample.
+    #[inline]
+    fn sample(&self, scene: &Scene, film_pos: Vec2, sampler: &mut Sampler) -> Rgb {
+        let w = scene.film.width as f32;
+        let h = scene.film.height as f32;
+        let ray = scene.camera.generate_ray(Vec2::new(film_pos.x / w, film_pos.y / h));
+        match self {
+            Integrator::Path(s) => path::radiance(scene, s, ray, sampler),
+        }
+    }
+}
+
+/// Replace or add integrator parameters from `key=value` strings (numbers, booleans, strings).
+pub fn apply_overrides(props: &mut Properties, overrides: &Options) -> Result<()> {
+    use crate::scene::properties::Value;
+    for (k, v) in overrides {
+        let value = if let Ok(i) = v.parse::<i64>() {
+            Value::Int(i)
+        } else if let Ok(f) = v.parse::<f64>() {
+            Value::Float(f)
+        } else if v == "true" || v == "false" {
+            Value::Bool(v == "true")
+        } else {
+            Value::String(v.clone())
+        };
+        props.replace(k, value);
+    }
+    Ok(())
+}
+
+/// How long and how much to render.
+#[derive(Clone, Debug)]
+pub struct RenderSettings {
+    /// Samples per pixel (ignored when a time budget is given).
+    pub spp: u32,
+    /// Wall-clock budget in seconds: render whole passes until it is spent.
+    pub time_budget: Option<f64>,
+    /// User seed.
+    pub seed: u64,
+    /// Samples per pixel of one pass (progress granularity); 0 chooses automatically.
+    pub spp_per_pass: u32,
+}
+
+/// What a render produced.
+#[derive(Clone, Debug)]
+pub struct RenderOutput {
+    /// The image.
+    pub image: Image,
+    /// Per-pixel variance of `image` (see `Film::develop_variance`).
+    pub variance: Image,
+    /// Samples per pixel rendered.
+    pub spp: u32,
+    /// Seconds spent training (guided integrators).
+    pub seconds_training: f64,
+    /// Seconds spent rendering.
+    pub seconds_rendering: f64,
+    /// Samples whose radiance was NaN or infinite (dropped, never on the film).
+    pub nonfinite_samples: u64,
+    /// Bytes used by guiding structures.
+    pub guiding_memory_bytes: u64,
+    /// Image after each pass with the time it was reached (for convergence plots): (seconds, spp).
+    pub passes: Vec<(f64, u32)>,
+}
+
+const TILE: u32 = 16;
+
+/// Render `scene` with `integrator`. `progress` receives the fraction done (0..1).
+pub fn render(
+    scene: &Scene,
+    integrator: &Integrator,
+    settings: &RenderSettings,
+    progress: &(dyn Fn(f64) + Sync),
+) -> Result<RenderOutput> {
+    if settings.time_budget.is_none() && settings.spp == 0 {
+        return Err(Error::msg("spp must be at least 1"));
+    }
+    let start = Instant::now();
+    let (w, h) = (scene.film.width, scene.film.height);
+    let mut film = Film::new(&scene.film);
+    let tiles: Vec<(u32, u32, u32, u32)> = (0..h.div_ceil(TILE))
+        .flat_map(|ty| (0..w.div_ceil(TILE)).map(move |tx| (tx * TILE, ty * TILE)))
+        .map(|(x0, y0)| (x0, y0, TILE.min(w - x0), TILE.min(h - y0)))
+        .collect();
+    let nonfinite = AtomicU64::new(0);
+    let mut done_spp = 0u32;
+    let mut passes = Vec::new();
+    let filter = scene.film.filter;
+    let target_spp = settings.spp;
+    let mut pass_spp = if settings.spp_per_pass > 0 {
+        settings.spp_per_pass
+    } else if settings.time_budget.is_some() {
+        1
+    } else {
+        // About 32 progress steps, at least one sample each.
+        (target_spp / 32).max(1)
+    };
+    loop {
+        let this_pass = match settings.time_budget {
+            None => pass_spp.min(target_spp - done_spp),
+            Some(_) => pass_spp,
+        };
+        let pass_start = Instant::now();
+        let s0 = done_spp as u64;
+        let buffers: Vec<TileBuffer> = tiles
+            .par_iter()
+            .map(|&(x0, y0, tw, th)| {
+                let mut tile = TileBuffer::new(x0, y0, tw, th, &filter);
+                let mut bad = 0u64;
+                for y in y0..y0 + th {
+                    for x in x0..x0 + tw {
+                        let pixel = (y as u64) * w as u64 + x as u64;
+                        for s in s0..s0 + this_pass as u64 {
+                            let mut sampler = Sampler::for_pixel_sample(settings.seed, pixel, s);
+                            let pos = Vec2::new(x as f32, y as f32) + sampler.next_2d();
+                            let mut l = integrator.sample(scene, pos, &mut sampler);
+                            if !is_finite(l) {
+                                bad += 1;
+                                l = Rgb::ZERO;
+                            }
+                            tile.add(&filter, pos, l);
+                        }
+                    }
+                }
+                if bad > 0 {
+                    nonfinite.fetch_add(bad, Ordering::Relaxed);
+                }
+                tile
+            })
+            .collect();
+        for b in &buffers {
+            film.merge(b);
+        }
+        done_spp += this_pass;
+        let elapsed = start.elapsed().as_secs_f64();
+        passes.push((elapsed, done_spp));
+        match settings.time_budget {
+            None => {
+                progress(done_spp as f64 / target_spp as f64);
+                if done_spp >= target_spp {
+                    break;
+                }
+            }
+            Some(budget) => {
+                progress((elapsed / budget).min(1.0));
+                let per_spp = pass_start.elapsed().as_secs_f64() / this_pass as f64;
+                let left = budget - elapsed;
+                if left < per_spp {
+                    break;
+                }
+                // Next pass: about a tenth of what is left, never past the budget.
+                pass_spp = ((left * 0.1 / per_spp) as u32).clamp(1, (left / per_spp).max(1.0) as u32);
+            }
+        }
+    }
+    Ok(RenderOutput {
+        image: film.develop(),
+        variance: film.develop_variance(),
+        spp: done_spp,
+        seconds_training: 0.0,
+        seconds_rendering: start.elapsed().as_secs_f64(),
+        nonfinite_samples: nonfinite.load(Ordering::Relaxed),
+        guiding_memory_bytes: 0,
+        passes,
+    })
+}

@@ -1,6 +1,7 @@
 //! Scenes: Mitsuba 3 XML loading (`xml`, `loader`, `properties`, mesh readers) and the runtime
 //! `Scene` that integrators query.
 
+mod load_stub;
 pub mod properties;
 
 use std::path::PathBuf;
@@ -38,6 +39,8 @@ pub struct Scene {
     pub accel: Accel,
     /// The camera.
     pub camera: Camera,
+    /// The `<sensor>` element's properties (to rebuild the camera for another resolution).
+    pub sensor_props: Properties,
     /// Film size and filter.
     pub film: FilmSpec,
     /// `sample_count` of the sensor's sampler.
@@ -86,5 +89,15 @@ impl Scene {
             return 0.0;
         }
         self.light_sampler.pmf(emitter as usize) * e.pdf_direction(&self.shapes, ref_p, p, n, d)
+    }
+}
+
+impl Scene {
+    /// Change the film resolution, rebuilding the camera for the new aspect ratio.
+    pub fn set_resolution(&mut self, width: u32, height: u32) -> crate::error::Result<()> {
+        self.camera = Camera::from_props(&self.sensor_props, width, height)?;
+        self.film.width = width;
+        self.film.height = height;
+        Ok(())
     }
 }

@@ -3,7 +3,7 @@
 //! Every accessor marks its parameter as used; `check_unused` then refuses any parameter no plugin
 //! asked for, as Mitsuba does, naming the file and line.
 
-use std::cell::Cell;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use crate::bsdf::Bsdf;
@@ -54,12 +54,31 @@ impl Value {
     }
 }
 
+/// A flag that can be set through `&self` from any thread (properties live in the shared scene).
+#[derive(Debug, Default)]
+struct Used(AtomicBool);
+
+impl Used {
+    fn get(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+    fn set(&self, v: bool) {
+        self.0.store(v, Ordering::Relaxed)
+    }
+}
+
+impl Clone for Used {
+    fn clone(&self) -> Self {
+        Used(AtomicBool::new(self.get()))
+    }
+}
+
 #[derive(Clone, Debug)]
 struct Entry {
     name: String,
     value: Value,
     line: Option<u32>,
-    used: Cell<bool>,
+    used: Used,
 }
 
 /// The parameters of one plugin instance.
@@ -87,8 +106,14 @@ impl Properties {
         if self.entries.iter().any(|e| e.name == name) {
             return Err(self.error_line(line, format!("parameter '{}' of '{}' given twice", name, self.plugin)));
         }
-        self.entries.push(Entry { name, value, line, used: Cell::new(false) });
+        self.entries.push(Entry { name, value, line, used: Used::default() });
         Ok(())
+    }
+
+    /// Set a parameter, replacing any earlier value of that name (command-line overrides).
+    pub fn replace(&mut self, name: &str, value: Value) {
+        self.entries.retain(|e| e.name != name);
+        self.entries.push(Entry { name: name.to_string(), value, line: None, used: Used::default() });
     }
 
     /// True if a parameter with this name exists.

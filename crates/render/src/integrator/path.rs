@@ -1,0 +1,186 @@
+//! The `path` integrator: unidirectional path tracing with BSDF sampling and next-event
+//! estimation combined by multiple importance sampling (power heuristic), as Mitsuba 3's `path`.
+//!
+//! Parameters: `max_depth` (-1 = unbounded; 1 = directly visible emitters only), `rr_depth` (5:
+//! Russian roulette starts once a path has that many bounces), `hide_emitters` (false: emitters
+//! directly visible from the camera are drawn).
+
+use crate::bsdf::{flags, TransportMode};
+use crate::error::Result;
+use crate::geometry::Ray;
+use crate::math::Vec3;
+use crate::sampler::Sampler;
+use crate::scene::properties::Properties;
+use crate::scene::Scene;
+use crate::spectrum::Rgb;
+
+/// Settings of the `path` integrator.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PathSettings {
+    /// Longest path in segments; -1 for no limit.
+    pub max_depth: i32,
+    /// Depth from which Russian roulette applies.
+    pub rr_depth: i32,
+    /// Do not draw directly visible emitters.
+    pub hide_emitters: bool,
+}
+
+impl Default for PathSettings {
+    fn default() -> Self {
+        PathSettings { max_depth: -1, rr_depth: 5, hide_emitters: false }
+    }
+}
+
+impl PathSettings {
+    /// Read `max_depth`, `rr_depth` and `hide_emitters` from integrator properties.
+    pub fn from_props(props: &Properties) -> Result<PathSettings> {
+        let max_depth = props.int("max_depth", -1)?;
+        if !(-1..=1 << 20).contains(&max_depth) {
+            return Err(props.error("max_depth", "must be -1 (unbounded) or a non-negative depth"));
+        }
+        let rr_depth = props.int("rr_depth", 5)?;
+        if !(1..=1 << 20).contains(&rr_depth) {
+            return Err(props.error("rr_depth", "must be at least 1"));
+        }
+        Ok(PathSettings {
+            max_depth: max_depth as i32,
+            rr_depth: rr_depth as i32,
+            hide_emitters: props.bool("hide_emitters", false)?,
+        })
+    }
+}
+
+/// Mitsuba's MIS weight: the power heuristic, 0 where it is not finite.
+#[inline]
+pub fn mis_weight(pdf_a: f32, pdf_b: f32) -> f32 {
+    let a = pdf_a * pdf_a;
+    let b = pdf_b * pdf_b;
+    let w = a / (a + b);
+    if w.is_finite() {
+        w
+    } else {
+        0.0
+    }
+}
+
+/// Radiance along a camera ray.
+pub fn radiance(scene: &Scene, settings: &PathSettings, mut ray: Ray, sampler: &mut Sampler) -> Rgb {
+    let mut result = Rgb::ZERO;
+    if settings.max_depth == 0 {
+        return result;
+    }
+    let mut throughput = Rgb::ONE;
+    let mut eta = 1.0f32;
+    let mut depth: i32 = 0;
+    // The previous vertex and how its direction was sampled (for MIS on emitter hits).
+    let mut prev_p = ray.o;
+    let mut prev_bsdf_pdf = 1.0f32;
+    let mut prev_bsdf_delta = true;
+    let mode = TransportMode::Radiance;
+
+    loop {
+        let si = scene.intersect(&ray);
+        // Emission found by the ray (area light or environment).
+        if !(settings.hide_emitters && depth == 0) {
+            match &si {
+                Some(si) => {
+                    if let Some(em) = scene.shapes[si.shape as usize].emitter {
+                        let w = -ray.d;
+                        let le = scene.emitters[em as usize].eval_surface(si.uv, si.sh.n, w);
+                        if le != Rgb::ZERO {
+                            let mis = if prev_bsdf_delta {
+                                1.0
+                            } else {
+                                let em_pdf = scene.pdf_emitter_direction(em, prev_p, si.p, si.ng, ray.d);
+                                mis_weight(prev_bsdf_pdf, em_pdf)
+                            };
+                            result += throughput * le * mis;
+                        }
+                    }
+                }
+                None => {
+                    for &em in &scene.environment {
+                        let le = scene.emitters[em as usize].eval_environment(ray.d);
+                        if le != Rgb::ZERO {
+                            let mis = if prev_bsdf_delta {
+                                1.0
+                            } else {
+                                let em_pdf = scene.pdf_emitter_direction(em, prev_p, Vec3::ZERO, Vec3::ZERO, ray.d);
+                                mis_weight(prev_bsdf_pdf, em_pdf)
+                            };
+                            result += throughput * le * mis;
+                        }
+                    }
+                }
+            }
+        }
+        let Some(si) = si else { break };
+        if settings.max_depth >= 0 && depth + 1 >= settings.max_depth {
+            break;
+        }
+        let bsdf = &scene.bsdfs[scene.shapes[si.shape as usize].bsdf as usize];
+        let bsdf_flags = bsdf.flags();
+
+        // Next-event estimation.
+        let u_sel = sampler.next_1d();
+        let u_em = sampler.next_2d();
+        if bsdf_flags & flags::SMOOTH != 0 {
+            if let Some((es, em)) = scene.sample_emitter_direction(si.p, u_sel, u_em) {
+                if es.pdf > 0.0 && es.weight != Rgb::ZERO {
+                    let shadow = if es.dist.is_finite() { si.spawn_ray_to(es.p) } else { si.spawn_ray(es.d) };
+                    if !scene.occluded(&shadow) {
+                        let wo = si.to_local(es.d);
+                        let (f, bsdf_pdf) = bsdf.eval_pdf(mode, si.uv, si.wi, wo);
+                        if f != Rgb::ZERO {
+                            let mis = if es.is_delta { 1.0 } else { mis_weight(es.pdf, bsdf_pdf) };
+                            result += throughput * f * es.weight * mis;
+                        }
+                    }
+                    let _ = em;
+                }
+            }
+        }
+
+        // BSDF sampling.
+        let u1 = sampler.next_1d();
+        let u2 = sampler.next_2d();
+        let Some(bs) = bsdf.sample(mode, si.uv, si.wi, u1, u2) else { break };
+        throughput *= bs.weight;
+        eta *= bs.eta;
+        let d = si.to_world(bs.wo);
+        ray = si.spawn_ray(d);
+        prev_p = si.p;
+        prev_bsdf_pdf = bs.pdf;
+        prev_bsdf_delta = bs.lobe & flags::DELTA != 0;
+        depth += 1;
+
+        // Russian roulette (Mitsuba: once depth ≥ rr_depth, keep with q = min(max(β)·η², 0.95)).
+        let tmax = throughput.max_element();
+        if !(tmax > 0.0) || !tmax.is_finite() {
+            break;
+        }
+        if depth >= settings.rr_depth {
+            let q = (tmax * eta * eta).min(0.95);
+            if sampler.next_1d() >= q {
+                break;
+            }
+            throughput /= q;
+        }
+    }
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn power_heuristic() {
+        assert_eq!(mis_weight(1.0, 0.0), 1.0);
+        assert_eq!(mis_weight(0.0, 1.0), 0.0);
+        assert!((mis_weight(1.0, 1.0) - 0.5).abs() < 1e-6);
+        assert!((mis_weight(2.0, 1.0) - 0.8).abs() < 1e-6);
+        assert_eq!(mis_weight(0.0, 0.0), 0.0);
+        assert_eq!(mis_weight(f32::INFINITY, 1.0), 0.0);
+    }
+}
