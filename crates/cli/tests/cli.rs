@@ -1,0 +1,203 @@
+//! The command-line contract: outputs, statistics, and one-line errors with non-zero exits.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_pathguide"))
+}
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pathguide-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+/// A failing run: non-zero exit, exactly one line on stderr, naming `needle`.
+fn assert_one_line_error(o: &Output, needle: &str) {
+    let err = stderr(o);
+    assert!(!o.status.success(), "expected failure, got success; stderr: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "error must be one line: {err:?}");
+    assert!(err.contains(needle), "error {err:?} should mention {needle:?}");
+    assert!(!err.contains("panicked"), "panic: {err}");
+}
+
+const SMALL_SCENE: &str = r#"<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="4"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="45"/>
+        <transform name="to_world"><lookat origin="0,0,4" target="0,0,0" up="0,1,0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="4"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="24"/><rfilter type="box"/></film>
+    </sensor>
+    <shape type="sphere"><float name="radius" value="1"/><bsdf type="diffuse"/></shape>
+    <emitter type="constant"><rgb name="radiance" value="1, 1, 1"/></emitter>
+</scene>"#;
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn render_writes_exr_png_and_stats() {
+    let d = tmpdir("render");
+    let scene = write(&d, "small.xml", SMALL_SCENE);
+    let out = d.join("img.exr");
+    let stats = d.join("stats.json");
+    let o = bin()
+        .args(["render", scene.to_str().unwrap(), "--spp", "8", "--seed", "3", "--threads", "2", "--quiet", "-o"])
+        .arg(&out)
+        .arg("--stats")
+        .arg(&stats)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.exists() && out.with_extension("png").exists());
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    for key in [
+        "integrator",
+        "scene",
+        "spp",
+        "seed",
+        "threads",
+        "seconds_total",
+        "seconds_training",
+        "seconds_rendering",
+        "paths_per_second",
+        "guiding_memory_bytes",
+        "image_mean",
+        "nonfinite_samples",
+        "version",
+    ] {
+        assert!(s.get(key).is_some(), "stats lack {key}");
+    }
+    assert_eq!(s["spp"], 8);
+    assert_eq!(s["integrator"], "path");
+    assert_eq!(s["nonfinite_samples"], 0);
+    // A white sphere (albedo 0.5) under a uniform white sky: every pixel is between 0 and 1.
+    let m = s["image_mean"].as_array().unwrap();
+    assert!(m.iter().all(|v| v.as_f64().unwrap() > 0.3 && v.as_f64().unwrap() <= 1.0), "{m:?}");
+
+    // compare against itself: zero error.
+    let c = bin().args(["compare", out.to_str().unwrap(), out.to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(c.status.success(), "{}", stderr(&c));
+    let j: serde_json::Value = serde_json::from_slice(&c.stdout).unwrap();
+    assert_eq!(j["relmse"], 0.0);
+    assert_eq!(j["mean_ratio"][0], 1.0);
+}
+
+#[test]
+fn resolution_and_max_depth_overrides() {
+    let d = tmpdir("overrides");
+    let scene = write(&d, "small.xml", SMALL_SCENE);
+    let out = d.join("o.exr");
+    let o = bin()
+        .args([
+            "render",
+            scene.to_str().unwrap(),
+            "--spp",
+            "1",
+            "--resolution",
+            "20x10",
+            "--max-depth",
+            "1",
+            "--quiet",
+            "-o",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = render::film::Image::read_exr(&out).unwrap();
+    assert_eq!((img.width, img.height), (20, 10));
+    // max_depth 1: only directly visible emission, so the diffuse sphere is black and the sky white.
+    assert_eq!(img.data[(5 * 20 + 10) as usize], render::spectrum::Rgb::ZERO);
+    assert_eq!(img.data[0], render::spectrum::Rgb::ONE);
+}
+
+#[test]
+fn bad_input_gives_one_line_errors() {
+    let d = tmpdir("bad");
+    let scene = write(&d, "small.xml", SMALL_SCENE);
+    let s = scene.to_str().unwrap();
+    let run = |args: &[&str]| bin().args(args).arg("--quiet").current_dir(&d).output().unwrap();
+
+    assert_one_line_error(&run(&["render", "missing.xml"]), "missing.xml");
+    let truncated = write(&d, "trunc.xml", &SMALL_SCENE[..SMALL_SCENE.len() / 2]);
+    assert_one_line_error(&run(&["render", truncated.to_str().unwrap()]), "trunc.xml");
+    let unknown = write(&d, "unknown.xml", &SMALL_SCENE.replace("type=\"diffuse\"", "type=\"velvet\""));
+    assert_one_line_error(&run(&["render", unknown.to_str().unwrap()]), "unknown.xml:8");
+    let badparam = write(
+        &d,
+        "param.xml",
+        &SMALL_SCENE.replace(
+            "<bsdf type=\"diffuse\"/>",
+            "<bsdf type=\"diffuse\"><float name=\"shininess\" value=\"2\"/></bsdf>",
+        ),
+    );
+    assert_one_line_error(&run(&["render", badparam.to_str().unwrap()]), "shininess");
+    let nomesh = write(
+        &d,
+        "nomesh.xml",
+        &SMALL_SCENE.replace(
+            "<shape type=\"sphere\">",
+            "<shape type=\"obj\"><string name=\"filename\" value=\"nowhere.obj\"/>",
+        ),
+    );
+    assert_one_line_error(&run(&["render", nomesh.to_str().unwrap()]), "nowhere.obj");
+    let zero = write(&d, "zero.xml", &SMALL_SCENE.replace("value=\"32\"", "value=\"0\""));
+    assert_one_line_error(&run(&["render", zero.to_str().unwrap()]), "width");
+    assert_one_line_error(&run(&["render", s, "--spp", "-4"]), "spp");
+    assert_one_line_error(&run(&["render", s, "--spp", "0"]), "spp");
+    assert_one_line_error(&run(&["render", s, "--spp", "99999999999"]), "spp");
+    assert_one_line_error(&run(&["render", s, "--resolution", "0x0"]), "resolution");
+    assert_one_line_error(&run(&["render", s, "--integrator", "magic"]), "magic");
+    assert_one_line_error(&run(&["render", s, "--opt", "bogus=1"]), "bogus");
+    assert_one_line_error(&run(&["compare", "a.exr", "b.exr"]), "a.exr");
+    // No output is left looking finished after a failure.
+    assert!(!d.join("unknown.exr").exists() && !d.join("zero.exr").exists());
+}
+
+#[test]
+fn bad_meshes_are_refused() {
+    let d = tmpdir("mesh");
+    let mesh = |name: &str, text: &str| {
+        write(&d, name, text);
+        let xml = SMALL_SCENE.replace(
+            "<shape type=\"sphere\">",
+            &format!("<shape type=\"obj\"><string name=\"filename\" value=\"{name}\"/>"),
+        );
+        let scene = write(&d, &format!("{name}.xml"), &xml);
+        bin().args(["render", scene.to_str().unwrap(), "--quiet", "--spp", "1"]).current_dir(&d).output().unwrap()
+    };
+    assert_one_line_error(&mesh("nan.obj", "v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n"), "nan.obj");
+    assert_one_line_error(&mesh("range.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n"), "range.obj:4");
+    // A degenerate triangle next to a good one renders (it is skipped), without NaN.
+    let o = mesh("degenerate.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 4\n");
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn shipped_scenes_load() {
+    // The default scene renders at a tiny size.
+    let d = tmpdir("default");
+    let o = bin()
+        .arg("render")
+        .arg(repo().join("scenes/glossy-box/scene.xml"))
+        .args(["--spp", "2", "--resolution", "32x32", "--quiet", "-o"])
+        .arg(d.join("g.exr"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+}
