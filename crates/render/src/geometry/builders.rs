@@ -105,7 +105,8 @@ pub fn rectangle(to_world: &Mat4) -> Result<TriangleMesh> {
         mesh.uvs.push(Vec2::new(x, y));
     }
     mesh.indices = vec![[1, 2, 0], [1, 3, 2]];
-    transform_mesh(&mut mesh, to_world).map_err(|e| Error { message: e.message.replacen("mesh", "rectangle", 1), ..e })?;
+    transform_mesh(&mut mesh, to_world)
+        .map_err(|e| Error { message: e.message.replacen("mesh", "rectangle", 1), ..e })?;
     Ok(mesh)
 }
 
@@ -308,14 +309,16 @@ mod tests {
             uvs: vec![],
             indices: vec![[0, 1, 2]],
         };
-        let m = Mat4::from_cols_array(&[1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.7, -0.4, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        let m =
+            Mat4::from_cols_array(&[1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.7, -0.4, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
         // Shear z into x and y (z axis → (0.7, -0.4, 2)): the plane z = 0 is unchanged, normal +z.
         transform_mesh(&mut mesh, &m).unwrap();
         for n in &mesh.normals {
             assert!((*n - Vec3::Z).length() < 1e-6);
         }
         // Now a shear of x into z: the plane tilts; the normal must stay perpendicular.
-        let m = Mat4::from_cols_array(&[1.0, 0.0, 0.5, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        let m =
+            Mat4::from_cols_array(&[1.0, 0.0, 0.5, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
         transform_mesh(&mut mesh, &m).unwrap();
         let e1 = mesh.positions[1] - mesh.positions[0];
         let e2 = mesh.positions[2] - mesh.positions[0];
@@ -327,7 +330,11 @@ mod tests {
 
     #[test]
     fn transform_mesh_refuses_bad_data() {
-        let good = TriangleMesh { positions: vec![Vec3::ZERO, Vec3::X, Vec3::Y], indices: vec![[0, 1, 2]], ..Default::default() };
+        let good = TriangleMesh {
+            positions: vec![Vec3::ZERO, Vec3::X, Vec3::Y],
+            indices: vec![[0, 1, 2]],
+            ..Default::default()
+        };
         let mut m = good.clone();
         m.indices.push([0, 1, 3]);
         assert!(transform_mesh(&mut m, &Mat4::IDENTITY).is_err());
@@ -340,7 +347,11 @@ mod tests {
         let mut m = good.clone();
         assert!(transform_mesh(&mut m, &Mat4::from_scale(Vec3::splat(f32::INFINITY))).is_err());
         let mut m = good.clone();
-        assert!(transform_mesh(&mut m, &(Mat4::from_scale(Vec3::splat(1e30)) * Mat4::from_translation(Vec3::splat(1e30)))).is_err());
+        assert!(transform_mesh(
+            &mut m,
+            &(Mat4::from_scale(Vec3::splat(1e30)) * Mat4::from_translation(Vec3::splat(1e30)))
+        )
+        .is_err());
         let mut m = good.clone();
         m.normals = vec![Vec3::Z; 3];
         assert!(transform_mesh(&mut m, &Mat4::from_scale(Vec3::new(1.0, 1.0, 0.0))).is_err());
@@ -397,5 +408,11 @@ mod tests {
         check_direction_sampling(&shape, Vec3::new(2.5, 1.0, 0.7), 200_000, true);
         // From inside.
         check_direction_sampling(&shape, Vec3::new(0.2, -0.3, 0.4), 100_000, true);
+    }
+
+    #[test]
+    fn sample_direction_chi2_cube_outside() {
+        let shape = Shape::new(ShapeKind::Mesh(cube(&Mat4::from_rotation_z(0.3)).unwrap()), 0, None, false);
+        chi2_direction_sampling(&shape, Vec3::new(2.5, 1.0, 0.7), true);
     }
 }

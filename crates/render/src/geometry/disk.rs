@@ -97,7 +97,10 @@ impl DiskGeometry {
         }
         let b = DiskData::new(to_world).bbox;
         let pad = (b.max - b.min).max_element() * 1e-6 + b.min.abs().max(b.max.abs()).max_element() * 1e-7;
-        Ok(DiskGeometry { to_object: inv, bounds: Aabb { min: b.min - Vec3::splat(pad), max: b.max + Vec3::splat(pad) } })
+        Ok(DiskGeometry {
+            to_object: inv,
+            bounds: Aabb { min: b.min - Vec3::splat(pad), max: b.max + Vec3::splat(pad) },
+        })
     }
 
     /// (t, x, y) of the line's hit on the local z = 0 plane, if inside the unit disk.
@@ -191,7 +194,9 @@ mod tests {
         assert!((si.uv.y - 0.375).abs() < 1e-5);
         assert!((shapes[0].area() - 4.0 * PI).abs() < 1e-4);
         let b = shapes[0].bbox();
-        assert!((b.min - Vec3::new(5.0, -2.0, -2.0)).length() < 1e-5 && (b.max - Vec3::new(5.0, 2.0, 2.0)).length() < 1e-5);
+        assert!(
+            (b.min - Vec3::new(5.0, -2.0, -2.0)).length() < 1e-5 && (b.max - Vec3::new(5.0, 2.0, 2.0)).length() < 1e-5
+        );
         // Sampled normals are flipped too, points on the disk.
         let ps = shapes[0].sample_position(Vec2::new(0.9, 0.1));
         assert!((ps.n + Vec3::X).length() < 1e-5 && (ps.p.x - 5.0).abs() < 1e-5);
@@ -200,7 +205,8 @@ mod tests {
 
     #[test]
     fn sheared_disk_area_and_sampling() {
-        let m = Mat4::from_cols_array(&[1.0, 0.0, 0.0, 0.0, 0.5, 2.0, 0.0, 0.0, 0.0, 0.3, 1.0, 0.0, 0.2, 0.1, 1.5, 1.0]);
+        let m =
+            Mat4::from_cols_array(&[1.0, 0.0, 0.0, 0.0, 0.5, 2.0, 0.0, 0.0, 0.0, 0.3, 1.0, 0.0, 0.2, 0.1, 1.5, 1.0]);
         let shape = disk_shape(m, false);
         // area = π |Mx × My| = π |(1,0,0) × (0.5,2,0)| = 2π
         assert!((shape.area() - 2.0 * PI).abs() < 1e-5);
@@ -208,8 +214,18 @@ mod tests {
     }
 
     #[test]
+    fn sample_direction_chi2_disk() {
+        let m = Mat4::from_translation(Vec3::new(0.2, 0.1, 1.5))
+            * Mat4::from_rotation_x(0.6)
+            * Mat4::from_scale(Vec3::new(1.0, 0.5, 1.0));
+        chi2_direction_sampling(&disk_shape(m, false), Vec3::new(0.4, -0.2, -0.5), false);
+    }
+
+    #[test]
     fn spawned_rays_do_not_self_intersect() {
-        let m = Mat4::from_translation(Vec3::new(20.0, 10.0, -30.0)) * Mat4::from_rotation_x(0.8) * Mat4::from_scale(Vec3::splat(4.0));
+        let m = Mat4::from_translation(Vec3::new(20.0, 10.0, -30.0))
+            * Mat4::from_rotation_x(0.8)
+            * Mat4::from_scale(Vec3::splat(4.0));
         let shapes = vec![disk_shape(m, false)];
         let accel = Accel::new(&shapes).unwrap();
         assert_eq!(spawn_self_intersections(&shapes, &accel, 10_000, 1e-3), 0);

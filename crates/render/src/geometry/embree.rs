@@ -32,22 +32,26 @@ use crate::math::{Aabb, Vec3};
 
 /// Opaque `RTCDeviceTy`.
 #[repr(C)]
-pub struct RTCDeviceTy {
+#[allow(dead_code)]
+struct RTCDeviceTy {
     _private: [u8; 0],
 }
 /// Opaque `RTCSceneTy`.
 #[repr(C)]
-pub struct RTCSceneTy {
+#[allow(dead_code)]
+struct RTCSceneTy {
     _private: [u8; 0],
 }
 /// Opaque `RTCGeometryTy`.
 #[repr(C)]
-pub struct RTCGeometryTy {
+#[allow(dead_code)]
+struct RTCGeometryTy {
     _private: [u8; 0],
 }
 /// Opaque `RTCBufferTy`.
 #[repr(C)]
-pub struct RTCBufferTy {
+#[allow(dead_code)]
+struct RTCBufferTy {
     _private: [u8; 0],
 }
 
@@ -57,7 +61,7 @@ type RTCGeometry = *mut RTCGeometryTy;
 type RTCBuffer = *mut RTCBufferTy;
 
 /// `RTC_INVALID_GEOMETRY_ID`.
-pub const RTC_INVALID_GEOMETRY_ID: u32 = u32::MAX;
+const RTC_INVALID_GEOMETRY_ID: u32 = u32::MAX;
 
 const RTC_ERROR_NONE: c_int = 0;
 const RTC_SCENE_FLAG_ROBUST: c_int = 1 << 2;
@@ -74,7 +78,8 @@ const RTC_INTERSECT_CONTEXT_FLAG_INCOHERENT: c_int = 0;
 /// `struct RTCRay` (48 bytes, 16-byte aligned).
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug)]
-pub struct RTCRay {
+#[allow(dead_code)]
+struct RTCRay {
     pub org_x: f32,
     pub org_y: f32,
     pub org_z: f32,
@@ -92,7 +97,8 @@ pub struct RTCRay {
 /// `struct RTCHit` (32 bytes, 16-byte aligned).
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug)]
-pub struct RTCHit {
+#[allow(dead_code)]
+struct RTCHit {
     pub Ng_x: f32,
     pub Ng_y: f32,
     pub Ng_z: f32,
@@ -106,7 +112,8 @@ pub struct RTCHit {
 /// `struct RTCRayHit` (80 bytes, 16-byte aligned).
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug)]
-pub struct RTCRayHit {
+#[allow(dead_code)]
+struct RTCRayHit {
     pub ray: RTCRay,
     pub hit: RTCHit,
 }
@@ -114,7 +121,8 @@ pub struct RTCRayHit {
 /// `struct RTCBounds`.
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug)]
-pub struct RTCBounds {
+#[allow(dead_code)]
+struct RTCBounds {
     pub lower_x: f32,
     pub lower_y: f32,
     pub lower_z: f32,
@@ -130,7 +138,8 @@ type RTCFilterFunctionN = Option<unsafe extern "C" fn(args: *const c_void)>;
 /// `struct RTCIntersectContext` for `RTC_MAX_INSTANCE_LEVEL_COUNT` = 1 and `RTC_MIN_WIDTH` = 0.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
-pub struct RTCIntersectContext {
+#[allow(dead_code)]
+struct RTCIntersectContext {
     pub flags: c_int,
     pub filter: RTCFilterFunctionN,
     pub instID: [c_uint; 1],
@@ -139,8 +148,12 @@ pub struct RTCIntersectContext {
 impl RTCIntersectContext {
     /// The header's inline `rtcInitIntersectContext`.
     #[inline(always)]
-    pub fn new() -> Self {
-        RTCIntersectContext { flags: RTC_INTERSECT_CONTEXT_FLAG_INCOHERENT, filter: None, instID: [RTC_INVALID_GEOMETRY_ID] }
+    fn new() -> Self {
+        RTCIntersectContext {
+            flags: RTC_INTERSECT_CONTEXT_FLAG_INCOHERENT,
+            filter: None,
+            instID: [RTC_INVALID_GEOMETRY_ID],
+        }
     }
 }
 
@@ -152,7 +165,8 @@ impl Default for RTCIntersectContext {
 
 /// `struct RTCBoundsFunctionArguments`.
 #[repr(C)]
-pub struct RTCBoundsFunctionArguments {
+#[allow(dead_code)]
+struct RTCBoundsFunctionArguments {
     pub geometryUserPtr: *mut c_void,
     pub primID: c_uint,
     pub timeStep: c_uint,
@@ -161,7 +175,8 @@ pub struct RTCBoundsFunctionArguments {
 
 /// `struct RTCIntersectFunctionNArguments`.
 #[repr(C)]
-pub struct RTCIntersectFunctionNArguments {
+#[allow(dead_code)]
+struct RTCIntersectFunctionNArguments {
     pub valid: *mut c_int,
     pub geometryUserPtr: *mut c_void,
     pub primID: c_uint,
@@ -174,7 +189,8 @@ pub struct RTCIntersectFunctionNArguments {
 
 /// `struct RTCOccludedFunctionNArguments`.
 #[repr(C)]
-pub struct RTCOccludedFunctionNArguments {
+#[allow(dead_code)]
+struct RTCOccludedFunctionNArguments {
     pub valid: *mut c_int,
     pub geometryUserPtr: *mut c_void,
     pub primID: c_uint,

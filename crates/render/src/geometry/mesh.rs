@@ -268,7 +268,8 @@ mod tests {
         assert!((si.ng - Vec3::Z).length() < 1e-6);
         // uv = 0.25 (0, 1) + 0.25 (-1, 0)
         assert!((si.uv - Vec2::new(-0.25, 0.25)).length() < 1e-6);
-        // p(u, v): u grows along -y... dp/du = (0, -1, 0)?  uv(x, y) = (-y, x) so u = -y: dp/du = -y.
+        // p = b1 x + b2 y and uv = (-b2, b1), so u = -y: dp/du = -y, projected onto the
+        // shading tangent plane.
         let s_expect = (-Vec3::Y - expect_n * expect_n.dot(-Vec3::Y)).normalize();
         assert!((si.sh.s - s_expect).length() < 1e-5, "{:?} vs {:?}", si.sh.s, s_expect);
         assert!((si.sh.s.cross(si.sh.t) - si.sh.n).length() < 1e-5);
@@ -315,7 +316,8 @@ mod tests {
 
     #[test]
     fn all_degenerate_mesh_has_no_samples() {
-        let mesh = TriangleMesh { positions: vec![Vec3::ZERO, Vec3::X], indices: vec![[0, 1, 1]], ..Default::default() };
+        let mesh =
+            TriangleMesh { positions: vec![Vec3::ZERO, Vec3::X], indices: vec![[0, 1, 1]], ..Default::default() };
         let s = Shape::new(ShapeKind::Mesh(mesh), 0, None, false);
         assert_eq!(s.area(), 0.0);
         assert_eq!(s.sample_position(Vec2::new(0.5, 0.5)).pdf, 0.0);
@@ -377,12 +379,11 @@ mod tests {
         assert_eq!(self_hits, 0);
     }
 
-    #[test]
-    fn solid_angle_pdf_integrates_to_one() {
-        // A tilted rectangle with two triangles plus a small extra triangle, seen from a point:
-        // ∫ pdf dω over all hit points (every intersection along each direction) = 1.
+    fn rectangle_and_triangle() -> Shape {
         let mut mesh = builders::rectangle(
-            &(Mat4::from_translation(Vec3::new(0.3, -0.2, 2.0)) * Mat4::from_rotation_x(0.4) * Mat4::from_scale(Vec3::new(1.0, 0.7, 1.0))),
+            &(Mat4::from_translation(Vec3::new(0.3, -0.2, 2.0))
+                * Mat4::from_rotation_x(0.4)
+                * Mat4::from_scale(Vec3::new(1.0, 0.7, 1.0))),
         )
         .unwrap();
         let n0 = mesh.positions.len() as u32;
@@ -390,7 +391,19 @@ mod tests {
         mesh.normals.extend([Vec3::Z; 3]);
         mesh.uvs.extend([Vec2::ZERO; 3]);
         mesh.indices.push([n0, n0 + 1, n0 + 2]);
-        let shape = Shape::new(ShapeKind::Mesh(mesh), 0, None, false);
+        Shape::new(ShapeKind::Mesh(mesh), 0, None, false)
+    }
+
+    #[test]
+    fn sample_direction_chi2_mesh() {
+        chi2_direction_sampling(&rectangle_and_triangle(), Vec3::new(0.1, 0.05, -0.3), true);
+    }
+
+    #[test]
+    fn solid_angle_pdf_integrates_to_one() {
+        // A tilted rectangle with two triangles plus a small extra triangle, seen from a point:
+        // ∫ pdf dω over all hit points (every intersection along each direction) = 1.
+        let shape = rectangle_and_triangle();
         let ref_p = Vec3::new(0.1, 0.05, -0.3);
         check_direction_sampling(&shape, ref_p, 200_000, true);
     }

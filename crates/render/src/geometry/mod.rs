@@ -197,8 +197,12 @@ impl Shape {
     pub fn sample_position(&self, u: Vec2) -> PositionSample {
         match (&self.kind, self.derived()) {
             (ShapeKind::Mesh(m), Derived::Mesh(d)) => mesh::sample_position(m, d, self.flip_normals, u),
-            (ShapeKind::Sphere { center, radius }, _) => sphere::sample_position(*center, *radius, self.flip_normals, u),
-            (ShapeKind::Disk { to_world }, Derived::Disk(d)) => disk::sample_position(to_world, d, self.flip_normals, u),
+            (ShapeKind::Sphere { center, radius }, _) => {
+                sphere::sample_position(*center, *radius, self.flip_normals, u)
+            }
+            (ShapeKind::Disk { to_world }, Derived::Disk(d)) => {
+                disk::sample_position(to_world, d, self.flip_normals, u)
+            }
             _ => PositionSample { p: Vec3::ZERO, n: Vec3::Z, uv: Vec2::ZERO, pdf: 0.0 },
         }
     }
@@ -306,7 +310,9 @@ impl Accel {
                         builder.attach_triangles(id, &m.positions, &m.indices)?;
                     }
                 }
-                ShapeKind::Sphere { center, radius } => builder.attach_user(id, sphere::SphereGeometry::new(*center, *radius))?,
+                ShapeKind::Sphere { center, radius } => {
+                    builder.attach_user(id, sphere::SphereGeometry::new(*center, *radius))?
+                }
                 ShapeKind::Disk { to_world } => builder.attach_user(id, disk::DiskGeometry::new(to_world)?)?,
             }
         }
@@ -341,7 +347,14 @@ impl Shape {
             ShapeKind::Disk { to_world } => match self.derived() {
                 Derived::Disk(d) => disk::interaction(to_world, d, self.flip_normals, ray, hit, shape_index),
                 // Only if `kind` was changed after the cache was filled.
-                _ => disk::interaction(to_world, &disk::DiskData::new(to_world), self.flip_normals, ray, hit, shape_index),
+                _ => disk::interaction(
+                    to_world,
+                    &disk::DiskData::new(to_world),
+                    self.flip_normals,
+                    ray,
+                    hit,
+                    shape_index,
+                ),
             },
         }
     }
@@ -349,3 +362,109 @@ impl Shape {
 
 #[cfg(test)]
 pub(crate) mod test_util;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const fn assert_send_sync<T: Send + Sync>() {}
+    const _: () = {
+        assert_send_sync::<Accel>();
+        assert_send_sync::<Shape>();
+    };
+
+    #[test]
+    fn empty_scene_has_no_hits() {
+        let accel = Accel::new(&[]).unwrap();
+        assert!(accel.intersect(&Ray::new(Vec3::ZERO, Vec3::Z)).is_none());
+        assert!(!accel.occluded(&Ray::new(Vec3::ZERO, Vec3::Z)));
+    }
+
+    #[test]
+    fn mixed_scene_reports_shape_indices() {
+        let shapes = vec![
+            Shape::new(ShapeKind::Sphere { center: Vec3::new(0.0, 0.0, 5.0), radius: 1.0 }, 0, None, false),
+            Shape::new(ShapeKind::Mesh(TriangleMesh::default()), 0, None, false),
+            Shape::new(builders::disk(&Mat4::from_translation(Vec3::new(3.0, 0.0, 5.0))).unwrap(), 0, None, false),
+            Shape::new(
+                ShapeKind::Mesh(builders::rectangle(&Mat4::from_translation(Vec3::new(-3.0, 0.0, 5.0))).unwrap()),
+                0,
+                None,
+                false,
+            ),
+            // A literal with a lazily filled cache works too.
+            Shape {
+                kind: ShapeKind::Sphere { center: Vec3::new(0.0, 3.0, 5.0), radius: 0.5 },
+                bsdf: 1,
+                emitter: Some(0),
+                flip_normals: false,
+                cache: ShapeCache::default(),
+            },
+        ];
+        let accel = Accel::new(&shapes).unwrap();
+        for (x, y, expect, t) in
+            [(0.0, 0.0, 0, 4.0), (3.0, 0.0, 2, 5.0), (-3.0, 0.0, 3, 5.0), (0.0, 3.0, 4, 4.5), (0.0, -3.0, 99, 0.0)]
+        {
+            let ray = Ray::new(Vec3::new(x, y, 0.0), Vec3::Z);
+            match accel.intersect(&ray) {
+                Some(hit) => {
+                    assert_eq!(hit.shape, expect);
+                    assert!((hit.t - t).abs() < 1e-5);
+                    let si = shapes[hit.shape as usize].interaction(&ray, &hit, hit.shape);
+                    assert_eq!(si.shape, expect);
+                    assert!(si.wi.z.abs() > 0.999);
+                    assert_eq!(si.wi.z > 0.0, si.ng.dot(-ray.d) > 0.0, "wi on the side of the ray origin");
+                }
+                None => assert_eq!(expect, 99),
+            }
+        }
+        // Areas and bounds of the scene's shapes.
+        assert!((shapes[0].area() - 4.0 * crate::math::PI).abs() < 1e-4);
+        assert_eq!(shapes[1].area(), 0.0);
+        assert!(shapes[1].bbox().is_empty());
+        assert!((shapes[3].area() - 4.0).abs() < 1e-5);
+        assert!((shapes[4].bbox().max - Vec3::new(0.5, 3.5, 5.5)).length() < 1e-6);
+    }
+
+    #[test]
+    fn invalid_shapes_are_refused() {
+        let bad = [
+            ShapeKind::Sphere { center: Vec3::ZERO, radius: 0.0 },
+            ShapeKind::Sphere { center: Vec3::NAN, radius: 1.0 },
+            ShapeKind::Disk { to_world: Mat4::ZERO },
+            ShapeKind::Mesh(TriangleMesh {
+                positions: vec![Vec3::ZERO, Vec3::X, Vec3::Y],
+                uvs: vec![Vec2::ZERO],
+                indices: vec![[0, 1, 2]],
+                ..Default::default()
+            }),
+        ];
+        for kind in bad {
+            let shapes = vec![
+                Shape::new(ShapeKind::Mesh(TriangleMesh::default()), 0, None, false),
+                Shape::new(kind, 0, None, false),
+            ];
+            let e = Accel::new(&shapes).err().expect("must be refused");
+            assert!(e.message.starts_with("shape 1:"), "{}", e);
+        }
+    }
+
+    #[test]
+    fn degenerate_queries_return_zero_not_nan() {
+        let s = Shape::new(ShapeKind::Mesh(builders::rectangle(&Mat4::IDENTITY).unwrap()), 0, None, false);
+        // Reference point on the surface, grazing direction, zero normal.
+        assert_eq!(s.pdf_direction(Vec3::ZERO, Vec3::ZERO, Vec3::Z), 0.0);
+        assert_eq!(s.pdf_direction(Vec3::new(-5.0, 0.0, 0.0), Vec3::ZERO, Vec3::Z), 0.0);
+        assert_eq!(s.pdf_direction(Vec3::Z, Vec3::ZERO, Vec3::ZERO), 0.0);
+        assert!(s.sample_direction(Vec3::new(0.0, 0.0, 0.0), Vec2::new(0.5, 0.5)).is_none());
+        let sp = Shape::new(ShapeKind::Sphere { center: Vec3::ZERO, radius: 1.0 }, 0, None, false);
+        let pdf = sp.pdf_direction(Vec3::ZERO, Vec3::X, Vec3::X);
+        assert!((pdf - 1.0 / (4.0 * crate::math::PI)).abs() < 1e-6, "from the centre: uniform");
+        // On the surface of an outward sphere: the visible cap shrinks to the point itself.
+        assert!(sp.sample_direction(Vec3::X, Vec2::new(0.3, 0.3)).is_none());
+        // With inward normals a point on the surface counts as inside: it sees the whole sphere.
+        let sp = Shape::new(ShapeKind::Sphere { center: Vec3::ZERO, radius: 1.0 }, 0, None, true);
+        let ds = sp.sample_direction(Vec3::X, Vec2::new(0.3, 0.3)).unwrap();
+        assert!(ds.pdf.is_finite() && ds.pdf > 0.0 && ds.n.dot(ds.p) < 0.0);
+    }
+}

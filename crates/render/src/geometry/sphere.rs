@@ -169,7 +169,14 @@ pub(crate) fn pdf_direction(center: Vec3, radius: f32, flip: bool, ref_p: Vec3, 
 
 /// The surface interaction of a hit at `hit.t`.
 #[inline]
-pub(crate) fn interaction(center: Vec3, radius: f32, flip: bool, ray: &Ray, hit: &Hit, shape: u32) -> SurfaceInteraction {
+pub(crate) fn interaction(
+    center: Vec3,
+    radius: f32,
+    flip: bool,
+    ray: &Ray,
+    hit: &Hit,
+    shape: u32,
+) -> SurfaceInteraction {
     let local = (ray.at(hit.t) - center).normalize_or(Vec3::Z);
     // Re-project onto the sphere.
     let p = center + local * radius;
@@ -243,7 +250,7 @@ impl UserGeometry for SphereGeometry {
 
 #[cfg(test)]
 mod tests {
-    use super::super::test_util::{check_direction_sampling, spawn_self_intersections};
+    use super::super::test_util::{check_direction_sampling, chi2_direction_sampling, spawn_self_intersections};
     use super::super::*;
     use super::*;
     use crate::sampler::Sampler;
@@ -399,6 +406,20 @@ mod tests {
         check_direction_sampling(shape, Vec3::new(0.9, 0.2, 1.6), 100_000, false);
         let shape = &sphere(Vec3::new(0.5, -0.3, 2.0), 1.5, true)[0];
         check_direction_sampling(shape, Vec3::new(0.9, 0.2, 1.6), 100_000, false);
+    }
+
+    #[test]
+    fn sample_direction_chi2_sphere_outside() {
+        let shape = &sphere(Vec3::new(0.5, -0.3, 2.0), 0.8, false)[0];
+        chi2_direction_sampling(shape, Vec3::new(0.1, 0.2, -0.4), false);
+        // (Narrow cones are covered by `direction_sampling_from_outside`: the harness's
+        // adaptive quadrature cannot resolve a cap much thinner than a grid row.)
+    }
+
+    #[test]
+    fn sample_direction_chi2_sphere_inside() {
+        let shape = &sphere(Vec3::new(0.5, -0.3, 2.0), 1.5, true)[0];
+        chi2_direction_sampling(shape, Vec3::new(0.9, 0.2, 1.6), false);
     }
 
     #[test]

@@ -1,9 +1,6 @@
-//! Shared checks for the shape tests: self-intersection of spawned rays, and Monte Carlo
-//! consistency of `sample_direction` / `pdf_direction`.
-//!
-//! TODO(chi2): once `crates/chi2` lands, add a chi-square goodness-of-fit test of
-//! `Shape::sample_direction` against `Shape::pdf_direction` for each kind (mesh, sphere from
-//! outside and inside, disk), named `sample_direction_chi2_{mesh,sphere_outside,sphere_inside,disk}`.
+//! Shared checks for the shape tests: self-intersection of spawned rays, Monte Carlo
+//! consistency of `sample_direction` / `pdf_direction`, and the chi-square test of
+//! `sample_direction` against `pdf_direction` (with the `chi2` harness).
 
 use super::*;
 use crate::math::{Frame, PI};
@@ -58,7 +55,7 @@ pub fn spawn_self_intersections(shapes: &[Shape], accel: &Accel, n: usize, eps: 
 
 /// Sum of `pdf_direction` over the hits of the ray from `ref_p` along `d` (the first hit only,
 /// or every hit when `all_hits`).
-fn pdf_along(shape: &Shape, accel: &Accel, ref_p: Vec3, d: Vec3, all_hits: bool) -> f64 {
+pub fn pdf_along(shape: &Shape, accel: &Accel, ref_p: Vec3, d: Vec3, all_hits: bool) -> f64 {
     let mut ray = Ray::new(ref_p, d);
     let mut sum = 0.0f64;
     for _ in 0..32 {
@@ -101,10 +98,8 @@ pub fn check_direction_sampling(shape: &Shape, ref_p: Vec3, n: usize, all_hits: 
     // Bins around the axis toward the shape, split at the median cos of a pilot set.
     let axis = (shape.bbox().center() - ref_p).normalize();
     let frame = Frame::from_normal(axis);
-    let mut pilot: Vec<f32> = (0..2001)
-        .filter_map(|_| shape.sample_direction(ref_p, rng.next_2d()))
-        .map(|ds| ds.d.dot(axis))
-        .collect();
+    let mut pilot: Vec<f32> =
+        (0..2001).filter_map(|_| shape.sample_direction(ref_p, rng.next_2d())).map(|ds| ds.d.dot(axis)).collect();
     assert!(pilot.len() > 1900, "too many failed samples: {}", 2001 - pilot.len());
     pilot.sort_by(|a, b| a.total_cmp(b));
     let cos_split = pilot[pilot.len() / 2];
@@ -175,5 +170,29 @@ pub fn check_direction_sampling(shape: &Shape, ref_p: Vec3, n: usize, all_hits: 
         let o_var = (o * (1.0 - o)).max(1.0 / got as f64) / got as f64;
         let tol = 5.0 * (e_var + o_var).sqrt() + 1e-3;
         assert!((o - e).abs() < tol, "bin {}: sampled fraction {} vs ∫pdf {} (tol {})", b, o, e, tol);
+    }
+}
+
+/// Number of chi-square tests in the geometry family (Šidák correction).
+pub const CHI2_TESTS: usize = 5;
+
+/// Chi-square goodness-of-fit test of `shape.sample_direction(ref_p, ·)` against the density of
+/// directions given by `pdf_direction` at the points a ray along each direction hits (summed
+/// over every hit when `all_hits`, as area sampling reaches hidden points too). Directions are
+/// expressed in a frame whose z axis points at the shape, so its image covers whole rings of
+/// the (φ, cos θ) grid.
+pub fn chi2_direction_sampling(shape: &Shape, ref_p: Vec3, all_hits: bool) {
+    let shapes = std::slice::from_ref(shape);
+    let accel = Accel::new(shapes).unwrap();
+    let axis = (shape.bbox().center() - ref_p).normalize();
+    let frame = Frame::from_normal(axis);
+    let cfg = chi2::Config { sample_count: 500_000, test_count: CHI2_TESTS, ..chi2::Config::default() };
+    let report = chi2::test_directions(
+        &cfg,
+        |u| shape.sample_direction(ref_p, Vec2::new(u[0], u[1])).map(|ds| frame.to_local(ds.d).to_array()),
+        |d| pdf_along(shape, &accel, ref_p, frame.to_world(Vec3::from_array(d)).normalize(), all_hits),
+    );
+    if let Err(e) = report {
+        panic!("chi-square test of sample_direction from {:?} failed: {}", ref_p, e);
     }
 }
