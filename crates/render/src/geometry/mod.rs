@@ -110,6 +110,19 @@ pub mod builders {
     pub fn transform_mesh(_mesh: &mut TriangleMesh, _to_world: &Mat4) -> Result<()> {
         Ok(())
     }
+    /// Mitsuba's `rectangle`: [-1,1]² in the z = 0 plane, normal +z, under `to_world`.
+    /// (Stub added by the scene loader; the geometry work implements it.)
+    pub fn rectangle(_to_world: &Mat4) -> Result<TriangleMesh> {
+        Ok(TriangleMesh::default())
+    }
+    /// Mitsuba's `cube`: [-1,1]³ with outward normals, under `to_world`. (Stub.)
+    pub fn cube(_to_world: &Mat4) -> Result<TriangleMesh> {
+        Ok(TriangleMesh::default())
+    }
+    /// Mitsuba's `disk`: the unit disk in the z = 0 plane, normal +z, under `to_world`. (Stub.)
+    pub fn disk(_to_world: &Mat4) -> Result<TriangleMesh> {
+        Ok(TriangleMesh::default())
+    }
 }
 
 /// The ray-tracing acceleration structure (Embree 3).

@@ -1,9 +1,13 @@
 //! Scenes: Mitsuba 3 XML loading (`xml`, `loader`, `properties`, mesh readers) and the runtime
 //! `Scene` that integrators query.
 
+pub mod loader;
+pub mod obj;
+pub mod ply;
 pub mod properties;
+pub mod xml;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::bsdf::Bsdf;
 use crate::camera::Camera;
@@ -51,6 +55,16 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// Load a Mitsuba 3 XML scene file. `overrides` are Mitsuba's `-D name=value` parameters.
+    pub fn load(path: &Path, overrides: &[(String, String)]) -> crate::Result<Scene> {
+        loader::build_scene(&xml::parse_file(path, overrides)?)
+    }
+
+    /// Load a scene given as XML text; relative paths resolve against `base_dir`.
+    pub fn load_from_str(xml: &str, base_dir: &Path, overrides: &[(String, String)]) -> crate::Result<Scene> {
+        loader::build_scene(&xml::parse_str(xml, base_dir, overrides)?)
+    }
+
     /// Closest surface hit along `ray`.
     #[inline]
     pub fn intersect(&self, ray: &Ray) -> Option<SurfaceInteraction> {
