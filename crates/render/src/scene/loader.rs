@@ -16,8 +16,10 @@
 //! - `<bsdf>`, `<texture>`: built (so errors surface even if unused) and shared by reference.
 //!   Nested BSDFs reach their parent's `Properties` as `Value::Bsdf` (under their `name`, or a
 //!   generated `_arg_N`), textures as `Value::Texture`.
-//! - `<emitter>`: any type but `area`; `constant`/`envmap` (anything whose `is_environment()` is
-//!   true) also become `Scene::environment`; at most one environment emitter, as in Mitsuba.
+//! - `<emitter>`: `constant`/`envmap` (anything whose `is_environment()` is true) also become
+//!   `Scene::environment`; at most one environment emitter, as in Mitsuba. A top-level `area`
+//!   emitter exists only through the shapes that `<ref>` it (as in Mitsuba); one that no shape
+//!   refers to is refused.
 //! - `<sensor>`: the first one is the camera (`Camera::from_props`), later ones are checked only.
 //!   Children: `<film>` (only `hdrfilm`; default: an `hdrfilm` with default parameters, 768×576)
 //!   with an optional `<rfilter>`, and `<sampler>` (only `independent`; `sample_count`, default
@@ -219,7 +221,9 @@ impl<'t> Builder<'t> {
                     }
                 }
             };
-            props.set(p.name.clone(), value, Some(p.line))?;
+            // A parameter from another (included) file has no line in this node's file.
+            let line = if p.file == n.file { Some(p.line) } else { None };
+            props.set(p.name.clone(), value, line)?;
         }
         Ok((props, children))
     }
@@ -343,10 +347,23 @@ impl<'t> Builder<'t> {
     }
 
     fn emitter(&mut self, node: usize) -> Result<()> {
-        let props = self.leaf_props(node)?;
-        if props.plugin == "area" {
-            return Err(props.plugin_error("an area emitter must be nested in a <shape>"));
+        let tree = self.tree;
+        if tree.nodes[node].plugin == "area" {
+            // As in Mitsuba, a top-level area emitter only exists through the shapes that refer to
+            // it; one that no shape uses is refused here (Mitsuba ignores it silently).
+            let used = tree.nodes.iter().any(|n| {
+                n.kind == ObjectKind::Shape
+                    && n.props.iter().any(|p| tree.target(&p.value) == Some(node))
+            });
+            if used {
+                return Ok(());
+            }
+            return Err(Error::at(
+                tree.location(node),
+                "an area emitter must be nested in (or referenced by) a <shape>",
+            ));
         }
+        let props = self.leaf_props(node)?;
         let e = Emitter::from_props(&props, None)?;
         props.check_unused()?;
         let idx = self.emitters.len() as u32;
@@ -802,7 +819,8 @@ mod tests {
             ("<medium type=\"homogeneous\"/>", 2, "not supported"),
             ("<film type=\"hdrfilm\"/>", 2, "inside a <sensor>"),
             ("<rfilter type=\"box\"/>", 2, "inside a <film>"),
-            ("<emitter type=\"area\"/>", 2, "nested in a <shape>"),
+            ("<emitter type=\"area\"/>", 2, "nested in (or referenced by) a <shape>"),
+            ("<emitter type=\"area\" id=\"e\"/>\n<shape type=\"sphere\"><ref id=\"e\"/><ref id=\"e\"/></shape>", 3, "only one <emitter>"),
             ("<float name=\"bogus\" value=\"1\"/>", 2, "bogus"),
             ("<shape type=\"shapegroup\"/>", 2, "unknown shape type 'shapegroup'"),
             ("<shape type=\"sphere\">\n<bsdf type=\"diffuse\"/>\n<bsdf type=\"diffuse\"/></shape>", 4, "only one <bsdf>"),
@@ -960,6 +978,61 @@ mod tests {
         );
         assert_eq!(p.string("s", "").unwrap(), "x");
         p.check_unused().unwrap();
+    }
+
+    /// Random damage to a scene never panics the parser or the builder.
+    #[test]
+    fn mutated_scenes_never_panic() {
+        let base = r#"<scene version="3.0.0">
+  <default name="spp" value="8"/>
+  <integrator type="path"><integer name="max_depth" value="4"/></integrator>
+  <sensor type="perspective">
+    <float name="fov" value="40"/>
+    <transform name="to_world"><lookat origin="0,0,-4" target="0,0,0" up="0,1,0"/><scale value="2"/></transform>
+    <sampler type="independent"><integer name="sample_count" value="$spp"/></sampler>
+    <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="16"/><rfilter type="box"/></film>
+  </sensor>
+  <bsdf type="diffuse" id="w"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf>
+  <shape type="sphere"><point name="center" x="0" y="1" z="2"/><float name="radius" value="0.5"/><ref id="w"/>
+    <emitter type="area"><rgb name="radiance" value="1"/></emitter></shape>
+  <shape type="obj"><string name="filename" value="x.obj"/><transform name="to_world"><matrix value="1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"/></transform></shape>
+</scene>"#;
+        let bytes = base.as_bytes();
+        let alphabet = b"<>/=\"$ ,.-0123456789aeimnrstxyz\n";
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut rand = move |n: usize| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % n as u64) as usize
+        };
+        let dir = Path::new("/tmp/loader-test-nonexistent");
+        for cut in (0..bytes.len()).step_by(3) {
+            if let Ok(s) = std::str::from_utf8(&bytes[..cut]) {
+                if let Ok(t) = xml::parse_str(s, dir, &[]) {
+                    let _ = build_scene(&t);
+                }
+            }
+        }
+        for _ in 0..2000 {
+            let mut b = bytes.to_vec();
+            for _ in 0..1 + rand(4) {
+                let i = rand(b.len());
+                match rand(3) {
+                    0 => b[i] = alphabet[rand(alphabet.len())],
+                    1 => {
+                        b.remove(i);
+                    }
+                    _ => b.insert(i, alphabet[rand(alphabet.len())]),
+                }
+            }
+            let Ok(s) = String::from_utf8(b) else {
+                continue;
+            };
+            if let Ok(t) = xml::parse_str(&s, dir, &[]) {
+                let _ = build_scene(&t);
+            }
+        }
     }
 
     /// The full build of the shared scenes. It needs the real plugins: while the skeleton's stubs

@@ -465,6 +465,52 @@ mod tests {
     }
 
     #[test]
+    fn mutated_files_never_panic() {
+        let base = QUAD.as_bytes();
+        let alphabet = b" /-0123456789.vtnfe\n";
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rand = move |n: usize| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % n as u64) as usize
+        };
+        for _ in 0..3000 {
+            let mut b = base.to_vec();
+            for _ in 0..1 + rand(4) {
+                let i = rand(b.len());
+                match rand(3) {
+                    0 => b[i] = alphabet[rand(alphabet.len())],
+                    1 => {
+                        b.remove(i);
+                    }
+                    _ => b.insert(i, alphabet[rand(alphabet.len())]),
+                }
+            }
+            for face_normals in [false, true] {
+                if let Ok(mut m) = parse_obj(
+                    &b,
+                    Path::new("m.obj"),
+                    ObjOptions {
+                        face_normals,
+                        flip_tex_coords: true,
+                    },
+                ) {
+                    assert!(m
+                        .indices
+                        .iter()
+                        .flatten()
+                        .all(|&i| (i as usize) < m.positions.len()));
+                    assert!(m.normals.is_empty() || m.normals.len() == m.positions.len());
+                    assert!(m.uvs.is_empty() || m.uvs.len() == m.positions.len());
+                    recompute_vertex_normals(&mut m);
+                    assert!(m.normals.iter().all(|n| n.is_finite()));
+                }
+            }
+        }
+    }
+
+    #[test]
     fn crlf_and_garbage_bytes_are_tolerated() {
         let s = b"# caf\xe9\r\nv 0 0 0\r\nv 1 0 0\r\nv 0 1 0\r\nf 1 2 3\r\n";
         let m = parse_obj(s, Path::new("x.obj"), ObjOptions::default()).unwrap();

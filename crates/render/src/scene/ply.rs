@@ -747,6 +747,42 @@ mod tests {
     }
 
     #[test]
+    fn mutated_files_never_panic() {
+        let mut state = 0xdead_beef_cafe_f00du64;
+        let mut rand = move |n: usize| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % n as u64) as usize
+        };
+        for base in [
+            ASCII.as_bytes().to_vec(),
+            binary(false, &[&[0, 1, 2], &[2, 1, 0, 1]]),
+            binary(true, &[&[0, 1, 2]]),
+        ] {
+            for cut in 0..base.len() {
+                let _ = parse(&base[..cut]);
+            }
+            for _ in 0..2000 {
+                let mut b = base.clone();
+                for _ in 0..1 + rand(3) {
+                    let i = rand(b.len());
+                    b[i] = rand(256) as u8;
+                }
+                if let Ok(m) = parse(&b) {
+                    assert!(m
+                        .indices
+                        .iter()
+                        .flatten()
+                        .all(|&i| (i as usize) < m.positions.len()));
+                    assert!(m.positions.iter().all(|p| p.is_finite()));
+                    assert!(m.normals.iter().all(|n| n.is_finite()));
+                }
+            }
+        }
+    }
+
+    #[test]
     fn zero_normals_fall_back_to_recomputation() {
         let s = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\n\
                  element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0 0 0 0\n1 0 0 0 0 1\n0 1 0 0 0 1\n3 0 1 2\n";
