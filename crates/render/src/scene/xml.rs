@@ -18,7 +18,8 @@
 //!   value scales uniformly), `lookat` (`origin`, `target`, optional `up`; Mitsuba's camera
 //!   frame: columns left = normalize(up × dir), up' = dir × left, dir, origin) and `matrix`
 //!   (`value` with 16 row-major values, or 9 for the upper-left 3×3). They compose in document
-//!   order: each new operation multiplies from the left (M = op · M). Arithmetic is in f64.
+//!   order: each new operation multiplies from the left (M = op · M). Arithmetic is in f64. As in
+//!   Mitsuba, the rotation axis is used as given (not normalised).
 //! - `<ref id>` (optionally `name`) refers to an object declared anywhere in the file (references
 //!   are resolved after parsing, as in Mitsuba); `<alias id as>` gives an object a second id.
 //! - `<default name value>` declares a parameter unless the caller already gave it (`-D`); `$name`
@@ -1083,6 +1084,36 @@ fn orthogonal(n: DVec3) -> DVec3 {
     DVec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x)
 }
 
+/// Rodrigues' rotation by `theta` radians about `a`, exactly as Mitsuba (Dr.Jit's `rotate`)
+/// computes it: the axis is *not* normalised, so only unit axes give a pure rotation.
+fn rotation(a: DVec3, theta: f64) -> DMat4 {
+    let (s, c) = theta.sin_cos();
+    let t = 1.0 - c;
+    let rows = [
+        [
+            c + a.x * a.x * t,
+            a.x * a.y * t - a.z * s,
+            a.x * a.z * t + a.y * s,
+        ],
+        [
+            a.y * a.x * t + a.z * s,
+            c + a.y * a.y * t,
+            a.y * a.z * t - a.x * s,
+        ],
+        [
+            a.z * a.x * t - a.y * s,
+            a.z * a.y * t + a.x * s,
+            c + a.z * a.z * t,
+        ],
+    ];
+    DMat4::from_cols(
+        DVec4::new(rows[0][0], rows[1][0], rows[2][0], 0.0),
+        DVec4::new(rows[0][1], rows[1][1], rows[2][1], 0.0),
+        DVec4::new(rows[0][2], rows[1][2], rows[2][2], 0.0),
+        DVec4::W,
+    )
+}
+
 fn parse_transform_op(tag: &str, attrs: &Attrs, ctx: &FileCtx, line: u32) -> Result<DMat4> {
     Ok(match tag {
         "translate" => {
@@ -1113,7 +1144,7 @@ fn parse_transform_op(tag: &str, attrs: &Attrs, ctx: &FileCtx, line: u32) -> Res
                 ctx,
                 line,
             )?;
-            DMat4::from_axis_angle(axis.normalize(), angle.to_radians())
+            rotation(axis, angle.to_radians())
         }
         "lookat" => {
             check_attrs(
@@ -1176,6 +1207,7 @@ fn parse_transform_op(tag: &str, attrs: &Attrs, ctx: &FileCtx, line: u32) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::FRAC_PI_2;
 
     fn parse(xml: &str) -> Result<XmlTree> {
         parse_str(xml, Path::new("/tmp/scene-test"), &[])
@@ -1427,6 +1459,31 @@ mod tests {
             apply(&m, Vec3::new(0.0, 1.0, 0.0)),
             Vec3::new(0.0, 0.0, 1.0)
         ));
+    }
+
+    #[test]
+    fn rotation_matches_rodrigues() {
+        // Unit axes: a proper rotation, the same as glam's.
+        let axis = DVec3::new(1.0, -2.0, 0.5).normalize();
+        let r = rotation(axis, 0.7);
+        assert!(r.abs_diff_eq(DMat4::from_axis_angle(axis, 0.7), 1e-12));
+        assert!((r.determinant() - 1.0).abs() < 1e-12);
+        // 90° about z maps x to y; about y maps z to x.
+        assert!(rotation(DVec3::Z, FRAC_PI_2)
+            .transform_point3(DVec3::X)
+            .abs_diff_eq(DVec3::Y, 1e-12));
+        assert!(rotation(DVec3::Y, FRAC_PI_2)
+            .transform_point3(DVec3::Z)
+            .abs_diff_eq(DVec3::X, 1e-12));
+        // A non-unit axis is used as given: about (0,0,2) by 90°, x -> (0, 2, 0) (the sin term
+        // scales with |a|) and z -> (0, 0, 4) (c + a_z² (1 - c)).
+        let r = rotation(DVec3::new(0.0, 0.0, 2.0), FRAC_PI_2);
+        assert!(r
+            .transform_point3(DVec3::X)
+            .abs_diff_eq(DVec3::new(0.0, 2.0, 0.0), 1e-12));
+        assert!(r
+            .transform_point3(DVec3::Z)
+            .abs_diff_eq(DVec3::new(0.0, 0.0, 4.0), 1e-12));
     }
 
     #[test]
