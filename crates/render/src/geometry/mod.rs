@@ -263,19 +263,6 @@ fn area_pdf_to_solid_angle(inv_area: f32, ref_p: Vec3, p: Vec3, n: Vec3) -> f32 
     } else {
         0.0
     }
-    /// Mitsuba's `rectangle`: [-1,1]² in the z = 0 plane, normal +z, under `to_world`.
-    /// (Stub added by the scene loader; the geometry work implements it.)
-    pub fn rectangle(_to_world: &Mat4) -> Result<TriangleMesh> {
-        Ok(TriangleMesh::default())
-    }
-    /// Mitsuba's `cube`: [-1,1]³ with outward normals, under `to_world`. (Stub.)
-    pub fn cube(_to_world: &Mat4) -> Result<TriangleMesh> {
-        Ok(TriangleMesh::default())
-    }
-    /// Mitsuba's `disk`: the unit disk in the z = 0 plane, normal +z, under `to_world`. (Stub.)
-    pub fn disk(_to_world: &Mat4) -> Result<TriangleMesh> {
-        Ok(TriangleMesh::default())
-    }
 }
 
 /// The ray-tracing acceleration structure (Embree 3).

@@ -313,7 +313,7 @@ impl<'t> Builder<'t> {
             }
             None => None,
         };
-        self.shapes.push(Shape { kind, bsdf, emitter, flip_normals });
+        self.shapes.push(Shape::new(kind, bsdf, emitter, flip_normals));
         Ok(())
     }
 
@@ -593,7 +593,7 @@ pub fn shape_geometry(props: &Properties) -> Result<(ShapeKind, bool)> {
             }
             ShapeKind::Mesh(mesh)
         }
-        "disk" => ShapeKind::Mesh(builders::disk(&to_world).map_err(at)?),
+        "disk" => builders::disk(&to_world).map_err(at)?,
         "sphere" => {
             let center = props.point("center", Vec3::ZERO)?;
             let radius = props.float("radius", 1.0)?;
