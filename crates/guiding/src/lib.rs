@@ -1,3 +1,28 @@
 //! The path-guiding library of pathguide (Vorba et al. 2014, Herholz et al. 2016).
 //!
-//! It knows directions, points and weights, never a renderer type. Filled in by issue 3.
+//! It knows directions, points and weights, never a renderer type (like Intel Open PGL):
+//!
+//! * [`chart`]: equal-area charts between the hemisphere (local frame, z = normal) and 2D:
+//!   Vorba's [`ConcentricSquare`] and the [`LambertDisk`].
+//! * [`gmm`]: the fixed-capacity 2D Gaussian mixture [`Gmm`] (precision form): density,
+//!   sampling, density over directions through a chart.
+//! * [`em`]: Vorba's weighted stepwise EM with MAP priors ([`EmState`]): a batch fit for a new
+//!   distribution and on-line updates that continue the same sufficient statistics.
+//! * [`product`](mod@product): the closed-form product of two mixtures (log-space weights) and its mass.
+//! * [`reduce`](mod@reduce): moment-preserving reduction of a mixture under Runnalls' KL bound.
+
+// Structure-of-arrays code indexes several arrays in lockstep.
+#![allow(clippy::needless_range_loop)]
+
+pub mod chart;
+pub mod em;
+pub mod gmm;
+pub mod product;
+pub mod reduce;
+mod rng;
+
+pub use chart::{Chart, ConcentricSquare, Dir, Domain, LambertDisk, Point};
+pub use em::{EmConfig, EmState, FitInfo, Sample};
+pub use gmm::{Component, Gmm, Mixture, MAX_COMPONENTS};
+pub use product::{product, product_into, Product, ProductGmm, PRODUCT_CAPACITY};
+pub use reduce::{reduce, ReduceInfo};

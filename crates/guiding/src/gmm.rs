@@ -1,0 +1,596 @@
+//! 2D Gaussian mixtures over a chart's plane: density, sampling, and density over directions.
+//!
+//! A [`Mixture<N>`] holds at most `N` components in fixed-capacity arrays (structure of arrays,
+//! no heap). Each component is stored as Vorba et al.'s code stores it: weight, mean, precision
+//! matrix Λ = Σ⁻¹ (symmetric 2×2: `xx, xy, yy`) and the log normaliser
+//! `ln(1/(2π√det Σ)) = ½ ln det Λ − ln 2π`, so evaluation needs no inversion.
+//! [`Gmm`] is the mixture of up to [`MAX_COMPONENTS`] = 16 components used for guiding
+//! distributions; the product of two of them lives in a larger `Mixture<64>` (see `product`).
+//! The weights of a mixture always sum to one.
+//!
+//! **Truncation (Vorba et al.'s convention).** The Gaussians are not truncated to the chart's
+//! domain. Sampling draws from the untruncated mixture over the whole plane; a point that falls
+//! outside the domain is a *failed* sample (`None`), never mapped elsewhere. The densities
+//! [`Mixture::pdf_in`] and [`Mixture::pdf_dir`] are the untruncated density inside the domain and
+//! zero outside, so they integrate to the mixture's mass inside the domain, which is below 1:
+//! exactly the fraction of valid samples. This is consistent for Monte Carlo estimation as long
+//! as a failed sample contributes zero.
+
+use crate::chart::{Chart, Dir, Point};
+use std::f32::consts::PI;
+
+/// Capacity of a guiding mixture [`Gmm`].
+pub const MAX_COMPONENTS: usize = 16;
+
+/// A guiding mixture: at most [`MAX_COMPONENTS`] components.
+pub type Gmm = Mixture<MAX_COMPONENTS>;
+
+/// ln(2π).
+pub(crate) const LN_2PI: f32 = 1.837_877_1;
+
+/// One component in covariance form, for building and inspecting mixtures.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Component {
+    /// Mixture weight (non-negative; mixtures normalise the weights to sum to one).
+    pub weight: f32,
+    /// Mean in the chart's plane.
+    pub mean: Point,
+    /// Covariance `[Σxx, Σxy, Σyy]` (symmetric positive definite).
+    pub cov: [f32; 3],
+}
+
+/// A 2D Gaussian mixture of at most `N` components, stored as structure of arrays.
+///
+/// Unused slots hold weight 0, mean 0, precision 0 and log normaliser 0, so a loop over all `N`
+/// lanes evaluates to the same density as a loop over the first [`Mixture::len`] ones.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Mixture<const N: usize> {
+    len: usize,
+    weight: [f32; N],
+    mean_x: [f32; N],
+    mean_y: [f32; N],
+    prec_xx: [f32; N],
+    prec_xy: [f32; N],
+    prec_yy: [f32; N],
+    log_norm: [f32; N],
+}
+
+impl<const N: usize> Default for Mixture<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Inverse of the symmetric 2×2 matrix `[xx, xy, yy]`, with its determinant, or `None` if it is
+/// not positive definite (or not finite).
+#[inline]
+pub(crate) fn spd_inverse(m: [f32; 3]) -> Option<([f32; 3], f32)> {
+    let det = m[0] * m[2] - m[1] * m[1];
+    if !(m[0] > 0.0) || !(m[2] > 0.0) || !(det > 0.0) || !det.is_finite() {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let r = [m[2] * inv, -m[1] * inv, m[0] * inv];
+    if r.iter().all(|v| v.is_finite()) {
+        Some((r, det))
+    } else {
+        None
+    }
+}
+
+impl<const N: usize> Mixture<N> {
+    /// Maximum number of components.
+    pub const CAPACITY: usize = N;
+
+    /// The empty mixture (its density is zero and it cannot be sampled).
+    pub const fn new() -> Self {
+        Mixture {
+            len: 0,
+            weight: [0.0; N],
+            mean_x: [0.0; N],
+            mean_y: [0.0; N],
+            prec_xx: [0.0; N],
+            prec_xy: [0.0; N],
+            prec_yy: [0.0; N],
+            log_norm: [0.0; N],
+        }
+    }
+
+    /// A mixture of the given components, weights normalised to sum to one. `None` if there are
+    /// more than `N` or none, a covariance is not positive definite, a value is not finite, a
+    /// weight is negative, or all weights are zero.
+    pub fn from_components(components: &[Component]) -> Option<Self> {
+        if components.is_empty() || components.len() > N {
+            return None;
+        }
+        let mut m = Self::new();
+        for c in components {
+            if !(c.weight >= 0.0) || !c.weight.is_finite() || !c.mean[0].is_finite() || !c.mean[1].is_finite() {
+                return None;
+            }
+            let (prec, _) = spd_inverse(c.cov)?;
+            m.push_precision(c.weight, c.mean, prec)?;
+        }
+        m.normalize().then_some(m)
+    }
+
+    /// Appends a component given in precision form (weights are not renormalised). `None` if the
+    /// mixture is full or the precision is not positive definite.
+    pub(crate) fn push_precision(&mut self, weight: f32, mean: Point, prec: [f32; 3]) -> Option<()> {
+        if self.len >= N {
+            return None;
+        }
+        let det = prec[0] * prec[2] - prec[1] * prec[1];
+        if !(prec[0] > 0.0) || !(prec[2] > 0.0) || !(det > 0.0) || !det.is_finite() {
+            return None;
+        }
+        let log_norm = 0.5 * det.ln() - LN_2PI;
+        self.push_raw(weight, mean, prec, log_norm);
+        Some(())
+    }
+
+    /// Appends a component with a precomputed log normaliser (no checks).
+    #[inline]
+    pub(crate) fn push_raw(&mut self, weight: f32, mean: Point, prec: [f32; 3], log_norm: f32) {
+        let i = self.len;
+        self.weight[i] = weight;
+        self.mean_x[i] = mean[0];
+        self.mean_y[i] = mean[1];
+        self.prec_xx[i] = prec[0];
+        self.prec_xy[i] = prec[1];
+        self.prec_yy[i] = prec[2];
+        self.log_norm[i] = log_norm;
+        self.len = i + 1;
+    }
+
+    /// Overwrites component `i` (< len) in covariance form; `false` (component unchanged) if the
+    /// covariance is not positive definite.
+    pub(crate) fn set_covariance(&mut self, i: usize, weight: f32, mean: Point, cov: [f32; 3]) -> bool {
+        let Some((prec, det_cov)) = spd_inverse(cov) else { return false };
+        self.weight[i] = weight;
+        self.mean_x[i] = mean[0];
+        self.mean_y[i] = mean[1];
+        self.prec_xx[i] = prec[0];
+        self.prec_xy[i] = prec[1];
+        self.prec_yy[i] = prec[2];
+        self.log_norm[i] = -0.5 * det_cov.ln() - LN_2PI;
+        true
+    }
+
+    /// Sets the weight of component `i` (no renormalisation).
+    #[inline]
+    pub(crate) fn set_weight(&mut self, i: usize, w: f32) {
+        self.weight[i] = w;
+    }
+
+    /// Scales the weights to sum to one; `false` if their sum is not positive and finite.
+    pub(crate) fn normalize(&mut self) -> bool {
+        let total: f32 = self.weight[..self.len].iter().sum();
+        if !(total > 0.0) || !total.is_finite() {
+            return false;
+        }
+        let inv = 1.0 / total;
+        for w in &mut self.weight[..self.len] {
+            *w *= inv;
+        }
+        true
+    }
+
+    /// Number of components.
+    #[inline]
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether the mixture has no component.
+    #[inline]
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Weight of component `i` (panics if `i >= len`).
+    #[inline]
+    pub fn weight(&self, i: usize) -> f32 {
+        assert!(i < self.len);
+        self.weight[i]
+    }
+
+    /// Mean of component `i`.
+    #[inline]
+    pub fn mean(&self, i: usize) -> Point {
+        assert!(i < self.len);
+        [self.mean_x[i], self.mean_y[i]]
+    }
+
+    /// Precision matrix `[Λxx, Λxy, Λyy]` of component `i`.
+    #[inline]
+    pub fn precision(&self, i: usize) -> [f32; 3] {
+        assert!(i < self.len);
+        [self.prec_xx[i], self.prec_xy[i], self.prec_yy[i]]
+    }
+
+    /// Log normaliser `ln(1/(2π√det Σ))` of component `i`.
+    #[inline]
+    pub fn log_norm(&self, i: usize) -> f32 {
+        assert!(i < self.len);
+        self.log_norm[i]
+    }
+
+    /// Covariance `[Σxx, Σxy, Σyy]` of component `i`.
+    pub fn covariance(&self, i: usize) -> [f32; 3] {
+        let p = self.precision(i);
+        spd_inverse(p).map(|(c, _)| c).unwrap_or([0.0; 3])
+    }
+
+    /// Component `i` in covariance form.
+    pub fn component(&self, i: usize) -> Component {
+        Component { weight: self.weight(i), mean: self.mean(i), cov: self.covariance(i) }
+    }
+
+    /// The components in covariance form.
+    pub fn components(&self) -> impl Iterator<Item = Component> + '_ {
+        (0..self.len).map(|i| self.component(i))
+    }
+
+    /// Density of component `i` alone (without its weight) at `p`.
+    #[inline]
+    pub(crate) fn component_log_pdf(&self, i: usize, p: Point) -> f32 {
+        let dx = p[0] - self.mean_x[i];
+        let dy = p[1] - self.mean_y[i];
+        let q = self.prec_xx[i] * dx * dx + 2.0 * self.prec_xy[i] * dx * dy + self.prec_yy[i] * dy * dy;
+        self.log_norm[i] - 0.5 * q
+    }
+
+    /// The untruncated mixture density over the plane at `p` (0 for a non-finite point).
+    #[inline]
+    pub fn pdf(&self, p: Point) -> f32 {
+        if !p[0].is_finite() || !p[1].is_finite() {
+            return 0.0;
+        }
+        let mut sum = 0.0;
+        for i in 0..self.len {
+            sum += self.weight[i] * self.component_log_pdf(i, p).exp();
+        }
+        if sum.is_finite() {
+            sum
+        } else {
+            0.0
+        }
+    }
+
+    /// Natural log of the density at `p`, computed stably (log-sum-exp) so that points far from
+    /// every component do not underflow to −∞; −∞ for an empty mixture or a non-finite point.
+    pub fn log_pdf(&self, p: Point) -> f32 {
+        if self.len == 0 || !p[0].is_finite() || !p[1].is_finite() {
+            return f32::NEG_INFINITY;
+        }
+        let mut terms = [0f32; N];
+        let mut max = f32::NEG_INFINITY;
+        for (i, t) in terms.iter_mut().enumerate().take(self.len) {
+            *t = self.weight[i].ln() + self.component_log_pdf(i, p);
+            max = max.max(*t);
+        }
+        if !max.is_finite() {
+            return f32::NEG_INFINITY;
+        }
+        let s: f32 = terms[..self.len].iter().map(|t| (t - max).exp()).sum();
+        max + s.ln()
+    }
+
+    /// Draws a point of the plane from the untruncated mixture: `u[0]` chooses the component by
+    /// the CDF of the weights, `u[1]`, `u[2]` give a standard normal by Box–Muller, transformed by
+    /// the Cholesky factor of the component's covariance. `None` for an empty mixture.
+    pub fn sample(&self, u: [f32; 3]) -> Option<Point> {
+        if self.len == 0 {
+            return None;
+        }
+        // Component by CDF (weights sum to one; the last component takes any rounding slack).
+        let mut i = 0;
+        let mut cdf = self.weight[0];
+        while u[0] >= cdf && i + 1 < self.len {
+            i += 1;
+            cdf += self.weight[i];
+        }
+        // Rounding slack must not select a trailing component of weight zero.
+        while self.weight[i] == 0.0 && i > 0 {
+            i -= 1;
+        }
+        // Box–Muller: 1 − u ∈ (0, 1] keeps the logarithm finite.
+        let r = (-2.0 * (1.0 - u[1]).max(f32::MIN_POSITIVE).ln()).sqrt();
+        let (s, c) = (2.0 * PI * u[2]).sin_cos();
+        let (z0, z1) = (r * c, r * s);
+        // Cholesky factor L (Σ = L Lᵀ) from the precision: with det = det Λ,
+        // Σ = [Λyy, −Λxy, Λxx]/det, so L22 = 1/√Λyy (on the row of y), L11 = √(Λyy/det),
+        // L21 = −Λxy·L11/Λyy. Pivoting on y keeps L22 independent of the correlation.
+        let (pxx, pxy, pyy) = (self.prec_xx[i], self.prec_xy[i], self.prec_yy[i]);
+        let det = pxx * pyy - pxy * pxy;
+        let l11 = (pyy / det).sqrt();
+        let l21 = -pxy * l11 / pyy;
+        let l22 = 1.0 / pyy.sqrt();
+        let p = [self.mean_x[i] + l11 * z0, self.mean_y[i] + l21 * z0 + l22 * z1];
+        (p[0].is_finite() && p[1].is_finite()).then_some(p)
+    }
+
+    /// The density over the chart's plane restricted to its domain: [`Mixture::pdf`] inside, zero
+    /// outside (integrates to the fraction of valid samples of [`Mixture::sample_in`]).
+    #[inline]
+    pub fn pdf_in(&self, chart: &impl Chart, p: Point) -> f32 {
+        if chart.contains(p) {
+            self.pdf(p)
+        } else {
+            0.0
+        }
+    }
+
+    /// A sample of [`Mixture::sample`], or `None` (a failure) if it falls outside the chart's
+    /// domain.
+    #[inline]
+    pub fn sample_in(&self, chart: &impl Chart, u: [f32; 3]) -> Option<Point> {
+        self.sample(u).filter(|&p| chart.contains(p))
+    }
+
+    /// Density per unit solid angle of [`Mixture::sample_dir`] at the unit direction `d` (local
+    /// frame): the chart density divided by the chart's Jacobian; zero below the tangent plane.
+    #[inline]
+    pub fn pdf_dir(&self, chart: &impl Chart, d: Dir) -> f32 {
+        match chart.to_chart(d) {
+            Some(p) => self.pdf_in(chart, p) / chart.jacobian(),
+            None => 0.0,
+        }
+    }
+
+    /// A direction (local frame) drawn through the chart, or `None` if the planar sample falls
+    /// outside the chart's domain.
+    #[inline]
+    pub fn sample_dir(&self, chart: &impl Chart, u: [f32; 3]) -> Option<Dir> {
+        chart.to_dir(self.sample(u)?)
+    }
+
+    /// The mixture rotated by `angle` radians about the origin of the plane: μ' = Rμ,
+    /// Λ' = RΛRᵀ. In the [`crate::LambertDisk`] chart this is exactly the rotation of the
+    /// directional distribution by `angle` about the normal.
+    pub fn rotated(&self, angle: f32) -> Self {
+        let (s, c) = angle.sin_cos();
+        let mut m = *self;
+        for i in 0..self.len {
+            let (x, y) = (self.mean_x[i], self.mean_y[i]);
+            m.mean_x[i] = c * x - s * y;
+            m.mean_y[i] = s * x + c * y;
+            let (a, b, d) = (self.prec_xx[i], self.prec_xy[i], self.prec_yy[i]);
+            // R Λ Rᵀ with R = [[c, −s], [s, c]].
+            m.prec_xx[i] = c * c * a - 2.0 * c * s * b + s * s * d;
+            m.prec_xy[i] = c * s * (a - d) + (c * c - s * s) * b;
+            m.prec_yy[i] = s * s * a + 2.0 * c * s * b + c * c * d;
+        }
+        m
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::chart::{ConcentricSquare, LambertDisk};
+
+    /// Rotated anisotropic covariance with standard deviations `s1`, `s2` and angle `a`.
+    pub(crate) fn cov_rot(s1: f32, s2: f32, a: f32) -> [f32; 3] {
+        let (s, c) = a.sin_cos();
+        let (v1, v2) = (s1 * s1, s2 * s2);
+        [c * c * v1 + s * s * v2, c * s * (v1 - v2), s * s * v1 + c * c * v2]
+    }
+
+    pub(crate) fn iso(s: f32) -> [f32; 3] {
+        [s * s, 0.0, s * s]
+    }
+
+    pub(crate) fn comp(weight: f32, mean: Point, cov: [f32; 3]) -> Component {
+        Component { weight, mean, cov }
+    }
+
+    /// Test mixtures on Vorba's unit square: one narrow lobe, two distant lobes, an anisotropic
+    /// lobe close to the edge y = 1 (with a fraction of its mass beyond it).
+    pub(crate) fn square_mixtures() -> Vec<(&'static str, Gmm)> {
+        vec![
+            ("narrow", Gmm::from_components(&[comp(1.0, [0.42, 0.61], iso(0.02))]).unwrap()),
+            (
+                "two distant lobes",
+                Gmm::from_components(&[
+                    comp(0.6, [0.2, 0.25], iso(0.05)),
+                    comp(0.4, [0.78, 0.72], cov_rot(0.08, 0.04, 0.6)),
+                ])
+                .unwrap(),
+            ),
+            (
+                "anisotropic at the edge",
+                Gmm::from_components(&[comp(1.0, [0.5, 0.93], cov_rot(0.15, 0.025, 0.15))]).unwrap(),
+            ),
+        ]
+    }
+
+    /// The same shapes in the Lambert disk (radius √2): the edge lobe sits near the horizon.
+    pub(crate) fn disk_mixtures() -> Vec<(&'static str, Gmm)> {
+        vec![
+            ("narrow", Gmm::from_components(&[comp(1.0, [0.5, 0.3], iso(0.05))]).unwrap()),
+            (
+                "two distant lobes",
+                Gmm::from_components(&[
+                    comp(0.5, [-0.7, -0.5], iso(0.12)),
+                    comp(0.5, [0.8, 0.6], cov_rot(0.2, 0.07, -0.4)),
+                ])
+                .unwrap(),
+            ),
+            (
+                "anisotropic at the edge",
+                // Elongated along the rim, centred at radius 1.3 of √2 ≈ 1.414.
+                Gmm::from_components(&[comp(1.0, [0.0, 1.3], cov_rot(0.35, 0.05, 0.0))]).unwrap(),
+            ),
+        ]
+    }
+
+    /// Independent f64 evaluation of a mixture given in covariance form.
+    pub(crate) fn pdf64(cs: &[Component], p: [f64; 2]) -> f64 {
+        cs.iter()
+            .map(|c| {
+                let (a, b, d) = (c.cov[0] as f64, c.cov[1] as f64, c.cov[2] as f64);
+                let det = a * d - b * b;
+                let (dx, dy) = (p[0] - c.mean[0] as f64, p[1] - c.mean[1] as f64);
+                let q = (d * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det;
+                c.weight as f64 * (-0.5 * q).exp() / (2.0 * std::f64::consts::PI * det.sqrt())
+            })
+            .sum()
+    }
+
+    #[test]
+    fn construction_normalises_and_rejects_bad_input() {
+        let g = Gmm::from_components(&[comp(2.0, [0.1, 0.2], iso(0.1)), comp(6.0, [0.5, 0.5], cov_rot(0.2, 0.1, 0.3))])
+            .unwrap();
+        assert_eq!(g.len(), 2);
+        assert!((g.weight(0) - 0.25).abs() < 1e-7 && (g.weight(1) - 0.75).abs() < 1e-7);
+        let c = g.component(1);
+        let want = cov_rot(0.2, 0.1, 0.3);
+        for k in 0..3 {
+            assert!((c.cov[k] - want[k]).abs() < 1e-6);
+        }
+        // log normaliser = −ln(2π √det Σ)
+        let det = (want[0] * want[2] - want[1] * want[1]) as f64;
+        assert!((g.log_norm(1) as f64 + (2.0 * std::f64::consts::PI * det.sqrt()).ln()).abs() < 1e-5);
+        assert!(Gmm::from_components(&[]).is_none());
+        assert!(Gmm::from_components(&[comp(1.0, [0.0, 0.0], [1.0, 1.0, 1.0])]).is_none());
+        assert!(Gmm::from_components(&[comp(-1.0, [0.0, 0.0], iso(1.0))]).is_none());
+        assert!(Gmm::from_components(&[comp(0.0, [0.0, 0.0], iso(1.0))]).is_none());
+        assert!(Gmm::from_components(&[comp(1.0, [f32::NAN, 0.0], iso(1.0))]).is_none());
+        assert!(Gmm::from_components(&vec![comp(1.0, [0.0, 0.0], iso(1.0)); 17]).is_none());
+        assert!(Gmm::from_components(&vec![comp(1.0, [0.0, 0.0], iso(1.0)); 16]).is_some());
+    }
+
+    #[test]
+    fn pdf_matches_an_independent_evaluation() {
+        for (name, g) in square_mixtures().into_iter().chain(disk_mixtures()) {
+            let cs: Vec<Component> = g.components().collect();
+            let mut rng = chi2::Uniform::new(3);
+            for _ in 0..2000 {
+                let p = [rng.next_f32() * 3.0 - 1.5, rng.next_f32() * 3.0 - 1.5];
+                let want = pdf64(&cs, [p[0] as f64, p[1] as f64]);
+                let got = g.pdf(p) as f64;
+                // f32 exponents of size |ln want| carry a relative error of ~1e−7·|ln want|.
+                assert!(
+                    (got - want).abs() <= want * (1e-5 + 1e-6 * want.max(1e-300).ln().abs()) + 1e-30,
+                    "{name} at {p:?}: {got} vs {want}"
+                );
+                if want > 1e-30 {
+                    assert!((g.log_pdf(p) as f64 - want.ln()).abs() < 1e-4, "{name}");
+                }
+            }
+        }
+        assert_eq!(Gmm::new().pdf([0.0, 0.0]), 0.0);
+        let g = &square_mixtures()[0].1;
+        assert_eq!(g.pdf([f32::NAN, 0.0]), 0.0);
+        // Far from every component the density underflows but its logarithm does not.
+        assert_eq!(g.pdf([30.0, 30.0]), 0.0);
+        assert!(g.log_pdf([30.0, 30.0]).is_finite());
+    }
+
+    fn chi2_cfg(res: usize) -> chi2::Config {
+        // Šidák correction over the χ² tests of this module.
+        chi2::Config { res_x: res, res_y: res, sample_count: 1_000_000, test_count: 12, ..chi2::Config::default() }
+    }
+
+    #[test]
+    fn chi2_planar_concentric_square() {
+        let chart = ConcentricSquare;
+        for (name, g) in square_mixtures() {
+            let r = chi2::test_planar(
+                &chi2_cfg(50),
+                (0.0, 1.0),
+                (0.0, 1.0),
+                |u| g.sample_in(&chart, u),
+                |p| g.pdf_in(&chart, [p[0] as f32, p[1] as f32]) as f64,
+            );
+            let r = r.unwrap_or_else(|e| panic!("{name}: {e}"));
+            if name == "anisotropic at the edge" {
+                // Some mass is past the edge: those samples fail, and the pdf integrates to less.
+                assert!(r.valid_fraction < 0.99 && r.valid_fraction > 0.8, "{name}: {}", r.valid_fraction);
+            }
+        }
+    }
+
+    #[test]
+    fn chi2_planar_lambert_disk() {
+        let chart = LambertDisk;
+        let s = LambertDisk::RADIUS as f64;
+        for (name, g) in disk_mixtures() {
+            let r = chi2::test_planar(
+                &chi2_cfg(50),
+                (-s, s),
+                (-s, s),
+                |u| g.sample_in(&chart, u),
+                |p| g.pdf_in(&chart, [p[0] as f32, p[1] as f32]) as f64,
+            );
+            let r = r.unwrap_or_else(|e| panic!("{name}: {e}"));
+            if name == "anisotropic at the edge" {
+                assert!(r.valid_fraction < 0.99 && r.valid_fraction > 0.5, "{name}: {}", r.valid_fraction);
+            }
+        }
+    }
+
+    #[test]
+    fn chi2_directions_through_the_lambert_disk() {
+        let chart = LambertDisk;
+        for (name, g) in disk_mixtures() {
+            let cfg = chi2::Config { res_x: 80, res_y: 40, ..chi2_cfg(0) };
+            let r = chi2::test_directions(&cfg, |u| g.sample_dir(&chart, u), |d| g.pdf_dir(&chart, d) as f64);
+            r.unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+    }
+
+    #[test]
+    fn chi2_directions_through_the_concentric_square() {
+        let chart = ConcentricSquare;
+        for (name, g) in square_mixtures() {
+            let cfg = chi2::Config { res_x: 80, res_y: 40, ..chi2_cfg(0) };
+            let r = chi2::test_directions(&cfg, |u| g.sample_dir(&chart, u), |d| g.pdf_dir(&chart, d) as f64);
+            r.unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+    }
+
+    #[test]
+    fn failed_samples_are_exactly_the_mass_outside_the_domain() {
+        // A lobe centred on the edge x = 1 of the square: half of its mass is outside.
+        let g = Gmm::from_components(&[comp(1.0, [1.0, 0.5], cov_rot(0.05, 0.1, 0.0))]).unwrap();
+        let mut rng = chi2::Uniform::new(5);
+        let n = 200_000;
+        let mut valid = 0;
+        for _ in 0..n {
+            if let Some(p) = g.sample_in(&ConcentricSquare, [rng.next_f32(), rng.next_f32(), rng.next_f32()]) {
+                assert!(ConcentricSquare.contains(p));
+                valid += 1;
+            }
+        }
+        let f = valid as f64 / n as f64;
+        // Binomial standard error √(¼/n) ≈ 1.1e-3; 5σ.
+        assert!((f - 0.5).abs() < 5.6e-3, "{f}");
+        // Outside the domain the densities are zero.
+        assert_eq!(g.pdf_in(&ConcentricSquare, [1.01, 0.5]), 0.0);
+        assert!(g.pdf([1.01, 0.5]) > 0.0);
+        assert_eq!(g.pdf_dir(&ConcentricSquare, [0.0, 0.6, -0.8]), 0.0);
+    }
+
+    #[test]
+    fn rotation_in_the_lambert_disk_rotates_the_directional_density() {
+        let l = LambertDisk;
+        let g = disk_mixtures()[1].1;
+        let beta = 1.1f32;
+        let r = g.rotated(beta);
+        let (s, c) = beta.sin_cos();
+        let mut rng = chi2::Uniform::new(9);
+        for _ in 0..2000 {
+            let z = rng.next_f32();
+            let phi = 2.0 * PI * rng.next_f32();
+            let st = (1.0 - z * z).sqrt();
+            let d = [st * phi.cos(), st * phi.sin(), z];
+            let rd = [c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]];
+            let (a, b) = (g.pdf_dir(&l, d), r.pdf_dir(&l, rd));
+            assert!((a - b).abs() <= 1e-4 * a.max(b) + 1e-12, "{a} vs {b}");
+        }
+        assert_eq!(g.log_norm(1), r.log_norm(1));
+    }
+}
