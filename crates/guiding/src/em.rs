@@ -39,7 +39,8 @@
 //! Vorba's exactly; A = 2π for [`crate::LambertDisk`]): covariances by A, determinants by A²,
 //! so that the prior and the guards mean the same solid angle in every equal-area chart.
 //!
-//! Deviations from the code, each for robustness and none changing the fixed point:
+//! Deviations from the code, for robustness; they matter only for points far from every
+//! component, invalid input, or components that receive no data:
 //! * posteriors are computed in log space (log-sum-exp); the code's ratio of f32 densities is
 //!   0/0 for a point far from every component;
 //! * samples with a non-finite point or a negative or non-finite weight are skipped;
@@ -49,7 +50,8 @@
 //!   then renormalised against rounding;
 //! * a masked component keeps its mean and covariance exactly (the code's SIMD blend keeps the
 //!   stored *precision* matrix and then inverts it again in `init()`);
-//! * Vorba's `statsGamma_w` statistic is not kept: it is unused by the MAP update.
+//! * Vorba's `statsGamma_w` statistic is not kept: it is unused by the MAP update;
+//! * random restarts are not offered (Vorba's default `nRandomRestarts` is 0).
 
 use crate::chart::{Chart, ConcentricSquare, Domain, Point};
 use crate::gmm::{Gmm, MAX_COMPONENTS};
@@ -62,6 +64,14 @@ pub struct Sample {
     pub point: Point,
     /// Weight (flux or importance), non-negative.
     pub weight: f32,
+}
+
+impl Sample {
+    /// The sample of a particle arriving from the unit direction `d` (local frame, pointing away
+    /// from the surface), or `None` if `d` is below the tangent plane.
+    pub fn from_dir(chart: &impl Chart, d: crate::chart::Dir, weight: f32) -> Option<Sample> {
+        chart.to_chart(d).map(|point| Sample { point, weight })
+    }
 }
 
 /// Parameters of the stepwise EM. [`Default`] is Vorba's configuration in his unit-square chart.
@@ -255,7 +265,8 @@ impl EmState {
     }
 
     /// Continues the statistics with new samples, one sweep (Vorba's `stepwiseEM` on a later
-    /// pass). Returns the number of samples used.
+    /// pass), with n = k in the M-step. On a state fresh from [`EmState::new`] this is Vorba's
+    /// pure on-line mode (`isPureOnline`). Returns the number of samples used.
     pub fn update(&mut self, samples: &[Sample]) -> usize {
         samples.iter().filter(|s| self.step(s)).count()
     }
@@ -723,6 +734,15 @@ mod tests {
         assert!((m.weight(1) - v / (n + k * v)).abs() < 1e-7, "{}", m.weight(1));
         assert!((m.weight(0) + m.weight(1) - 1.0).abs() < 1e-6);
         assert_ne!(m.mean(0), start.mean(0));
+    }
+
+    #[test]
+    fn samples_from_directions() {
+        let d = [0.0, 0.6, 0.8];
+        let s = Sample::from_dir(&LambertDisk, d, 2.0).unwrap();
+        assert_eq!(s.weight, 2.0);
+        assert_eq!(Some(s.point), LambertDisk.to_chart(d));
+        assert!(Sample::from_dir(&LambertDisk, [0.0, 0.6, -0.8], 2.0).is_none());
     }
 
     #[test]

@@ -114,6 +114,20 @@ impl<const N: usize> Mixture<N> {
         m.normalize().then_some(m)
     }
 
+    /// Removes every component, zeroing only the lanes that were in use.
+    #[inline]
+    pub(crate) fn clear(&mut self) {
+        let n = self.len;
+        self.weight[..n].fill(0.0);
+        self.mean_x[..n].fill(0.0);
+        self.mean_y[..n].fill(0.0);
+        self.prec_xx[..n].fill(0.0);
+        self.prec_xy[..n].fill(0.0);
+        self.prec_yy[..n].fill(0.0);
+        self.log_norm[..n].fill(0.0);
+        self.len = 0;
+    }
+
     /// Appends a component given in precision form (weights are not renormalised). `None` if the
     /// mixture is full or the precision is not positive definite.
     pub(crate) fn push_precision(&mut self, weight: f32, mean: Point, prec: [f32; 3]) -> Option<()> {

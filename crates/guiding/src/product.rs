@@ -56,7 +56,7 @@ pub fn product_into<const A: usize, const B: usize, const C: usize>(
     b: &Mixture<B>,
     out: &mut Mixture<C>,
 ) -> Option<f32> {
-    *out = Mixture::new();
+    out.clear();
     let (ka, kb) = (a.len(), b.len());
     if ka == 0 || kb == 0 || ka * kb > C {
         return None;
@@ -107,7 +107,7 @@ pub fn product_into<const A: usize, const B: usize, const C: usize>(
         }
     }
     if out.is_empty() || !max.is_finite() {
-        *out = Mixture::new();
+        out.clear();
         return None;
     }
     let mut sum = 0.0;
