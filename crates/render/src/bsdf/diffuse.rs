@@ -1,0 +1,72 @@
+//! Smooth diffuse material (`diffuse`): an ideal Lambertian reflector.
+//!
+//! | Parameter     | Type                | Meaning                                      |
+//! |---------------|---------------------|----------------------------------------------|
+//! | `reflectance` | spectrum or texture | Diffuse albedo of the material (default 0.5) |
+//!
+//! One-sided, as in Mitsuba: seen from the back (`wi.z ≤ 0`) it is black; wrap it in `twosided`
+//! otherwise.
+
+use crate::bsdf::{flags, BsdfSample};
+use crate::error::Result;
+use crate::math::{Vec2, Vec3, INV_PI};
+use crate::scene::properties::Properties;
+use crate::spectrum::Rgb;
+use crate::texture::Texture;
+use crate::warp;
+
+/// Lambertian reflection.
+#[derive(Clone, Debug)]
+pub struct Diffuse {
+    /// Albedo.
+    pub reflectance: Texture,
+}
+
+impl Diffuse {
+    /// From `<bsdf type="diffuse">`.
+    pub fn from_props(props: &Properties) -> Result<Diffuse> {
+        Ok(Diffuse {
+            reflectance: props.texture("reflectance", Rgb::splat(0.5))?,
+        })
+    }
+
+    /// Lobe flags.
+    pub fn flags(&self) -> u32 {
+        flags::DIFFUSE_REFLECTION | flags::FRONT_SIDE
+    }
+
+    /// Cosine-weighted sampling; the weight is the albedo.
+    pub fn sample(&self, uv: Vec2, wi: Vec3, u2: Vec2) -> Option<BsdfSample> {
+        if wi.z <= 0.0 {
+            return None;
+        }
+        let wo = warp::square_to_cosine_hemisphere(u2);
+        let pdf = warp::square_to_cosine_hemisphere_pdf(wo);
+        if pdf.is_nan() || pdf <= 0.0 {
+            return None;
+        }
+        Some(BsdfSample {
+            wo,
+            pdf,
+            eta: 1.0,
+            lobe: flags::DIFFUSE_REFLECTION,
+            weight: self.reflectance.eval(uv),
+        })
+    }
+
+    /// ρ/π · cos θo.
+    pub fn eval(&self, uv: Vec2, wi: Vec3, wo: Vec3) -> Rgb {
+        if wi.z <= 0.0 || wo.z <= 0.0 {
+            return Rgb::ZERO;
+        }
+        self.reflectance.eval(uv) * (INV_PI * wo.z)
+    }
+
+    /// cos θo / π.
+    pub fn pdf(&self, wi: Vec3, wo: Vec3) -> f32 {
+        if wi.z <= 0.0 || wo.z <= 0.0 {
+            return 0.0;
+        }
+        warp::square_to_cosine_hemisphere_pdf(wo)
+    }
+}
