@@ -11,7 +11,7 @@
 
 use crate::bsdf::fresnel::fresnel_conductor;
 use crate::bsdf::ior::{conductor_preset, conductor_preset_names};
-use crate::bsdf::{flags, BsdfSample};
+use crate::bsdf::{flags, reflectance_texture, BsdfSample};
 use crate::error::Result;
 use crate::math::{reflect_local, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -82,7 +82,7 @@ pub struct Conductor {
 impl Conductor {
     /// From `<bsdf type="conductor">`.
     pub fn from_props(props: &Properties) -> Result<Conductor> {
-        let specular_reflectance = props.texture("specular_reflectance", Rgb::ONE)?;
+        let specular_reflectance = reflectance_texture(props, "specular_reflectance", 1.0)?;
         let ior = ConductorIor::from_props(props)?;
         Ok(Conductor {
             ior,

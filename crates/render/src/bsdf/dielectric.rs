@@ -14,7 +14,7 @@
 
 use crate::bsdf::fresnel::{fresnel_dielectric, refract_local};
 use crate::bsdf::ior::lookup_ior;
-use crate::bsdf::{flags, BsdfSample, TransportMode};
+use crate::bsdf::{flags, reflectance_texture_opt, BsdfSample, TransportMode};
 use crate::error::Result;
 use crate::math::{reflect_local, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -53,8 +53,8 @@ impl Dielectric {
     /// From `<bsdf type="dielectric">`.
     pub fn from_props(props: &Properties) -> Result<Dielectric> {
         let eta = relative_ior(props, "bk7", false)?;
-        let specular_reflectance = props.texture_opt("specular_reflectance")?;
-        let specular_transmittance = props.texture_opt("specular_transmittance")?;
+        let specular_reflectance = reflectance_texture_opt(props, "specular_reflectance")?;
+        let specular_transmittance = reflectance_texture_opt(props, "specular_transmittance")?;
         Ok(Dielectric {
             eta,
             specular_reflectance,

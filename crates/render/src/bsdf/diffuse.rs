@@ -7,7 +7,7 @@
 //! One-sided, as in Mitsuba: seen from the back (`wi.z ≤ 0`) it is black; wrap it in `twosided`
 //! otherwise.
 
-use crate::bsdf::{flags, BsdfSample};
+use crate::bsdf::{flags, reflectance_texture, BsdfSample};
 use crate::error::Result;
 use crate::math::{Vec2, Vec3, INV_PI};
 use crate::scene::properties::Properties;
@@ -26,7 +26,7 @@ impl Diffuse {
     /// From `<bsdf type="diffuse">`.
     pub fn from_props(props: &Properties) -> Result<Diffuse> {
         Ok(Diffuse {
-            reflectance: props.texture("reflectance", Rgb::splat(0.5))?,
+            reflectance: reflectance_texture(props, "reflectance", 0.5)?,
         })
     }
 

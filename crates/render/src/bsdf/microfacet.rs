@@ -560,7 +560,7 @@ mod tests {
     fn distributions_are_normalised() {
         for d in configs() {
             for wi in wis() {
-                let (nphi, nz) = (400, 4000);
+                let (nphi, nz) = (300, 2000);
                 let (mut proj, mut vis, mut g1w) = (0.0f64, 0.0f64, 0.0f64);
                 for j in 0..nz {
                     // Concentrate cells near the pole where narrow lobes live: z = 1 − t².

@@ -12,6 +12,14 @@
 //! one of the `DELTA_*` bits; `eval` and `pdf` never include delta lobes. Every routine returns
 //! zero / `None` rather than a non-finite value.
 //!
+//! Known differences from Mitsuba 3.9.1 (all deliberate, none affecting expected values):
+//! - lobe choices test `u1 < p` where Mitsuba tests `u1 <= p` (differs only when u1 = p);
+//! - `roughdielectric` with `sample_visible = false`: the sample weight is the exact eval / pdf
+//!   (Mitsuba's omits the ratio of the unwidened to the widened D);
+//! - `thindielectric`'s straight-through lobe is `DELTA_TRANSMISSION` (Mitsuba: `Null`);
+//! - Mitsuba's `BackSide`, `Anisotropic` and `NonSymmetric` flags are not represented;
+//! - erf / erfinv (Beckmann visible-normal sampling) are our own f32 fits (≈1e-7).
+//!
 //! INTERFACE CONTRACT — filled in by the BSDF work; the signatures below are used by the loader
 //! and the integrators and must not change without updating them.
 
@@ -253,6 +261,30 @@ impl Bsdf {
             if p.is_finite() && p > 0.0 { p } else { 0.0 },
         )
     }
+}
+
+/// A reflectance-like texture parameter (Mitsuba's bounded `get_texture`), if given: an `<rgb>`
+/// constant must lie in [0, 1] as Mitsuba's `srgb` plugin requires ("Invalid RGB reflectance
+/// value"); `<float>` values and nested textures are not range-checked, as in Mitsuba.
+pub(crate) fn reflectance_texture_opt(props: &Properties, name: &str) -> Result<Option<Texture>> {
+    let t = props.texture_opt(name)?;
+    if let Some(Texture::Constant(c)) = &t {
+        let given_as_rgb =
+            matches!(props.rgb_opt(name), Ok(Some(_))) && props.float_opt(name).is_err();
+        if given_as_rgb && (c.min_element() < 0.0 || c.max_element() > 1.0) {
+            return Err(props.error(
+                name,
+                format!("invalid RGB reflectance value {c}, must be in the range [0, 1]"),
+            ));
+        }
+    }
+    Ok(t)
+}
+
+/// [`reflectance_texture_opt`] with a constant default.
+pub(crate) fn reflectance_texture(props: &Properties, name: &str, default: f32) -> Result<Texture> {
+    Ok(reflectance_texture_opt(props, name)?
+        .unwrap_or_else(|| Texture::constant(Rgb::splat(default))))
 }
 
 #[inline]

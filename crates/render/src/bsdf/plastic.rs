@@ -18,7 +18,7 @@
 
 use crate::bsdf::dielectric::relative_ior;
 use crate::bsdf::fresnel::{fresnel_dielectric, fresnel_diffuse_reflectance};
-use crate::bsdf::{flags, BsdfSample};
+use crate::bsdf::{flags, reflectance_texture, reflectance_texture_opt, BsdfSample};
 use crate::error::Result;
 use crate::math::{reflect_local, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -71,8 +71,8 @@ impl Plastic {
     /// From `<bsdf type="plastic">`.
     pub fn from_props(props: &Properties) -> Result<Plastic> {
         let eta = relative_ior(props, "polypropylene", false)?;
-        let diffuse_reflectance = props.texture("diffuse_reflectance", Rgb::splat(0.5))?;
-        let specular_reflectance = props.texture_opt("specular_reflectance")?;
+        let diffuse_reflectance = reflectance_texture(props, "diffuse_reflectance", 0.5)?;
+        let specular_reflectance = reflectance_texture_opt(props, "specular_reflectance")?;
         let nonlinear = props.bool("nonlinear", false)?;
         let specular_sampling_weight =
             specular_sampling_weight(&diffuse_reflectance, specular_reflectance.as_ref());

@@ -17,7 +17,7 @@
 
 use crate::bsdf::conductor::ConductorIor;
 use crate::bsdf::microfacet::{Microfacet, MicrofacetParams};
-use crate::bsdf::{flags, BsdfSample};
+use crate::bsdf::{flags, reflectance_texture_opt, BsdfSample};
 use crate::error::Result;
 use crate::math::{reflect, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -40,7 +40,7 @@ impl RoughConductor {
     pub fn from_props(props: &Properties) -> Result<RoughConductor> {
         let ior = ConductorIor::from_props(props)?;
         let distr = MicrofacetParams::from_props(props)?;
-        let specular_reflectance = props.texture_opt("specular_reflectance")?;
+        let specular_reflectance = reflectance_texture_opt(props, "specular_reflectance")?;
         Ok(RoughConductor {
             distr,
             ior,

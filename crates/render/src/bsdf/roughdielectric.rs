@@ -24,7 +24,7 @@
 use crate::bsdf::dielectric::relative_ior;
 use crate::bsdf::fresnel::{fresnel_dielectric, refract};
 use crate::bsdf::microfacet::{Microfacet, MicrofacetParams};
-use crate::bsdf::{flags, BsdfSample, TransportMode};
+use crate::bsdf::{flags, reflectance_texture_opt, BsdfSample, TransportMode};
 use crate::error::Result;
 use crate::math::{reflect, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -48,8 +48,8 @@ pub struct RoughDielectric {
 impl RoughDielectric {
     /// From `<bsdf type="roughdielectric">`.
     pub fn from_props(props: &Properties) -> Result<RoughDielectric> {
-        let specular_reflectance = props.texture_opt("specular_reflectance")?;
-        let specular_transmittance = props.texture_opt("specular_transmittance")?;
+        let specular_reflectance = reflectance_texture_opt(props, "specular_reflectance")?;
+        let specular_transmittance = reflectance_texture_opt(props, "specular_transmittance")?;
         let eta = relative_ior(props, "bk7", true)?;
         let distr = MicrofacetParams::from_props(props)?;
         Ok(RoughDielectric {

@@ -30,7 +30,7 @@ use crate::bsdf::microfacet::{
     eval_reflectance, eval_transmittance, gauss_legendre, Microfacet, MicrofacetType,
 };
 use crate::bsdf::plastic::{internal_scattering, specular_sampling_weight};
-use crate::bsdf::{flags, BsdfSample};
+use crate::bsdf::{flags, reflectance_texture, reflectance_texture_opt, BsdfSample};
 use crate::error::Result;
 use crate::math::{reflect, Vec2, Vec3, INV_PI};
 use crate::scene::properties::Properties;
@@ -122,8 +122,8 @@ impl RoughPlastic {
     /// From `<bsdf type="roughplastic">`.
     pub fn from_props(props: &Properties) -> Result<RoughPlastic> {
         let eta = relative_ior(props, "polypropylene", true)?;
-        let diffuse_reflectance = props.texture("diffuse_reflectance", Rgb::splat(0.5))?;
-        let specular_reflectance = props.texture_opt("specular_reflectance")?;
+        let diffuse_reflectance = reflectance_texture(props, "diffuse_reflectance", 0.5)?;
+        let specular_reflectance = reflectance_texture_opt(props, "specular_reflectance")?;
         let nonlinear = props.bool("nonlinear", false)?;
 
         // Mitsuba's MicrofacetDistribution(props): scalar roughness.

@@ -190,6 +190,11 @@ fn albedo_sampled(b: &Bsdf, wi: Vec3, mode: TransportMode, n: usize) -> (Rgb, Rg
     (mean, (var / n as f32).powf(0.5))
 }
 
+/// Tolerances of the albedo comparisons: 4 standard errors of the sampled estimate (a false
+/// failure rate of ~6e-5 per channel) plus 2e-3 (3e-3 with transmission) for the quadrature's
+/// own discretisation error for narrow or grazing lobes (on a diffuse lobe these grids are
+/// exact to < 1e-5, see the diffuse furnace).
+///
 /// ∫ eval dωo over the sphere by midpoint quadrature in the half-vector domain, where the lobes
 /// of microfacet models are concentrated near the pole (cells with z = 1 − t², uniform t).
 /// Reflection uses dωo/dωh = 4 |wo·h|; transmission (relative IOR `eta` inside/outside, 0 for
@@ -293,7 +298,7 @@ fn diffuse_chi2_weights_furnace_reciprocity() {
             "diffuse furnace (half-vector quadrature)",
             a,
             Rgb::ONE,
-            Rgb::splat(2e-3),
+            Rgb::splat(1e-4),
         );
         assert_close_rgb(
             "diffuse furnace (uniform MC)",
@@ -1183,4 +1188,143 @@ fn no_nan_on_degenerate_input() {
             }
         }
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// closed forms (f64, from the textbook formulas, independent of the implementation)
+
+fn fresnel64(cos_i: f64, eta: f64) -> f64 {
+    let (c, e) = if cos_i < 0.0 {
+        (-cos_i, 1.0 / eta)
+    } else {
+        (cos_i, eta)
+    };
+    let st2 = (1.0 - c * c) / (e * e);
+    if st2 >= 1.0 {
+        return 1.0;
+    }
+    let ct = (1.0 - st2).sqrt();
+    let rs = (c - e * ct) / (c + e * ct);
+    let rp = (e * c - ct) / (e * c + ct);
+    0.5 * (rs * rs + rp * rp)
+}
+
+fn d64(v: Vec3) -> glam::DVec3 {
+    v.as_dvec3()
+}
+
+/// Isotropic GGX: D(h) = α² / (π cos⁴θ (α² + tan²θ)²), G1(v) = 2 / (1 + √(1 + α² tan²θv)).
+fn ggx_d(h: glam::DVec3, a: f64) -> f64 {
+    let c2 = h.z * h.z;
+    let t2 = (1.0 - c2) / c2;
+    a * a / (std::f64::consts::PI * c2 * c2 * (a * a + t2).powi(2))
+}
+fn ggx_g1(v: glam::DVec3, a: f64) -> f64 {
+    let t2 = (1.0 - v.z * v.z) / (v.z * v.z);
+    2.0 / (1.0 + (1.0 + a * a * t2).sqrt())
+}
+
+#[test]
+fn closed_forms() {
+    let mut rng = Uniform::new(31);
+    let a = 0.35f64;
+    let rc = make(
+        "roughconductor",
+        &[("alpha", f(a as f32)), ("distribution", st("ggx"))],
+    );
+    let rd = make(
+        "roughdielectric",
+        &[
+            ("alpha", f(a as f32)),
+            ("distribution", st("ggx")),
+            ("int_ior", f(1.5)),
+            ("ext_ior", f(1.0)),
+        ],
+    );
+    let pl = make(
+        "plastic",
+        &[
+            ("diffuse_reflectance", rgb(0.3, 0.6, 0.9)),
+            ("int_ior", f(1.6)),
+            ("ext_ior", f(1.0)),
+        ],
+    );
+    let rel = |x: f64, y: f64| (x - y).abs() <= 2e-4 * x.abs().max(y.abs()) + 1e-7;
+    for _ in 0..500 {
+        let wi = dir(80.0 * rng.next_f32(), 360.0 * rng.next_f32());
+        let wo = dir(80.0 * rng.next_f32(), 360.0 * rng.next_f32());
+        let (i, o) = (d64(wi), d64(wo));
+        // Rough conductor (F = 1): f cos θo = D G / (4 cos θi).
+        let h = (i + o).normalize();
+        let expect = ggx_d(h, a) * ggx_g1(i, a) * ggx_g1(o, a) / (4.0 * i.z);
+        let got = rc.eval(RAD, UV, wi, wo).x as f64;
+        assert!(
+            rel(got, expect),
+            "roughconductor {wi} {wo}: {got} vs {expect}"
+        );
+        // Rough dielectric reflection: F(i·h) D G / (4 cos θi).
+        let expect_r = fresnel64(i.dot(h), 1.5) * expect;
+        let got = rd.eval(RAD, UV, wi, wo).x as f64;
+        assert!(
+            rel(got, expect_r),
+            "roughdielectric R {wi} {wo}: {got} vs {expect_r}"
+        );
+        // Rough dielectric transmission into the glass (η = 1.5), Walter et al. eq. 21, times
+        // cos θo and the radiance compression 1/η².
+        let ot = glam::DVec3::new(o.x, o.y, -o.z);
+        let eta = 1.5;
+        let ht = {
+            let m = -(i + eta * ot).normalize();
+            if m.z < 0.0 {
+                -m
+            } else {
+                m
+            }
+        };
+        let (dih, doh) = (i.dot(ht), ot.dot(ht));
+        let valid = dih > 0.0 && doh < 0.0;
+        let walter = if valid {
+            (dih * doh).abs()
+                * eta
+                * eta
+                * (1.0 - fresnel64(dih, eta))
+                * ggx_d(ht, a)
+                * ggx_g1(i, a)
+                * ggx_g1(ot, a)
+                / (i.z.abs() * ot.z.abs() * (dih + eta * doh).powi(2))
+        } else {
+            0.0
+        };
+        let expect_t = walter * ot.z.abs() / (eta * eta);
+        let got = rd.eval(RAD, UV, wi, ot.as_vec3()).x as f64;
+        assert!(
+            rel(got, expect_t),
+            "roughdielectric T {wi} {ot}: {got} vs {expect_t}"
+        );
+        // Plastic diffuse lobe: ρ/(1 − Fdr) (1 − F(θi))(1 − F(θo)) / η² cos θo / π.
+        let fdr = fresnel::fresnel_diffuse_reflectance(1.0 / 1.6) as f64;
+        let expect_p =
+            0.6 / (1.0 - fdr) * (1.0 - fresnel64(i.z, 1.6)) * (1.0 - fresnel64(o.z, 1.6))
+                / (1.6 * 1.6)
+                * o.z
+                / std::f64::consts::PI;
+        let got = pl.eval(RAD, UV, wi, wo).y as f64;
+        assert!(rel(got, expect_p), "plastic {wi} {wo}: {got} vs {expect_p}");
+    }
+}
+
+#[test]
+fn reflectance_parameters_are_range_checked_like_mitsuba() {
+    // <rgb> reflectances outside [0, 1] are refused; floats and unbounded IOR colours are not.
+    assert!(Bsdf::from_props(&props("diffuse", &[("reflectance", rgb(1.2, 0.5, 0.5))])).is_err());
+    assert!(Bsdf::from_props(&props(
+        "plastic",
+        &[("specular_reflectance", rgb(-0.1, 0.5, 0.5))]
+    ))
+    .is_err());
+    make("diffuse", &[("reflectance", f(1.5))]);
+    make(
+        "conductor",
+        &[("eta", rgb(1.5, 2.0, 3.0)), ("k", rgb(4.0, 3.0, 2.0))],
+    );
 }

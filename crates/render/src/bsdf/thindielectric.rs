@@ -15,7 +15,7 @@
 
 use crate::bsdf::dielectric::relative_ior;
 use crate::bsdf::fresnel::fresnel_dielectric;
-use crate::bsdf::{flags, BsdfSample};
+use crate::bsdf::{flags, reflectance_texture_opt, BsdfSample};
 use crate::error::Result;
 use crate::math::{reflect_local, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -37,8 +37,8 @@ impl ThinDielectric {
     /// From `<bsdf type="thindielectric">`.
     pub fn from_props(props: &Properties) -> Result<ThinDielectric> {
         let eta = relative_ior(props, "bk7", false)?;
-        let specular_reflectance = props.texture_opt("specular_reflectance")?;
-        let specular_transmittance = props.texture_opt("specular_transmittance")?;
+        let specular_reflectance = reflectance_texture_opt(props, "specular_reflectance")?;
+        let specular_transmittance = reflectance_texture_opt(props, "specular_transmittance")?;
         Ok(ThinDielectric {
             eta,
             specular_reflectance,
