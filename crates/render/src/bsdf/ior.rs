@@ -8,8 +8,8 @@
 //! over [360, 830] nm, skipping those outside the measured range, linear interpolation of the
 //! data, the CIE 1931 2° tables of Mitsuba (95 samples, 5 nm, linearly interpolated), scaling by
 //! (830 − 360) / (106.7502593994140625 · 1000), Mitsuba's XYZ → linear sRGB matrix, and clamping
-//! negative channels to zero. (Cu gives η = (0.2010, 0.9237, 1.1022), k = (3.913, 2.453, 2.142),
-//! within 0.1 % of the RGB values Mitsuba 0.6 documents for its own conversion.)
+//! negative channels to zero. They have not been compared with a running Mitsuba 3; the tests
+//! check them against handbook normal-incidence reflectances.
 
 use crate::error::Result;
 use crate::scene::properties::Properties;
