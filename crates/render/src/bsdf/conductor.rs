@@ -35,28 +35,17 @@ impl ConductorIor {
             let eta = props.texture("eta", Rgb::ZERO)?;
             let k = props.texture("k", Rgb::ONE)?;
             if material != "none" {
-                return Err(props.error(
-                    "material",
-                    "should specify either (eta, k) or material, not both",
-                ));
+                return Err(props.error("material", "should specify either (eta, k) or material, not both"));
             }
             Ok(ConductorIor { eta, k })
         } else {
             match conductor_preset(&material) {
-                Some((eta, k)) => Ok(ConductorIor {
-                    eta: Texture::constant(eta),
-                    k: Texture::constant(k),
-                }),
+                Some((eta, k)) => Ok(ConductorIor { eta: Texture::constant(eta), k: Texture::constant(k) }),
                 None => {
-                    let names: Vec<&str> = std::iter::once("none")
-                        .chain(conductor_preset_names())
-                        .collect();
+                    let names: Vec<&str> = std::iter::once("none").chain(conductor_preset_names()).collect();
                     Err(props.error(
                         "material",
-                        format!(
-                            "unknown conductor preset \"{material}\"; valid choices are: {}",
-                            names.join(", ")
-                        ),
+                        format!("unknown conductor preset \"{material}\"; valid choices are: {}", names.join(", ")),
                     ))
                 }
             }
@@ -84,10 +73,7 @@ impl Conductor {
     pub fn from_props(props: &Properties) -> Result<Conductor> {
         let specular_reflectance = reflectance_texture(props, "specular_reflectance", 1.0)?;
         let ior = ConductorIor::from_props(props)?;
-        Ok(Conductor {
-            ior,
-            specular_reflectance,
-        })
+        Ok(Conductor { ior, specular_reflectance })
     }
 
     /// Lobe flags.
@@ -101,12 +87,6 @@ impl Conductor {
             return None;
         }
         let weight = self.specular_reflectance.eval(uv) * self.ior.fresnel(uv, wi.z);
-        Some(BsdfSample {
-            wo: reflect_local(wi),
-            pdf: 1.0,
-            eta: 1.0,
-            lobe: flags::DELTA_REFLECTION,
-            weight,
-        })
+        Some(BsdfSample { wo: reflect_local(wi), pdf: 1.0, eta: 1.0, lobe: flags::DELTA_REFLECTION, weight })
     }
 }

@@ -22,18 +22,14 @@ use crate::spectrum::Rgb;
 use crate::texture::Texture;
 
 /// Read `int_ior` / `ext_ior` and return their ratio, refusing negative values.
-pub(crate) fn relative_ior(
-    props: &Properties,
-    int_default: &str,
-    require_distinct: bool,
-) -> Result<f32> {
+pub(crate) fn relative_ior(props: &Properties, int_default: &str, require_distinct: bool) -> Result<f32> {
     let int_ior = lookup_ior(props, "int_ior", int_default)?;
     let ext_ior = lookup_ior(props, "ext_ior", "air")?;
     if !(int_ior > 0.0 && ext_ior > 0.0) || (require_distinct && int_ior == ext_ior) {
         let extra = if require_distinct { " and differ" } else { "" };
-        return Err(props.plugin_error(format!(
-            "the interior and exterior indices of refraction must be positive{extra}"
-        )));
+        return Err(
+            props.plugin_error(format!("the interior and exterior indices of refraction must be positive{extra}"))
+        );
     }
     Ok(int_ior / ext_ior)
 }
@@ -55,11 +51,7 @@ impl Dielectric {
         let eta = relative_ior(props, "bk7", false)?;
         let specular_reflectance = reflectance_texture_opt(props, "specular_reflectance")?;
         let specular_transmittance = reflectance_texture_opt(props, "specular_transmittance")?;
-        Ok(Dielectric {
-            eta,
-            specular_reflectance,
-            specular_transmittance,
-        })
+        Ok(Dielectric { eta, specular_reflectance, specular_transmittance })
     }
 
     /// Lobe flags.
@@ -71,33 +63,15 @@ impl Dielectric {
     pub fn sample(&self, mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32) -> Option<BsdfSample> {
         let (r_i, cos_theta_t, eta_it, eta_ti) = fresnel_dielectric(wi.z, self.eta);
         if u1 < r_i {
-            let weight = self
-                .specular_reflectance
-                .as_ref()
-                .map_or(Rgb::ONE, |t| t.eval(uv));
-            Some(BsdfSample {
-                wo: reflect_local(wi),
-                pdf: r_i,
-                eta: 1.0,
-                lobe: flags::DELTA_REFLECTION,
-                weight,
-            })
+            let weight = self.specular_reflectance.as_ref().map_or(Rgb::ONE, |t| t.eval(uv));
+            Some(BsdfSample { wo: reflect_local(wi), pdf: r_i, eta: 1.0, lobe: flags::DELTA_REFLECTION, weight })
         } else {
-            let mut weight = self
-                .specular_transmittance
-                .as_ref()
-                .map_or(Rgb::ONE, |t| t.eval(uv));
+            let mut weight = self.specular_transmittance.as_ref().map_or(Rgb::ONE, |t| t.eval(uv));
             if mode == TransportMode::Radiance {
                 weight *= eta_ti * eta_ti;
             }
             let wo = refract_local(wi, cos_theta_t, eta_ti);
-            Some(BsdfSample {
-                wo,
-                pdf: 1.0 - r_i,
-                eta: eta_it,
-                lobe: flags::DELTA_TRANSMISSION,
-                weight,
-            })
+            Some(BsdfSample { wo, pdf: 1.0 - r_i, eta: eta_it, lobe: flags::DELTA_TRANSMISSION, weight })
         }
     }
 }

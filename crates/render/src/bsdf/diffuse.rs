@@ -25,9 +25,7 @@ pub struct Diffuse {
 impl Diffuse {
     /// From `<bsdf type="diffuse">`.
     pub fn from_props(props: &Properties) -> Result<Diffuse> {
-        Ok(Diffuse {
-            reflectance: reflectance_texture(props, "reflectance", 0.5)?,
-        })
+        Ok(Diffuse { reflectance: reflectance_texture(props, "reflectance", 0.5)? })
     }
 
     /// Lobe flags.
@@ -45,13 +43,7 @@ impl Diffuse {
         if pdf.is_nan() || pdf <= 0.0 {
             return None;
         }
-        Some(BsdfSample {
-            wo,
-            pdf,
-            eta: 1.0,
-            lobe: flags::DIFFUSE_REFLECTION,
-            weight: self.reflectance.eval(uv),
-        })
+        Some(BsdfSample { wo, pdf, eta: 1.0, lobe: flags::DIFFUSE_REFLECTION, weight: self.reflectance.eval(uv) })
     }
 
     /// ρ/π · cos θo.

@@ -14,11 +14,7 @@ use crate::spectrum::Rgb;
 pub fn fresnel_dielectric(cos_theta_i: f32, eta: f32) -> (f32, f32, f32, f32) {
     let outside = cos_theta_i >= 0.0;
     let rcp_eta = 1.0 / eta;
-    let (eta_it, eta_ti) = if outside {
-        (eta, rcp_eta)
-    } else {
-        (rcp_eta, eta)
-    };
+    let (eta_it, eta_ti) = if outside { (eta, rcp_eta) } else { (rcp_eta, eta) };
 
     // Snell's law: squared cosine of the transmitted direction.
     let cos_theta_t_sqr = 1.0 - (1.0 - cos_theta_i * cos_theta_i) * (eta_ti * eta_ti);
@@ -116,11 +112,7 @@ mod tests {
 
     /// Independent reference: the textbook s/p amplitudes in f64.
     fn fresnel_ref(cos_i: f64, eta: f64) -> f64 {
-        let (cos_i, eta) = if cos_i < 0.0 {
-            (-cos_i, 1.0 / eta)
-        } else {
-            (cos_i, eta)
-        };
+        let (cos_i, eta) = if cos_i < 0.0 { (-cos_i, 1.0 / eta) } else { (cos_i, eta) };
         let sin_t2 = (1.0 - cos_i * cos_i) / (eta * eta);
         if sin_t2 >= 1.0 {
             return 1.0;
@@ -163,10 +155,7 @@ mod tests {
             let c = (i as f32 + 0.5) / 20.0;
             let f = fresnel_conductor(c, Rgb::splat(1.5), Rgb::ZERO);
             let r = fresnel_ref(c as f64, 1.5) as f32;
-            assert!(
-                (f - Rgb::splat(r)).abs().max_element() < 1e-4,
-                "{c}: {f} vs {r}"
-            );
+            assert!((f - Rgb::splat(r)).abs().max_element() < 1e-4, "{c}: {f} vs {r}");
         }
         // eta = 0, k = 1 is a perfect mirror (Mitsuba's 'none').
         for i in 0..=20 {
@@ -177,12 +166,7 @@ mod tests {
         // Normal incidence matches the closed form.
         let (eta, k) = (Rgb::new(0.2, 0.9, 1.1), Rgb::new(3.9, 2.4, 2.1));
         let f = fresnel_conductor(1.0, eta, k);
-        assert!(
-            (f - conductor_normal_reflectance(eta, k))
-                .abs()
-                .max_element()
-                < 1e-5
-        );
+        assert!((f - conductor_normal_reflectance(eta, k)).abs().max_element() < 1e-5);
     }
 
     #[test]
@@ -197,10 +181,7 @@ mod tests {
             }
             let exact = 2.0 * s / n as f64;
             let fit = fresnel_diffuse_reflectance(eta as f32) as f64;
-            assert!(
-                (fit - exact).abs() < 0.01 * exact.max(0.05),
-                "eta {eta}: fit {fit}, exact {exact}"
-            );
+            assert!((fit - exact).abs() < 0.01 * exact.max(0.05), "eta {eta}: fit {fit}, exact {exact}");
         }
     }
 }

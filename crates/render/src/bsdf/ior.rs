@@ -56,12 +56,7 @@ pub fn lookup_ior(props: &Properties, name: &str, default: &str) -> Result<f32> 
         Ok(None) => default.to_string(),
         Err(_) => match props.string_opt(name) {
             Ok(Some(s)) => s,
-            _ => {
-                return Err(props.error(
-                    name,
-                    "an index of refraction must be a float or the name of a material",
-                ))
-            }
+            _ => return Err(props.error(name, "an index of refraction must be a float or the name of a material")),
         },
     };
     lookup_ior_name(&value).ok_or_else(|| {
@@ -79,10 +74,7 @@ pub fn lookup_ior(props: &Properties, name: &str, default: &str) -> Result<f32> 
 
 /// Look a conductor preset up by its exact (case-sensitive) Mitsuba name; returns (η, k).
 pub fn conductor_preset(name: &str) -> Option<(Rgb, Rgb)> {
-    CONDUCTOR_PRESETS
-        .iter()
-        .find(|(n, ..)| *n == name)
-        .map(|(_, e, k)| (Rgb::from_array(*e), Rgb::from_array(*k)))
+    CONDUCTOR_PRESETS.iter().find(|(n, ..)| *n == name).map(|(_, e, k)| (Rgb::from_array(*e), Rgb::from_array(*k)))
 }
 
 /// The names of all conductor presets (without `none`).
@@ -191,12 +183,7 @@ mod tests {
         let within = |n: &str, lo: [f32; 3], hi: [f32; 3]| {
             let v = r(n);
             for c in 0..3 {
-                assert!(
-                    v[c] >= lo[c] && v[c] <= hi[c],
-                    "{n}: R = {v}, channel {c} not in [{}, {}]",
-                    lo[c],
-                    hi[c]
-                );
+                assert!(v[c] >= lo[c] && v[c] <= hi[c], "{n}: R = {v}, channel {c} not in [{}, {}]", lo[c], hi[c]);
             }
         };
         within("Ag", [0.93, 0.93, 0.88], [0.99, 0.99, 0.97]);
@@ -205,10 +192,7 @@ mod tests {
         within("Cu", [0.90, 0.55, 0.45], [0.99, 0.75, 0.65]);
         within("Cr", [0.55, 0.55, 0.55], [0.75, 0.75, 0.75]);
         for (n, e, k) in CONDUCTOR_PRESETS {
-            assert!(
-                e.iter().chain(k.iter()).all(|v| v.is_finite() && *v >= 0.0),
-                "{n}"
-            );
+            assert!(e.iter().chain(k.iter()).all(|v| v.is_finite() && *v >= 0.0), "{n}");
             assert!(conductor_preset_names().any(|m| m == n));
         }
         assert!(conductor_preset("none").is_none());

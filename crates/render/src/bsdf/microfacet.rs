@@ -28,10 +28,8 @@ impl MicrofacetType {
             Some(s) => match s.to_lowercase().as_str() {
                 "beckmann" => Ok(MicrofacetType::Beckmann),
                 "ggx" => Ok(MicrofacetType::Ggx),
-                _ => Err(props.error(
-                    "distribution",
-                    format!("invalid distribution \"{s}\", must be \"beckmann\" or \"ggx\""),
-                )),
+                _ => Err(props
+                    .error("distribution", format!("invalid distribution \"{s}\", must be \"beckmann\" or \"ggx\""))),
             },
         }
     }
@@ -70,22 +68,10 @@ impl MicrofacetParams {
             }
             let alpha_u = props.texture("alpha_u", Rgb::splat(0.1))?;
             let alpha_v = props.texture("alpha_v", Rgb::splat(0.1))?;
-            Ok(MicrofacetParams {
-                kind,
-                alpha_u,
-                alpha_v,
-                isotropic: false,
-                sample_visible,
-            })
+            Ok(MicrofacetParams { kind, alpha_u, alpha_v, isotropic: false, sample_visible })
         } else {
             let alpha = props.texture("alpha", Rgb::splat(0.1))?;
-            Ok(MicrofacetParams {
-                kind,
-                alpha_u: alpha.clone(),
-                alpha_v: alpha,
-                isotropic: true,
-                sample_visible,
-            })
+            Ok(MicrofacetParams { kind, alpha_u: alpha.clone(), alpha_v: alpha, isotropic: true, sample_visible })
         }
     }
 
@@ -93,11 +79,7 @@ impl MicrofacetParams {
     #[inline]
     pub fn at(&self, uv: Vec2) -> Microfacet {
         let au = self.alpha_u.eval_1(uv);
-        let av = if self.isotropic {
-            au
-        } else {
-            self.alpha_v.eval_1(uv)
-        };
+        let av = if self.isotropic { au } else { self.alpha_v.eval_1(uv) };
         Microfacet::new(self.kind, au, av, self.sample_visible)
     }
 }
@@ -121,18 +103,8 @@ const INV_SQRT_PI: f32 = 0.564_189_6;
 impl Microfacet {
     /// A distribution; roughness values below 1e-4 are clamped as Mitsuba does.
     #[inline]
-    pub fn new(
-        kind: MicrofacetType,
-        alpha_u: f32,
-        alpha_v: f32,
-        sample_visible: bool,
-    ) -> Microfacet {
-        Microfacet {
-            kind,
-            alpha_u: alpha_u.max(1e-4),
-            alpha_v: alpha_v.max(1e-4),
-            sample_visible,
-        }
+    pub fn new(kind: MicrofacetType, alpha_u: f32, alpha_v: f32, sample_visible: bool) -> Microfacet {
+        Microfacet { kind, alpha_u: alpha_u.max(1e-4), alpha_v: alpha_v.max(1e-4), sample_visible }
     }
 
     /// True when α_u = α_v.
@@ -155,12 +127,8 @@ impl Microfacet {
         let ct = m.z;
         let ct2 = ct * ct;
         let r = match self.kind {
-            MicrofacetType::Beckmann => {
-                (-(sqr(m.x / au) + sqr(m.y / av)) / ct2).exp() / (PI * au * av * ct2 * ct2)
-            }
-            MicrofacetType::Ggx => {
-                1.0 / (PI * au * av * sqr(sqr(m.x / au) + sqr(m.y / av) + sqr(m.z)))
-            }
+            MicrofacetType::Beckmann => (-(sqr(m.x / au) + sqr(m.y / av)) / ct2).exp() / (PI * au * av * ct2 * ct2),
+            MicrofacetType::Ggx => 1.0 / (PI * au * av * sqr(sqr(m.x / au) + sqr(m.y / av) + sqr(m.z))),
         };
         // Also rejects NaN and the lower hemisphere.
         if r * ct > 1e-20 {
@@ -201,13 +169,15 @@ impl Microfacet {
         let tan_theta_alpha_2 = xy_alpha_2 / sqr(v.z);
         match self.kind {
             MicrofacetType::Beckmann => {
+                // The exact Smith term, 2 / (1 + erf(a) + e^(−a²)/(a√π)). Mitsuba uses a
+                // rational fit (≤ 0.35 % error) that its exact visible-normal sampler does not
+                // share, so its pdf is not the sampler's density; the exact term keeps them equal.
                 let a = 1.0 / tan_theta_alpha_2.sqrt();
-                if a >= 1.6 {
+                if a >= 8.0 {
                     1.0
                 } else {
-                    // Mitsuba's rational fit (< 0.35 % relative error).
-                    let a2 = a * a;
-                    (3.535 * a + 2.181 * a2) / (1.0 + 2.276 * a + 2.577 * a2)
+                    let g = 2.0 / (1.0 + erf(a) + (-a * a).exp() / (a * std::f32::consts::PI.sqrt()));
+                    g.min(1.0)
                 }
             }
             MicrofacetType::Ggx => 2.0 / (1.0 + (1.0 + tan_theta_alpha_2).sqrt()),
@@ -227,11 +197,7 @@ impl Microfacet {
                 let tmp = ratio * (2.0 * PI * u.y).tan();
                 let cos_phi = (1.0 / (tmp * tmp + 1.0).sqrt()).copysign((u.y - 0.5).abs() - 0.25);
                 let sin_phi = cos_phi * tmp;
-                (
-                    sin_phi,
-                    cos_phi,
-                    1.0 / (sqr(cos_phi / au) + sqr(sin_phi / av)),
-                )
+                (sin_phi, cos_phi, 1.0 / (sqr(cos_phi / au) + sqr(sin_phi / av)))
             };
             let (cos_theta, pdf) = match self.kind {
                 MicrofacetType::Beckmann => {
@@ -248,10 +214,7 @@ impl Microfacet {
                 }
             };
             let sin_theta = safe_sqrt(1.0 - cos_theta * cos_theta);
-            (
-                Vec3::new(cos_phi * sin_theta, sin_phi * sin_theta, cos_theta),
-                pdf,
-            )
+            (Vec3::new(cos_phi * sin_theta, sin_phi * sin_theta, cos_theta), pdf)
         } else {
             // Stretch wi to the α = 1 configuration.
             let wi_p = Vec3::new(au * wi.x, av * wi.y, wi.z).normalize();
@@ -277,8 +240,7 @@ impl Microfacet {
                 let u = u.clamp(Vec2::splat(1e-6), Vec2::splat(1.0 - 1e-6));
                 // Initial guess: the analytic solution for θi = π/2.
                 let mut x = maxval - (maxval + 1.0) * erf((-u.x.ln()).sqrt());
-                let ux =
-                    u.x * (1.0 + maxval + INV_SQRT_PI * tan_theta_i * (-sqr(cot_theta_i)).exp());
+                let ux = u.x * (1.0 + maxval + INV_SQRT_PI * tan_theta_i * (-sqr(cot_theta_i)).exp());
                 for _ in 0..3 {
                     let slope = erfinv(x);
                     let value = 1.0 + x + INV_SQRT_PI * tan_theta_i * (-sqr(slope)).exp() - ux;
@@ -324,8 +286,7 @@ pub fn erf(x: f32) -> f32 {
                 + t * (0.096_784_18
                     + t * (-0.186_288_06
                         + t * (0.278_868_07
-                            + t * (-1.135_204
-                                + t * (1.488_515_9 + t * (-0.822_152_2 + t * 0.170_872_77))))))));
+                            + t * (-1.135_204 + t * (1.488_515_9 + t * (-0.822_152_2 + t * 0.170_872_77))))))));
     // exp underflows to 0 for large |x| (and t·0 = 0 at infinity), giving ±1.
     let r = 1.0 - t * poly.exp();
     if x >= 0.0 {
@@ -339,11 +300,7 @@ pub fn erf(x: f32) -> f32 {
 /// outside.
 pub fn erfinv(x: f32) -> f32 {
     if x.is_nan() || x.abs() >= 1.0 {
-        return if x.abs() == 1.0 {
-            f32::INFINITY.copysign(x)
-        } else {
-            f32::NAN
-        };
+        return if x.abs() == 1.0 { f32::INFINITY.copysign(x) } else { f32::NAN };
     }
     let mut w = -((1.0 - x) * (1.0 + x)).ln();
     let p = if w < 5.0 {
@@ -459,12 +416,7 @@ pub fn eval_reflectance(distr: &Microfacet, wi: Vec3, eta: f32, gl: &(Vec<f64>, 
 
 /// Directional transmittance of a rough dielectric interface (same method as
 /// [`eval_reflectance`]; Mitsuba's `eval_transmittance`).
-pub fn eval_transmittance(
-    distr: &Microfacet,
-    wi: Vec3,
-    eta: f32,
-    gl: &(Vec<f64>, Vec<f64>),
-) -> f64 {
+pub fn eval_transmittance(distr: &Microfacet, wi: Vec3, eta: f32, gl: &(Vec<f64>, Vec<f64>)) -> f64 {
     let (nodes, weights) = gl;
     let mut result = 0.0f64;
     for (j, &ny) in nodes.iter().enumerate() {
@@ -520,20 +472,12 @@ mod tests {
             (2.0, 0.995_322_265_0),
             (-1.5, -0.966_105_146_5),
         ] {
-            assert!(
-                (erf(x) as f64 - e).abs() < 3e-7,
-                "erf({x}) = {} vs {e}",
-                erf(x)
-            );
+            assert!((erf(x) as f64 - e).abs() < 3e-7, "erf({x}) = {} vs {e}", erf(x));
         }
         for i in 1..200 {
             let y = -1.0 + 2.0 * i as f32 / 200.0;
             let x = erfinv(y);
-            assert!(
-                (erf(x) - y).abs() < 2e-6 * (1.0 + y.abs()),
-                "erf(erfinv({y})) = {}",
-                erf(x)
-            );
+            assert!((erf(x) - y).abs() < 2e-6 * (1.0 + y.abs()), "erf(erfinv({y})) = {}", erf(x));
         }
     }
 
@@ -544,11 +488,7 @@ mod tests {
             assert!((w.iter().sum::<f64>() - 2.0).abs() < 1e-12, "n {n}");
             // Exact up to degree 2n − 1.
             let deg = (2 * n - 1).min(30);
-            let s: f64 = x
-                .iter()
-                .zip(&w)
-                .map(|(x, w)| w * x.powi(deg as i32 - (deg as i32 % 2)))
-                .sum();
+            let s: f64 = x.iter().zip(&w).map(|(x, w)| w * x.powi(deg as i32 - (deg as i32 % 2))).sum();
             let d = (deg - deg % 2) as f64;
             assert!((s - 2.0 / (d + 1.0)).abs() < 1e-10, "n {n}: {s}");
         }
@@ -583,16 +523,8 @@ mod tests {
                 assert!((vis - 1.0).abs() < 5e-3, "{d:?} wi {wi}: ∫pdf = {vis}");
                 // Smith: ∫ G1(wi,m) max(0, wi·m) D(m) dm = cos θi (exact for GGX, approximate for
                 // Mitsuba's rational Beckmann fit).
-                let tol = if d.kind == MicrofacetType::Beckmann {
-                    1e-2
-                } else {
-                    5e-3
-                };
-                assert!(
-                    (g1w / wi.z as f64 - 1.0).abs() < tol,
-                    "{d:?} wi {wi}: {g1w} vs {}",
-                    wi.z
-                );
+                let tol = if d.kind == MicrofacetType::Beckmann { 1e-2 } else { 5e-3 };
+                assert!((g1w / wi.z as f64 - 1.0).abs() < tol, "{d:?} wi {wi}: {g1w} vs {}", wi.z);
             }
         }
     }
@@ -604,19 +536,8 @@ mod tests {
         let n = cfgs.len() * wis().len();
         for d in cfgs {
             for wi in wis() {
-                // Mitsuba's Beckmann pdf uses its rational Smith fit, whose normalisation error
-                // (≤ 0.35 %) the visible-normal sampler does not share: widen the integral check.
-                let tol = if d.kind == MicrofacetType::Beckmann && d.sample_visible {
-                    4e-3
-                } else {
-                    2e-3
-                };
-                let cfg = Config {
-                    sample_count: 200_000,
-                    test_count: n,
-                    integral_tolerance: tol,
-                    ..Config::default()
-                };
+                let tol = 2e-3;
+                let cfg = Config { sample_count: 200_000, test_count: n, integral_tolerance: tol, ..Config::default() };
                 let r = test_directions(
                     &cfg,
                     |u| {

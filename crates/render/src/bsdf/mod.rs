@@ -83,8 +83,7 @@ pub mod flags {
     /// Any delta lobe.
     pub const DELTA: u32 = DELTA_REFLECTION | DELTA_TRANSMISSION;
     /// Any smooth (non-delta) lobe.
-    pub const SMOOTH: u32 =
-        DIFFUSE_REFLECTION | DIFFUSE_TRANSMISSION | GLOSSY_REFLECTION | GLOSSY_TRANSMISSION;
+    pub const SMOOTH: u32 = DIFFUSE_REFLECTION | DIFFUSE_TRANSMISSION | GLOSSY_REFLECTION | GLOSSY_TRANSMISSION;
 }
 
 /// The result of sampling a BSDF.
@@ -151,9 +150,7 @@ impl Bsdf {
 
     /// Mitsuba's default BSDF for shapes without one: `diffuse` with reflectance 0.5.
     pub fn default_diffuse() -> Bsdf {
-        Bsdf::Diffuse(Diffuse {
-            reflectance: Texture::constant(Rgb::splat(0.5)),
-        })
+        Bsdf::Diffuse(Diffuse { reflectance: Texture::constant(Rgb::splat(0.5)) })
     }
 
     /// Union of the lobe flags.
@@ -179,14 +176,7 @@ impl Bsdf {
     }
 
     /// Sample `wo` given `wi`; `u1` chooses a lobe, `u2` the direction within it.
-    pub fn sample(
-        &self,
-        mode: TransportMode,
-        uv: Vec2,
-        wi: Vec3,
-        u1: f32,
-        u2: Vec2,
-    ) -> Option<BsdfSample> {
+    pub fn sample(&self, mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, u2: Vec2) -> Option<BsdfSample> {
         let s = match self {
             Bsdf::Black => None,
             Bsdf::Diffuse(b) => b.sample(uv, wi, u2),
@@ -199,20 +189,14 @@ impl Bsdf {
             Bsdf::ThinDielectric(b) => b.sample(uv, wi, u1),
             Bsdf::TwoSided(b) => b.sample(mode, uv, wi, u1, u2),
         }?;
-        let ok = s.pdf > 0.0
-            && s.pdf.is_finite()
-            && is_finite(s.weight)
-            && s.wo.is_finite()
-            && s.eta.is_finite();
+        let ok = s.pdf > 0.0 && s.pdf.is_finite() && is_finite(s.weight) && s.wo.is_finite() && s.eta.is_finite();
         ok.then_some(s)
     }
 
     /// f(wi, wo)·|cos θo| (smooth lobes only).
     pub fn eval(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> Rgb {
         let v = match self {
-            Bsdf::Black | Bsdf::Conductor(_) | Bsdf::Dielectric(_) | Bsdf::ThinDielectric(_) => {
-                return Rgb::ZERO
-            }
+            Bsdf::Black | Bsdf::Conductor(_) | Bsdf::Dielectric(_) | Bsdf::ThinDielectric(_) => return Rgb::ZERO,
             Bsdf::Diffuse(b) => b.eval(uv, wi, wo),
             Bsdf::RoughConductor(b) => b.eval(uv, wi, wo),
             Bsdf::Plastic(b) => b.eval(uv, wi, wo),
@@ -226,9 +210,7 @@ impl Bsdf {
     /// The pdf with which `sample` produces `wo` (smooth lobes only).
     pub fn pdf(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> f32 {
         let p = match self {
-            Bsdf::Black | Bsdf::Conductor(_) | Bsdf::Dielectric(_) | Bsdf::ThinDielectric(_) => {
-                return 0.0
-            }
+            Bsdf::Black | Bsdf::Conductor(_) | Bsdf::Dielectric(_) | Bsdf::ThinDielectric(_) => return 0.0,
             Bsdf::Diffuse(b) => b.pdf(wi, wo),
             Bsdf::RoughConductor(b) => b.pdf(uv, wi, wo),
             Bsdf::Plastic(b) => b.pdf(wi, wo),
@@ -256,10 +238,7 @@ impl Bsdf {
             Bsdf::RoughDielectric(b) => b.eval_pdf(mode, uv, wi, wo),
             Bsdf::TwoSided(b) => b.eval_pdf(mode, uv, wi, wo),
         };
-        (
-            finite_or_zero(v),
-            if p.is_finite() && p > 0.0 { p } else { 0.0 },
-        )
+        (finite_or_zero(v), if p.is_finite() && p > 0.0 { p } else { 0.0 })
     }
 }
 
@@ -269,13 +248,9 @@ impl Bsdf {
 pub(crate) fn reflectance_texture_opt(props: &Properties, name: &str) -> Result<Option<Texture>> {
     let t = props.texture_opt(name)?;
     if let Some(Texture::Constant(c)) = &t {
-        let given_as_rgb =
-            matches!(props.rgb_opt(name), Ok(Some(_))) && props.float_opt(name).is_err();
+        let given_as_rgb = matches!(props.rgb_opt(name), Ok(Some(_))) && props.float_opt(name).is_err();
         if given_as_rgb && (c.min_element() < 0.0 || c.max_element() > 1.0) {
-            return Err(props.error(
-                name,
-                format!("invalid RGB reflectance value {c}, must be in the range [0, 1]"),
-            ));
+            return Err(props.error(name, format!("invalid RGB reflectance value {c}, must be in the range [0, 1]")));
         }
     }
     Ok(t)
@@ -283,8 +258,7 @@ pub(crate) fn reflectance_texture_opt(props: &Properties, name: &str) -> Result<
 
 /// [`reflectance_texture_opt`] with a constant default.
 pub(crate) fn reflectance_texture(props: &Properties, name: &str, default: f32) -> Result<Texture> {
-    Ok(reflectance_texture_opt(props, name)?
-        .unwrap_or_else(|| Texture::constant(Rgb::splat(default))))
+    Ok(reflectance_texture_opt(props, name)?.unwrap_or_else(|| Texture::constant(Rgb::splat(default))))
 }
 
 #[inline]

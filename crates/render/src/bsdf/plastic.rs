@@ -74,8 +74,7 @@ impl Plastic {
         let diffuse_reflectance = reflectance_texture(props, "diffuse_reflectance", 0.5)?;
         let specular_reflectance = reflectance_texture_opt(props, "specular_reflectance")?;
         let nonlinear = props.bool("nonlinear", false)?;
-        let specular_sampling_weight =
-            specular_sampling_weight(&diffuse_reflectance, specular_reflectance.as_ref());
+        let specular_sampling_weight = specular_sampling_weight(&diffuse_reflectance, specular_reflectance.as_ref());
         Ok(Plastic {
             diffuse_reflectance,
             specular_reflectance,
@@ -107,11 +106,7 @@ impl Plastic {
 
     #[inline]
     fn diffuse_value(&self, uv: Vec2, f_i: f32, f_o: f32) -> Rgb {
-        let diff = internal_scattering(
-            self.diffuse_reflectance.eval(uv),
-            self.fdr_int,
-            self.nonlinear,
-        );
+        let diff = internal_scattering(self.diffuse_reflectance.eval(uv), self.fdr_int, self.nonlinear);
         diff * (self.inv_eta_2 * (1.0 - f_i) * (1.0 - f_o))
     }
 
@@ -123,10 +118,7 @@ impl Plastic {
         let f_i = fresnel_dielectric(wi.z, self.eta).0;
         let prob_specular = self.prob_specular(f_i);
         if u1 < prob_specular {
-            let spec = self
-                .specular_reflectance
-                .as_ref()
-                .map_or(Rgb::ONE, |t| t.eval(uv));
+            let spec = self.specular_reflectance.as_ref().map_or(Rgb::ONE, |t| t.eval(uv));
             let weight = spec * (f_i / prob_specular);
             Some(BsdfSample {
                 wo: reflect_local(wi),
@@ -144,13 +136,7 @@ impl Plastic {
             }
             let f_o = fresnel_dielectric(wo.z, self.eta).0;
             let weight = self.diffuse_value(uv, f_i, f_o) / prob_diffuse;
-            Some(BsdfSample {
-                wo,
-                pdf,
-                eta: 1.0,
-                lobe: flags::DIFFUSE_REFLECTION,
-                weight,
-            })
+            Some(BsdfSample { wo, pdf, eta: 1.0, lobe: flags::DIFFUSE_REFLECTION, weight })
         }
     }
 
@@ -181,9 +167,6 @@ impl Plastic {
         let f_i = fresnel_dielectric(wi.z, self.eta).0;
         let f_o = fresnel_dielectric(wo.z, self.eta).0;
         let hemi = warp::square_to_cosine_hemisphere_pdf(wo);
-        (
-            self.diffuse_value(uv, f_i, f_o) * hemi,
-            hemi * (1.0 - self.prob_specular(f_i)),
-        )
+        (self.diffuse_value(uv, f_i, f_o) * hemi, hemi * (1.0 - self.prob_specular(f_i)))
     }
 }

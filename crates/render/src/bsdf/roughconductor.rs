@@ -41,11 +41,7 @@ impl RoughConductor {
         let ior = ConductorIor::from_props(props)?;
         let distr = MicrofacetParams::from_props(props)?;
         let specular_reflectance = reflectance_texture_opt(props, "specular_reflectance")?;
-        Ok(RoughConductor {
-            distr,
-            ior,
-            specular_reflectance,
-        })
+        Ok(RoughConductor { distr, ior, specular_reflectance })
     }
 
     /// Lobe flags.
@@ -55,9 +51,7 @@ impl RoughConductor {
 
     #[inline]
     fn spec(&self, uv: Vec2) -> Rgb {
-        self.specular_reflectance
-            .as_ref()
-            .map_or(Rgb::ONE, |t| t.eval(uv))
+        self.specular_reflectance.as_ref().map_or(Rgb::ONE, |t| t.eval(uv))
     }
 
     /// Sample a microfacet normal and reflect about it.
@@ -73,20 +67,10 @@ impl RoughConductor {
         if pdf_m.is_nan() || pdf_m <= 0.0 || wo.z <= 0.0 || dot_i <= 0.0 || dot_o <= 0.0 {
             return None;
         }
-        let g = if d.sample_visible {
-            d.smith_g1(wo, m)
-        } else {
-            d.g(wi, wo, m) * dot_i / (wi.z * m.z)
-        };
+        let g = if d.sample_visible { d.smith_g1(wo, m) } else { d.g(wi, wo, m) * dot_i / (wi.z * m.z) };
         let pdf = pdf_m / (4.0 * dot_o);
         let weight = self.ior.fresnel(uv, dot_i) * self.spec(uv) * g;
-        Some(BsdfSample {
-            wo,
-            pdf,
-            eta: 1.0,
-            lobe: flags::GLOSSY_REFLECTION,
-            weight,
-        })
+        Some(BsdfSample { wo, pdf, eta: 1.0, lobe: flags::GLOSSY_REFLECTION, weight })
     }
 
     /// f·cos θo.
@@ -129,11 +113,7 @@ impl RoughConductor {
         }
         let g = d.g(wi, wo, h);
         let value = self.ior.fresnel(uv, wi.dot(h)) * self.spec(uv) * (dd * g / (4.0 * wi.z));
-        let pdf = if wi.dot(h) > 0.0 && wo.dot(h) > 0.0 {
-            Self::lobe_pdf(&d, wi, wo, h, dd)
-        } else {
-            0.0
-        };
+        let pdf = if wi.dot(h) > 0.0 && wo.dot(h) > 0.0 { Self::lobe_pdf(&d, wi, wo, h, dd) } else { 0.0 };
         (value, pdf)
     }
 }

@@ -52,13 +52,7 @@ impl RoughDielectric {
         let specular_transmittance = reflectance_texture_opt(props, "specular_transmittance")?;
         let eta = relative_ior(props, "bk7", true)?;
         let distr = MicrofacetParams::from_props(props)?;
-        Ok(RoughDielectric {
-            distr,
-            eta,
-            inv_eta: 1.0 / eta,
-            specular_reflectance,
-            specular_transmittance,
-        })
+        Ok(RoughDielectric { distr, eta, inv_eta: 1.0 / eta, specular_reflectance, specular_transmittance })
     }
 
     /// Lobe flags.
@@ -77,14 +71,7 @@ impl RoughDielectric {
     }
 
     /// Sample a microfacet normal, then reflect (`u1 < F`) or refract about it.
-    pub fn sample(
-        &self,
-        mode: TransportMode,
-        uv: Vec2,
-        wi: Vec3,
-        u1: f32,
-        u2: Vec2,
-    ) -> Option<BsdfSample> {
+    pub fn sample(&self, mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, u2: Vec2) -> Option<BsdfSample> {
         let cos_theta_i = wi.z;
         if cos_theta_i == 0.0 {
             return None;
@@ -101,24 +88,11 @@ impl RoughDielectric {
         let reflected = u1 < f;
         let (wo, mut weight, eta, lobe, prob, dwh_dwo) = if reflected {
             let wo = reflect(wi, m);
-            let w = self
-                .specular_reflectance
-                .as_ref()
-                .map_or(Rgb::ONE, |t| t.eval(uv));
-            (
-                wo,
-                w,
-                1.0,
-                flags::GLOSSY_REFLECTION,
-                f,
-                1.0 / (4.0 * wo.dot(m)),
-            )
+            let w = self.specular_reflectance.as_ref().map_or(Rgb::ONE, |t| t.eval(uv));
+            (wo, w, 1.0, flags::GLOSSY_REFLECTION, f, 1.0 / (4.0 * wo.dot(m)))
         } else {
             let wo = refract(wi, m, cos_theta_t, eta_ti);
-            let mut w = self
-                .specular_transmittance
-                .as_ref()
-                .map_or(Rgb::ONE, |t| t.eval(uv));
+            let mut w = self.specular_transmittance.as_ref().map_or(Rgb::ONE, |t| t.eval(uv));
             if mode == TransportMode::Radiance {
                 w *= eta_ti * eta_ti;
             }
@@ -140,23 +114,13 @@ impl RoughDielectric {
             weight *= d.g(wi, wo, m) * (dot_i / (cos_theta_i * m.z)).abs() * ratio;
         }
         let pdf = pdf_m * prob * dwh_dwo.abs();
-        Some(BsdfSample {
-            wo,
-            pdf,
-            eta,
-            lobe,
-            weight,
-        })
+        Some(BsdfSample { wo, pdf, eta, lobe, weight })
     }
 
     /// Half vector (pointing up) and the relative IOR η on the far side for (wi, wo).
     #[inline]
     fn half_vector(&self, wi: Vec3, wo: Vec3, reflect: bool) -> (Vec3, f32, f32) {
-        let (eta, inv_eta) = if wi.z > 0.0 {
-            (self.eta, self.inv_eta)
-        } else {
-            (self.inv_eta, self.eta)
-        };
+        let (eta, inv_eta) = if wi.z > 0.0 { (self.eta, self.inv_eta) } else { (self.inv_eta, self.eta) };
         let m = (wi + wo * if reflect { 1.0 } else { eta }).normalize();
         (m * 1.0f32.copysign(m.z), eta, inv_eta)
     }
@@ -199,21 +163,12 @@ impl RoughDielectric {
         let f = fresnel_dielectric(dot_i, self.eta).0;
         if reflect {
             let v = f * dd * g / (4.0 * wi.z.abs());
-            self.specular_reflectance
-                .as_ref()
-                .map_or(Rgb::splat(v), |t| t.eval(uv) * v)
+            self.specular_reflectance.as_ref().map_or(Rgb::splat(v), |t| t.eval(uv) * v)
         } else {
-            let scale = if mode == TransportMode::Radiance {
-                inv_eta * inv_eta
-            } else {
-                1.0
-            };
-            let v = (scale * (1.0 - f) * dd * g * eta * eta * dot_i * dot_o
-                / (wi.z * (dot_i + eta * dot_o).powi(2)))
-            .abs();
-            self.specular_transmittance
-                .as_ref()
-                .map_or(Rgb::splat(v), |t| t.eval(uv) * v)
+            let scale = if mode == TransportMode::Radiance { inv_eta * inv_eta } else { 1.0 };
+            let v =
+                (scale * (1.0 - f) * dd * g * eta * eta * dot_i * dot_o / (wi.z * (dot_i + eta * dot_o).powi(2))).abs();
+            self.specular_transmittance.as_ref().map_or(Rgb::splat(v), |t| t.eval(uv) * v)
         }
     }
 
@@ -227,13 +182,7 @@ impl RoughDielectric {
         self.eval_pdf_inner(Some(mode), uv, wi, wo)
     }
 
-    fn eval_pdf_inner(
-        &self,
-        mode: Option<TransportMode>,
-        uv: Vec2,
-        wi: Vec3,
-        wo: Vec3,
-    ) -> (Rgb, f32) {
+    fn eval_pdf_inner(&self, mode: Option<TransportMode>, uv: Vec2, wi: Vec3, wo: Vec3) -> (Rgb, f32) {
         let cos_theta_i = wi.z;
         if cos_theta_i == 0.0 {
             return (Rgb::ZERO, 0.0);
@@ -241,18 +190,12 @@ impl RoughDielectric {
         let reflect = cos_theta_i * wo.z > 0.0;
         let (m, eta, inv_eta) = self.half_vector(wi, wo, reflect);
         let d = self.distr.at(uv);
-        let value = mode.map_or(Rgb::ZERO, |mode| {
-            self.eval_m(mode, uv, wi, wo, m, eta, inv_eta, reflect, &d)
-        });
+        let value = mode.map_or(Rgb::ZERO, |mode| self.eval_m(mode, uv, wi, wo, m, eta, inv_eta, reflect, &d));
         let (dot_i, dot_o) = (wi.dot(m), wo.dot(m));
         if dot_i * cos_theta_i <= 0.0 || dot_o * wo.z <= 0.0 {
             return (value, 0.0);
         }
-        let dwh_dwo = if reflect {
-            1.0 / (4.0 * dot_o)
-        } else {
-            eta * eta * dot_o / (dot_i + eta * dot_o).powi(2)
-        };
+        let dwh_dwo = if reflect { 1.0 / (4.0 * dot_o) } else { eta * eta * dot_o / (dot_i + eta * dot_o).powi(2) };
         let sd = Self::sampling_distr(&d, cos_theta_i);
         let mut prob = sd.pdf(wi * 1.0f32.copysign(cos_theta_i), m);
         let f = fresnel_dielectric(dot_i, self.eta).0;

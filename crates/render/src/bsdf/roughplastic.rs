@@ -26,9 +26,7 @@ use rayon::prelude::*;
 
 use crate::bsdf::dielectric::relative_ior;
 use crate::bsdf::fresnel::fresnel_dielectric;
-use crate::bsdf::microfacet::{
-    eval_reflectance, eval_transmittance, gauss_legendre, Microfacet, MicrofacetType,
-};
+use crate::bsdf::microfacet::{eval_reflectance, eval_transmittance, gauss_legendre, Microfacet, MicrofacetType};
 use crate::bsdf::plastic::{internal_scattering, specular_sampling_weight};
 use crate::bsdf::{flags, reflectance_texture, reflectance_texture_opt, BsdfSample};
 use crate::error::Result;
@@ -81,10 +79,7 @@ fn compute_tables(kind: MicrofacetType, alpha: f32, eta: f32) -> RoughPlasticTab
             let mu = (i as f32 / (TRANSMITTANCE_RES - 1) as f32).max(1e-6);
             let wi = Vec3::new((1.0 - mu * mu).sqrt(), 0.0, mu);
             let t = eval_transmittance(&distr, wi, eta, &gl_t) as f32;
-            (
-                t,
-                eval_reflectance(&distr, wi, 1.0 / eta, &gl_r) * mu as f64,
-            )
+            (t, eval_reflectance(&distr, wi, 1.0 / eta, &gl_r) * mu as f64)
         })
         .collect();
     let mut external_transmittance = [0.0f32; TRANSMITTANCE_RES];
@@ -95,10 +90,7 @@ fn compute_tables(kind: MicrofacetType, alpha: f32, eta: f32) -> RoughPlasticTab
     }
     // Mitsuba: 2 · mean over the 64 nodes of R(μ) μ.
     let internal_reflectance = (2.0 * refl_sum / TRANSMITTANCE_RES as f64) as f32;
-    RoughPlasticTables {
-        external_transmittance,
-        internal_reflectance,
-    }
+    RoughPlasticTables { external_transmittance, internal_reflectance }
 }
 
 /// Rough plastic.
@@ -145,12 +137,9 @@ impl RoughPlastic {
         let sample_visible = props.bool("sample_visible", true)?;
         let distr = Microfacet::new(kind, au, av, sample_visible);
         if !distr.is_isotropic() {
-            return Err(
-                props.plugin_error("anisotropic microfacet distributions are not supported")
-            );
+            return Err(props.plugin_error("anisotropic microfacet distributions are not supported"));
         }
-        let specular_sampling_weight =
-            specular_sampling_weight(&diffuse_reflectance, specular_reflectance.as_ref());
+        let specular_sampling_weight = specular_sampling_weight(&diffuse_reflectance, specular_reflectance.as_ref());
         let tables = rough_plastic_tables(kind, distr.alpha_u, eta);
         Ok(RoughPlastic {
             diffuse_reflectance,
@@ -208,22 +197,13 @@ impl RoughPlastic {
             let (m, _) = self.distr.sample(wi, u2);
             (reflect(wi, m), flags::GLOSSY_REFLECTION)
         } else {
-            (
-                warp::square_to_cosine_hemisphere(u2),
-                flags::DIFFUSE_REFLECTION,
-            )
+            (warp::square_to_cosine_hemisphere(u2), flags::DIFFUSE_REFLECTION)
         };
         let (value, pdf) = self.eval_pdf(uv, wi, wo);
         if pdf.is_nan() || pdf <= 0.0 {
             return None;
         }
-        Some(BsdfSample {
-            wo,
-            pdf,
-            eta: 1.0,
-            lobe,
-            weight: value / pdf,
-        })
+        Some(BsdfSample { wo, pdf, eta: 1.0, lobe, weight: value / pdf })
     }
 
     /// f·cos θo of both lobes.
@@ -265,11 +245,8 @@ impl RoughPlastic {
             value *= s.eval(uv);
         }
         let (t_i, t_o) = (self.transmittance(wi.z), self.transmittance(wo.z));
-        let diff = internal_scattering(
-            self.diffuse_reflectance.eval(uv),
-            self.tables.internal_reflectance,
-            self.nonlinear,
-        );
+        let diff =
+            internal_scattering(self.diffuse_reflectance.eval(uv), self.tables.internal_reflectance, self.nonlinear);
         value += diff * (INV_PI * self.inv_eta_2 * wo.z * t_i * t_o);
         (value, self.pdf_h(wi, wo, h, d))
     }

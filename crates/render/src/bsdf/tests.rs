@@ -63,36 +63,17 @@ fn flipz(v: Vec3) -> Vec3 {
 /// instead of at its poles, where a near-specular lobe would fall within one sliver of cos θ. The
 /// shading normal maps to φ = 0, so the horizon (the pdf's discontinuity) is the cell boundary
 /// φ = ±π/2.
-///
-/// Beckmann with visible-normal sampling: Mitsuba's pdf uses its rational Smith G1 fit (≤ 0.35 %
-/// error), while the sampler follows the exact visible-normal distribution, so the pdf's
-/// integral is off by up to ~0.3 % at grazing incidence; the integral tolerance is widened to
-/// 4e-3 for those (`beckmann_visible`).
-fn chi2_smooth_cfg(
-    name: &str,
-    b: &Bsdf,
-    wi: Vec3,
-    mode: TransportMode,
-    test_count: usize,
-    beckmann_visible: bool,
-) {
+
+fn chi2_smooth_cfg(name: &str, b: &Bsdf, wi: Vec3, mode: TransportMode, test_count: usize, beckmann_visible: bool) {
     let horiz = Vec3::new(wi.x, wi.y, 0.0);
-    let hz = if horiz.length() > 1e-4 {
-        Vec3::Z.cross(horiz).normalize()
-    } else {
-        Vec3::Y
-    };
+    let hz = if horiz.length() > 1e-4 { Vec3::Z.cross(horiz).normalize() } else { Vec3::Y };
     let hx = Vec3::Z;
     let hy = hz.cross(hx);
     let to_h = |d: Vec3| Vec3::new(d.dot(hx), d.dot(hy), d.dot(hz));
     let from_h = |d: Vec3| hx * d.x + hy * d.y + hz * d.z;
-    let integral_tolerance = if beckmann_visible { 4e-3 } else { 2e-3 };
-    let cfg = Config {
-        sample_count: 300_000,
-        test_count,
-        integral_tolerance,
-        ..Config::default()
-    };
+    let _ = beckmann_visible;
+    let integral_tolerance = 2e-3;
+    let cfg = Config { sample_count: 300_000, test_count, integral_tolerance, ..Config::default() };
     let r = test_directions(
         &cfg,
         |u| {
@@ -110,8 +91,7 @@ fn chi2_smooth_cfg(
 }
 
 fn chi2_smooth(name: &str, b: &Bsdf, wi: Vec3, mode: TransportMode, test_count: usize) {
-    let bv =
-        name.contains("beckmann") && !name.contains("not visible") && !name.contains("vis=false");
+    let bv = name.contains("beckmann") && !name.contains("not visible") && !name.contains("vis=false");
     chi2_smooth_cfg(name, b, wi, mode, test_count, bv)
 }
 
@@ -125,42 +105,18 @@ fn check_weights(name: &str, b: &Bsdf, wi: Vec3, mode: TransportMode, n: usize) 
         let Some(s) = b.sample(mode, UV, wi, u1, u2) else {
             continue;
         };
-        assert!(
-            (s.wo.length() - 1.0).abs() < 1e-3,
-            "{name}: |wo| = {}",
-            s.wo.length()
-        );
-        assert!(
-            s.weight.min_element() >= 0.0,
-            "{name}: negative weight {}",
-            s.weight
-        );
+        assert!((s.wo.length() - 1.0).abs() < 1e-3, "{name}: |wo| = {}", s.wo.length());
+        assert!(s.weight.min_element() >= 0.0, "{name}: negative weight {}", s.weight);
         if s.lobe & flags::DELTA != 0 {
             continue;
         }
         smooth += 1;
         let (v, p) = b.eval_pdf(mode, UV, wi, s.wo);
         let (v2, p2) = (b.eval(mode, UV, wi, s.wo), b.pdf(mode, UV, wi, s.wo));
-        assert!(
-            (v - v2).abs().max_element() <= 1e-6 * (1.0 + v.max_element()),
-            "{name}: eval_pdf {v} vs eval {v2}"
-        );
-        assert!(
-            (p - p2).abs() <= 1e-6 * (1.0 + p),
-            "{name}: eval_pdf {p} vs pdf {p2}"
-        );
-        assert!(
-            p > 0.0,
-            "{name} wi {wi}: sampled wo {} has pdf() = 0 (sample pdf {})",
-            s.wo,
-            s.pdf
-        );
-        assert!(
-            (s.pdf - p).abs() <= 1e-3 * p,
-            "{name} wi {wi} wo {}: sample pdf {} vs pdf() {p}",
-            s.wo,
-            s.pdf
-        );
+        assert!((v - v2).abs().max_element() <= 1e-6 * (1.0 + v.max_element()), "{name}: eval_pdf {v} vs eval {v2}");
+        assert!((p - p2).abs() <= 1e-6 * (1.0 + p), "{name}: eval_pdf {p} vs pdf {p2}");
+        assert!(p > 0.0, "{name} wi {wi}: sampled wo {} has pdf() = 0 (sample pdf {})", s.wo, s.pdf);
+        assert!((s.pdf - p).abs() <= 1e-3 * p, "{name} wi {wi} wo {}: sample pdf {} vs pdf() {p}", s.wo, s.pdf);
         let w = v / p;
         let tol = 1e-3 * w.max_element().max(s.weight.max_element()) + 1e-7;
         assert!(
@@ -179,9 +135,7 @@ fn albedo_sampled(b: &Bsdf, wi: Vec3, mode: TransportMode, n: usize) -> (Rgb, Rg
     let (mut sum, mut sum2) = (Rgb::ZERO, Rgb::ZERO);
     for _ in 0..n {
         let (u1, u2) = (rng.next_f32(), Vec2::new(rng.next_f32(), rng.next_f32()));
-        let w = b
-            .sample(mode, UV, wi, u1, u2)
-            .map_or(Rgb::ZERO, |s| s.weight);
+        let w = b.sample(mode, UV, wi, u1, u2).map_or(Rgb::ZERO, |s| s.weight);
         sum += w;
         sum2 += w * w;
     }
@@ -199,14 +153,7 @@ fn albedo_sampled(b: &Bsdf, wi: Vec3, mode: TransportMode, n: usize) -> (Rgb, Rg
 /// of microfacet models are concentrated near the pole (cells with z = 1 − t², uniform t).
 /// Reflection uses dωo/dωh = 4 |wo·h|; transmission (relative IOR `eta` inside/outside, 0 for
 /// none) uses dωo/dωh = (wi·h + η' wo·h)² / (η'² |wo·h|) with η' the far-side relative IOR.
-fn albedo_quadrature_h(
-    b: &Bsdf,
-    wi: Vec3,
-    mode: TransportMode,
-    eta: f32,
-    nt: usize,
-    nphi: usize,
-) -> Rgb {
+fn albedo_quadrature_h(b: &Bsdf, wi: Vec3, mode: TransportMode, eta: f32, nt: usize, nphi: usize) -> Rgb {
     let mut total = glam::DVec3::ZERO;
     let up = if wi.z >= 0.0 { 1.0 } else { -1.0 };
     for j in 0..nt {
@@ -272,10 +219,7 @@ fn albedo_uniform(b: &Bsdf, wi: Vec3, mode: TransportMode, n_side: usize) -> (Rg
 }
 
 fn assert_close_rgb(name: &str, a: Rgb, b: Rgb, tol: Rgb) {
-    assert!(
-        (a - b).abs().cmple(tol).all(),
-        "{name}: {a} vs {b} (tolerance {tol})"
-    );
+    assert!((a - b).abs().cmple(tol).all(), "{name}: {a} vs {b} (tolerance {tol})");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -294,18 +238,8 @@ fn diffuse_chi2_weights_furnace_reciprocity() {
     for wi in wis() {
         let a = albedo_quadrature_h(&white, wi, RAD, 0.0, 400, 200);
         let (u, err) = albedo_uniform(&white, wi, RAD, 400);
-        assert_close_rgb(
-            "diffuse furnace (half-vector quadrature)",
-            a,
-            Rgb::ONE,
-            Rgb::splat(1e-4),
-        );
-        assert_close_rgb(
-            "diffuse furnace (uniform MC)",
-            u,
-            Rgb::ONE,
-            4.0 * err + 1e-4,
-        );
+        assert_close_rgb("diffuse furnace (half-vector quadrature)", a, Rgb::ONE, Rgb::splat(1e-4));
+        assert_close_rgb("diffuse furnace (uniform MC)", u, Rgb::ONE, 4.0 * err + 1e-4);
         assert_close_rgb(
             "diffuse albedo (sampled)",
             albedo_sampled(&b, wi, RAD, 1000).0,
@@ -314,13 +248,8 @@ fn diffuse_chi2_weights_furnace_reciprocity() {
         );
     }
     // One-sided.
-    assert!(b
-        .sample(RAD, UV, flipz(dir(30.0, 0.0)), 0.5, Vec2::splat(0.5))
-        .is_none());
-    assert_eq!(
-        b.eval(RAD, UV, flipz(dir(30.0, 0.0)), dir(10.0, 0.0)),
-        Rgb::ZERO
-    );
+    assert!(b.sample(RAD, UV, flipz(dir(30.0, 0.0)), 0.5, Vec2::splat(0.5)).is_none());
+    assert_eq!(b.eval(RAD, UV, flipz(dir(30.0, 0.0)), dir(10.0, 0.0)), Rgb::ZERO);
     check_reciprocity_reflection("diffuse", &b);
 }
 
@@ -356,47 +285,26 @@ fn conductor_mirror_presets_and_errors() {
         assert_eq!(b.eval(RAD, UV, wi, s.wo), Rgb::ZERO);
         assert_eq!(b.pdf(RAD, UV, wi, s.wo), 0.0);
     }
-    assert!(b
-        .sample(RAD, UV, flipz(Vec3::Z), 0.3, Vec2::splat(0.7))
-        .is_none());
+    assert!(b.sample(RAD, UV, flipz(Vec3::Z), 0.3, Vec2::splat(0.7)).is_none());
 
     // A preset: weight = Fresnel of its (η, k), ≤ 1, and grazing → 1.
     let au = make("conductor", &[("material", st("Au"))]);
     let (eta, k) = ior::conductor_preset("Au").unwrap();
     let s0 = au.sample(RAD, UV, Vec3::Z, 0.5, Vec2::ZERO).unwrap();
-    assert_close_rgb(
-        "Au normal",
-        s0.weight,
-        fresnel::conductor_normal_reflectance(eta, k),
-        Rgb::splat(1e-5),
-    );
+    assert_close_rgb("Au normal", s0.weight, fresnel::conductor_normal_reflectance(eta, k), Rgb::splat(1e-5));
     let sg = au.sample(RAD, UV, dir(89.9, 0.0), 0.5, Vec2::ZERO).unwrap();
-    assert!(
-        sg.weight.min_element() > 0.97 && sg.weight.max_element() <= 1.0,
-        "{}",
-        sg.weight
-    );
+    assert!(sg.weight.min_element() > 0.97 && sg.weight.max_element() <= 1.0, "{}", sg.weight);
     // Explicit eta/k and a reflectance factor.
-    let c = make(
-        "conductor",
-        &[
-            ("eta", rgb(0.2, 0.9, 1.1)),
-            ("k", rgb(3.9, 2.4, 2.1)),
-            ("specular_reflectance", f(0.5)),
-        ],
-    );
+    let c =
+        make("conductor", &[("eta", rgb(0.2, 0.9, 1.1)), ("k", rgb(3.9, 2.4, 2.1)), ("specular_reflectance", f(0.5))]);
     let w = c.sample(RAD, UV, Vec3::Z, 0.5, Vec2::ZERO).unwrap().weight;
-    let expect = 0.5
-        * fresnel::conductor_normal_reflectance(Rgb::new(0.2, 0.9, 1.1), Rgb::new(3.9, 2.4, 2.1));
+    let expect = 0.5 * fresnel::conductor_normal_reflectance(Rgb::new(0.2, 0.9, 1.1), Rgb::new(3.9, 2.4, 2.1));
     assert_close_rgb("eta/k", w, expect, Rgb::splat(1e-5));
 
     // Errors: unknown preset, preset together with eta.
     let p = props("conductor", &[("material", st("Unobtainium"))]);
     let e = Bsdf::from_props(&p).unwrap_err();
-    assert!(
-        e.to_string().contains("Unobtainium") && e.to_string().contains("Au"),
-        "{e}"
-    );
+    assert!(e.to_string().contains("Unobtainium") && e.to_string().contains("Au"), "{e}");
     let p = props("conductor", &[("material", st("Au")), ("eta", f(1.0))]);
     assert!(Bsdf::from_props(&p).is_err());
     // Every preset loads.
@@ -413,10 +321,7 @@ fn rough_conductor_configs() -> Vec<(String, Vec<(&'static str, Value)>)> {
     for distr in ["beckmann", "ggx"] {
         for vis in [true, false] {
             for (au, av) in [(0.5, 0.5), (0.2, 0.2), (0.03, 0.03), (0.3, 0.08)] {
-                let mut p = vec![
-                    ("distribution", st(distr)),
-                    ("sample_visible", Value::Bool(vis)),
-                ];
+                let mut p = vec![("distribution", st(distr)), ("sample_visible", Value::Bool(vis))];
                 if au == av {
                     p.push(("alpha", f(au)));
                 } else {
@@ -461,40 +366,24 @@ fn roughconductor_weights_energy_reciprocity() {
             // of eval, and is ≤ 1 (single scattering loses energy).
             let (a, err) = albedo_sampled(&b, wi, RAD, 100_000);
             let q = albedo_quadrature_h(&b, wi, RAD, 0.0, 600, 240);
-            assert_close_rgb(
-                &format!("{name} wi {wi}: sampled vs quadrature"),
-                a,
-                q,
-                4.0 * err + 2e-3,
-            );
+            assert_close_rgb(&format!("{name} wi {wi}: sampled vs quadrature"), a, q, 4.0 * err + 2e-3);
             assert!(q.max_element() <= 1.0 + 1e-3, "{name} wi {wi}: albedo {q}");
         }
         check_reciprocity_reflection(&name, &b);
     }
     // Nearly smooth: nearly no loss at normal incidence.
-    let b = make(
-        "roughconductor",
-        &[("alpha", f(0.02)), ("distribution", st("ggx"))],
-    );
+    let b = make("roughconductor", &[("alpha", f(0.02)), ("distribution", st("ggx"))]);
     let q = albedo_quadrature_h(&b, Vec3::Z, RAD, 0.0, 800, 200);
-    assert!(
-        q.min_element() > 0.99 && q.max_element() <= 1.0 + 1e-3,
-        "{q}"
-    );
+    assert!(q.min_element() > 0.99 && q.max_element() <= 1.0 + 1e-3, "{q}");
     // Default: beckmann, α = 0.1, visible sampling, 'none'.
-    let Bsdf::RoughConductor(rc) = make("roughconductor", &[]) else {
-        panic!()
-    };
+    let Bsdf::RoughConductor(rc) = make("roughconductor", &[]) else { panic!() };
     let d = rc.distr.at(UV);
     assert_eq!(
         (d.kind, d.alpha_u, d.alpha_v, d.sample_visible),
         (microfacet::MicrofacetType::Beckmann, 0.1, 0.1, true)
     );
     // Fresnel of a preset enters as F(wi·h).
-    let cu = make(
-        "roughconductor",
-        &[("material", st("Cu")), ("alpha", f(0.3))],
-    );
+    let cu = make("roughconductor", &[("material", st("Cu")), ("alpha", f(0.3))]);
     let none = make("roughconductor", &[("alpha", f(0.3))]);
     let (eta, k) = ior::conductor_preset("Cu").unwrap();
     let (wi, wo) = (dir(40.0, 10.0), dir(20.0, 150.0));
@@ -503,11 +392,8 @@ fn roughconductor_weights_energy_reciprocity() {
     assert_close_rgb("Cu", cu.eval(RAD, UV, wi, wo), expect, Rgb::splat(1e-6));
     // Parameter errors.
     assert!(Bsdf::from_props(&props("roughconductor", &[("alpha_u", f(0.1))])).is_err());
-    assert!(Bsdf::from_props(&props(
-        "roughconductor",
-        &[("alpha", f(0.1)), ("alpha_u", f(0.1)), ("alpha_v", f(0.1))]
-    ))
-    .is_err());
+    assert!(Bsdf::from_props(&props("roughconductor", &[("alpha", f(0.1)), ("alpha_u", f(0.1)), ("alpha_v", f(0.1))]))
+        .is_err());
     assert!(Bsdf::from_props(&props("roughconductor", &[("distribution", st("phong"))])).is_err());
 }
 
@@ -541,27 +427,18 @@ fn plastic_chi2_weights_energy() {
             // The sampled albedo (delta + diffuse) equals F(θi)·spec + ∫ diffuse eval.
             let (a, err) = albedo_sampled(&b, wi, RAD, 200_000);
             let Bsdf::Plastic(pl) = &b else { panic!() };
-            let spec = pl
-                .specular_reflectance
-                .as_ref()
-                .map_or(Rgb::ONE, |t| t.eval(UV));
-            let q = albedo_quadrature_h(&b, wi, RAD, 0.0, 400, 200)
-                + spec * fresnel::fresnel_dielectric(wi.z, pl.eta).0;
+            let spec = pl.specular_reflectance.as_ref().map_or(Rgb::ONE, |t| t.eval(UV));
+            let q =
+                albedo_quadrature_h(&b, wi, RAD, 0.0, 400, 200) + spec * fresnel::fresnel_dielectric(wi.z, pl.eta).0;
             assert_close_rgb(&format!("{name} wi {wi}"), a, q, 4.0 * err + 2e-3);
             // The delta lobe is chosen with the documented probability.
             let f_i = fresnel::fresnel_dielectric(wi.z, pl.eta).0;
-            let w = if name.contains("default") {
-                1.0 / 1.5
-            } else {
-                0.3 / (0.3 + 1.3 / 3.0)
-            };
+            let w = if name.contains("default") { 1.0 / 1.5 } else { 0.3 / (0.3 + 1.3 / 3.0) };
             let ps = f_i * w / (f_i * w + (1.0 - f_i) * (1.0 - w));
             let s = b.sample(RAD, UV, wi, 0.5 * ps, Vec2::splat(0.3)).unwrap();
             assert_eq!(s.lobe, flags::DELTA_REFLECTION);
             assert!((s.pdf - ps).abs() < 1e-5, "{} vs {ps}", s.pdf);
-            let s = b
-                .sample(RAD, UV, wi, ps + 0.5 * (1.0 - ps), Vec2::splat(0.3))
-                .unwrap();
+            let s = b.sample(RAD, UV, wi, ps + 0.5 * (1.0 - ps), Vec2::splat(0.3)).unwrap();
             assert_eq!(s.lobe, flags::DIFFUSE_REFLECTION);
         }
         check_reciprocity_reflection(name, &b);
@@ -584,10 +461,7 @@ fn rough_plastic_configs() -> Vec<(String, Vec<(&'static str, Value)>)> {
     let mut v = Vec::new();
     for distr in ["beckmann", "ggx"] {
         for a in [0.5, 0.2, 0.03] {
-            v.push((
-                format!("roughplastic {distr} α={a}"),
-                vec![("distribution", st(distr)), ("alpha", f(a))],
-            ));
+            v.push((format!("roughplastic {distr} α={a}"), vec![("distribution", st(distr)), ("alpha", f(a))]));
         }
         v.push((
             format!("roughplastic {distr} α=0.2 not visible, nonlinear"),
@@ -633,26 +507,15 @@ fn roughplastic_weights_energy_reciprocity() {
             check_weights(&name, &b, wi, RAD, 20_000);
             let (a, err) = albedo_sampled(&b, wi, RAD, 100_000);
             let q = albedo_quadrature_h(&b, wi, RAD, 0.0, 600, 240);
-            assert_close_rgb(
-                &format!("{name} wi {wi}: sampled vs quadrature"),
-                a,
-                q,
-                4.0 * err + 2e-3,
-            );
+            assert_close_rgb(&format!("{name} wi {wi}: sampled vs quadrature"), a, q, 4.0 * err + 2e-3);
         }
         check_reciprocity_reflection(&name, &b);
     }
     // Energy ≤ 1 with a white base.
     for distr in ["beckmann", "ggx"] {
         for a in [0.05f32, 0.3, 0.8] {
-            let b = make(
-                "roughplastic",
-                &[
-                    ("distribution", st(distr)),
-                    ("alpha", f(a)),
-                    ("diffuse_reflectance", f(1.0)),
-                ],
-            );
+            let b =
+                make("roughplastic", &[("distribution", st(distr)), ("alpha", f(a)), ("diffuse_reflectance", f(1.0))]);
             for t in [0.0f32, 45.0, 80.0] {
                 let q = albedo_quadrature_h(&b, dir(t, 0.0), RAD, 0.0, 400, 160);
                 assert!(q.max_element() <= 1.0 + 2e-3, "{distr} α {a} θ {t}: {q}");
@@ -660,24 +523,14 @@ fn roughplastic_weights_energy_reciprocity() {
         }
     }
     // Defaults and errors.
-    let Bsdf::RoughPlastic(rp) = make("roughplastic", &[]) else {
-        panic!()
-    };
+    let Bsdf::RoughPlastic(rp) = make("roughplastic", &[]) else { panic!() };
     assert_eq!(
         (rp.distr.kind, rp.distr.alpha_u, rp.distr.sample_visible),
         (microfacet::MicrofacetType::Beckmann, 0.1, true)
     );
     assert!((rp.eta - 1.49 / 1.000277).abs() < 1e-6);
-    assert!(Bsdf::from_props(&props(
-        "roughplastic",
-        &[("alpha_u", f(0.1)), ("alpha_v", f(0.2))]
-    ))
-    .is_err());
-    assert!(Bsdf::from_props(&props(
-        "roughplastic",
-        &[("int_ior", f(1.0)), ("ext_ior", f(1.0))]
-    ))
-    .is_err());
+    assert!(Bsdf::from_props(&props("roughplastic", &[("alpha_u", f(0.1)), ("alpha_v", f(0.2))])).is_err());
+    assert!(Bsdf::from_props(&props("roughplastic", &[("int_ior", f(1.0)), ("ext_ior", f(1.0))])).is_err());
 }
 
 /// The precomputed tables against an independent estimate: the rough dielectric BSDF's own
@@ -686,33 +539,19 @@ fn roughplastic_weights_energy_reciprocity() {
 fn roughplastic_tables_match_rough_dielectric() {
     for (distr, alpha) in [("beckmann", 0.3f32), ("ggx", 0.1), ("ggx", 0.5)] {
         let eta = 1.49f32 / 1.000277;
-        let Bsdf::RoughPlastic(rp) = make(
-            "roughplastic",
-            &[("distribution", st(distr)), ("alpha", f(alpha))],
-        ) else {
+        let Bsdf::RoughPlastic(rp) = make("roughplastic", &[("distribution", st(distr)), ("alpha", f(alpha))]) else {
             panic!()
         };
         let rd = make(
             "roughdielectric",
-            &[
-                ("distribution", st(distr)),
-                ("alpha", f(alpha)),
-                ("int_ior", f(1.49)),
-                ("ext_ior", f(1.000277)),
-            ],
+            &[("distribution", st(distr)), ("alpha", f(alpha)), ("int_ior", f(1.49)), ("ext_ior", f(1.000277))],
         );
         let split = |wi: Vec3, n: usize| {
             // (transmitted, reflected) albedo in Importance mode (no radiance scaling).
             let mut rng = Uniform::new(3);
             let (mut t, mut r) = (0.0f64, 0.0f64);
             for _ in 0..n {
-                if let Some(s) = rd.sample(
-                    IMP,
-                    UV,
-                    wi,
-                    rng.next_f32(),
-                    Vec2::new(rng.next_f32(), rng.next_f32()),
-                ) {
+                if let Some(s) = rd.sample(IMP, UV, wi, rng.next_f32(), Vec2::new(rng.next_f32(), rng.next_f32())) {
                     if s.wo.z * wi.z < 0.0 {
                         t += s.weight.x as f64;
                     } else {
@@ -728,10 +567,7 @@ fn roughplastic_tables_match_rough_dielectric() {
             let (t, _) = split(wi, 100_000);
             let table = rp.tables().external_transmittance[i] as f64;
             // MC standard error ≲ 1.5e-3 (weights ≤ 1).
-            assert!(
-                (t - table).abs() < 6e-3,
-                "{distr} α {alpha} μ {mu}: table {table} vs MC {t}"
-            );
+            assert!((t - table).abs() < 6e-3, "{distr} α {alpha} μ {mu}: table {table} vs MC {t}");
         }
         // Inside reflectance: 2·mean_i R_int(μ_i) μ_i over Mitsuba's 64 nodes.
         let mut sum = 0.0;
@@ -742,10 +578,7 @@ fn roughplastic_tables_match_rough_dielectric() {
         }
         let r_int = 2.0 * sum / 64.0;
         let table = rp.tables().internal_reflectance as f64;
-        assert!(
-            (r_int - table).abs() < 5e-3,
-            "{distr} α {alpha}: R_int table {table} vs MC {r_int}"
-        );
+        assert!((r_int - table).abs() < 5e-3, "{distr} α {alpha}: R_int table {table} vs MC {r_int}");
         // Sanity: the smooth-interface value (Fresnel diffuse reflectance) is close for small α.
         if alpha <= 0.1 {
             let fdr = fresnel::fresnel_diffuse_reflectance(1.0 / eta) as f64;
@@ -775,15 +608,7 @@ fn dielectric_fresnel_choice_refraction_and_furnace() {
         let n = 100_000;
         let (mut nr, mut sum_imp) = (0usize, 0.0f64);
         for _ in 0..n {
-            let s = b
-                .sample(
-                    IMP,
-                    UV,
-                    wi,
-                    rng.next_f32(),
-                    Vec2::new(rng.next_f32(), rng.next_f32()),
-                )
-                .unwrap();
+            let s = b.sample(IMP, UV, wi, rng.next_f32(), Vec2::new(rng.next_f32(), rng.next_f32())).unwrap();
             if s.lobe == flags::DELTA_REFLECTION {
                 nr += 1;
                 assert!((s.wo - Vec3::new(-wi.x, -wi.y, wi.z)).length() < 1e-6);
@@ -792,10 +617,7 @@ fn dielectric_fresnel_choice_refraction_and_furnace() {
                 assert_eq!(s.lobe, flags::DELTA_TRANSMISSION);
                 assert!((s.pdf - (1.0 - f_ref)).abs() < 1e-6);
                 // Snell's law with the relative IOR along the direction of travel.
-                let (si, so) = (
-                    (1.0 - wi.z * wi.z).sqrt(),
-                    (1.0 - s.wo.z * s.wo.z).max(0.0).sqrt(),
-                );
+                let (si, so) = ((1.0 - wi.z * wi.z).sqrt(), (1.0 - s.wo.z * s.wo.z).max(0.0).sqrt());
                 assert!((si - s.eta * so).abs() < 1e-4, "{si} vs {} {so}", s.eta);
                 assert!(s.wo.z * wi.z < 0.0 && (s.wo.length() - 1.0).abs() < 1e-5);
                 let eta_expect = if wi.z > 0.0 { eta } else { 1.0 / eta };
@@ -811,36 +633,17 @@ fn dielectric_fresnel_choice_refraction_and_furnace() {
         assert!((sum_imp / n as f64 - 1.0).abs() < 1e-6);
         let p = nr as f64 / n as f64;
         let sigma = (f_ref as f64 * (1.0 - f_ref as f64) / n as f64).sqrt();
-        assert!(
-            (p - f_ref as f64).abs() <= 4.0 * sigma + 1e-6,
-            "wi {wi}: {p} vs F {f_ref}"
-        );
+        assert!((p - f_ref as f64).abs() <= 4.0 * sigma + 1e-6, "wi {wi}: {p} vs F {f_ref}");
     }
     // Total internal reflection from inside beyond the critical angle.
-    let s = b
-        .sample(RAD, UV, flipz(dir(60.0, 0.0)), 0.999, Vec2::ZERO)
-        .unwrap();
+    let s = b.sample(RAD, UV, flipz(dir(60.0, 0.0)), 0.999, Vec2::ZERO).unwrap();
     assert_eq!((s.lobe, s.pdf), (flags::DELTA_REFLECTION, 1.0));
     // Named IORs and factors.
-    let w = make(
-        "dielectric",
-        &[
-            ("int_ior", st("water")),
-            ("ext_ior", st("vacuum")),
-            ("specular_transmittance", f(0.5)),
-        ],
-    );
+    let w =
+        make("dielectric", &[("int_ior", st("water")), ("ext_ior", st("vacuum")), ("specular_transmittance", f(0.5))]);
     let Bsdf::Dielectric(d) = &w else { panic!() };
     assert!((d.eta - 1.333).abs() < 1e-6);
-    assert!(
-        (w.sample(IMP, UV, Vec3::Z, 0.9, Vec2::ZERO)
-            .unwrap()
-            .weight
-            .x
-            - 0.5)
-            .abs()
-            < 1e-6
-    );
+    assert!((w.sample(IMP, UV, Vec3::Z, 0.9, Vec2::ZERO).unwrap().weight.x - 0.5).abs() < 1e-6);
     assert!(Bsdf::from_props(&props("dielectric", &[("int_ior", st("kryptonite"))])).is_err());
     assert!(Bsdf::from_props(&props("dielectric", &[("int_ior", f(-1.0))])).is_err());
     assert_eq!(b.eval(RAD, UV, Vec3::Z, -Vec3::Z), Rgb::ZERO);
@@ -853,12 +656,7 @@ fn thindielectric_interreflection_and_furnace() {
     assert!(b.is_delta());
     let eta = 1.5046f32 / 1.000277;
     let mut rng = Uniform::new(13);
-    for wi in [
-        Vec3::Z,
-        dir(45.0, 30.0),
-        dir(85.0, 200.0),
-        flipz(dir(60.0, 10.0)),
-    ] {
+    for wi in [Vec3::Z, dir(45.0, 30.0), dir(85.0, 200.0), flipz(dir(60.0, 10.0))] {
         // R' = R + T²R / (1 − R²) summed independently.
         let r = fresnel::fresnel_dielectric(wi.z.abs(), eta).0;
         let t = 1.0 - r;
@@ -880,10 +678,7 @@ fn thindielectric_interreflection_and_furnace() {
         }
         let p = nr as f64 / n as f64;
         let sigma = (r_total as f64 * (1.0 - r_total as f64) / n as f64).sqrt();
-        assert!(
-            (p - r_total as f64).abs() <= 4.0 * sigma + 1e-6,
-            "wi {wi}: {p} vs {r_total}"
-        );
+        assert!((p - r_total as f64).abs() <= 4.0 * sigma + 1e-6, "wi {wi}: {p} vs {r_total}");
     }
 }
 
@@ -894,27 +689,15 @@ fn rough_dielectric_configs() -> Vec<(String, Vec<(&'static str, Value)>)> {
     let mut v = Vec::new();
     for distr in ["beckmann", "ggx"] {
         for a in [0.5f32, 0.2, 0.03] {
-            v.push((
-                format!("roughdielectric {distr} α={a}"),
-                vec![("distribution", st(distr)), ("alpha", f(a))],
-            ));
+            v.push((format!("roughdielectric {distr} α={a}"), vec![("distribution", st(distr)), ("alpha", f(a))]));
         }
         v.push((
             format!("roughdielectric {distr} α=0.2 not visible"),
-            vec![
-                ("distribution", st(distr)),
-                ("alpha", f(0.2)),
-                ("sample_visible", Value::Bool(false)),
-            ],
+            vec![("distribution", st(distr)), ("alpha", f(0.2)), ("sample_visible", Value::Bool(false))],
         ));
         v.push((
             format!("roughdielectric {distr} α=(0.3,0.08)"),
-            vec![
-                ("distribution", st(distr)),
-                ("alpha_u", f(0.3)),
-                ("alpha_v", f(0.08)),
-                ("int_ior", f(1.33)),
-            ],
+            vec![("distribution", st(distr)), ("alpha_u", f(0.3)), ("alpha_v", f(0.08)), ("int_ior", f(1.33))],
         ));
     }
     v
@@ -923,14 +706,7 @@ fn rough_dielectric_configs() -> Vec<(String, Vec<(&'static str, Value)>)> {
 /// Outside (normal, 45°, 85°) and inside (normal, 30°, 70°: beyond the critical angle).
 fn wis_two_sided() -> [Vec3; 6] {
     let [a, b, c] = wis();
-    [
-        a,
-        b,
-        c,
-        flipz(Vec3::Z),
-        flipz(dir(30.0, 60.0)),
-        flipz(dir(70.0, 250.0)),
-    ]
+    [a, b, c, flipz(Vec3::Z), flipz(dir(30.0, 60.0)), flipz(dir(70.0, 250.0))]
 }
 
 fn rough_dielectric_chi2(distr: &str, inside: bool) {
@@ -938,10 +714,7 @@ fn rough_dielectric_chi2(distr: &str, inside: bool) {
     let n = cfgs.len() * wis_two_sided().len();
     for (name, p) in cfgs.iter().filter(|(n, _)| n.contains(distr)) {
         let b = make("roughdielectric", p);
-        for wi in wis_two_sided()
-            .into_iter()
-            .filter(|w| (w.z < 0.0) == inside)
-        {
+        for wi in wis_two_sided().into_iter().filter(|w| (w.z < 0.0) == inside) {
             chi2_smooth(name, &b, wi, RAD, n);
         }
     }
@@ -971,9 +744,7 @@ fn roughdielectric_chi2_ggx_inside() {
 fn roughdielectric_weights_energy_reciprocity() {
     for (name, p) in rough_dielectric_configs() {
         let b = make("roughdielectric", &p);
-        let Bsdf::RoughDielectric(rd) = &b else {
-            panic!()
-        };
+        let Bsdf::RoughDielectric(rd) = &b else { panic!() };
         for wi in wis_two_sided() {
             for mode in [RAD, IMP] {
                 check_weights(&name, &b, wi, mode, 10_000);
@@ -982,12 +753,7 @@ fn roughdielectric_weights_energy_reciprocity() {
             // a half-vector quadrature of eval over both lobes.
             let (a, err) = albedo_sampled(&b, wi, IMP, 100_000);
             let q = albedo_quadrature_h(&b, wi, IMP, rd.eta, 600, 240);
-            assert_close_rgb(
-                &format!("{name} wi {wi}: sampled vs quadrature"),
-                a,
-                q,
-                4.0 * err + 3e-3,
-            );
+            assert_close_rgb(&format!("{name} wi {wi}: sampled vs quadrature"), a, q, 4.0 * err + 3e-3);
             assert!(q.max_element() <= 1.0 + 2e-3, "{name} wi {wi}: R + T = {q}");
         }
         // Generalised reciprocity: f_rad(wi, wo)/|cos θo| = f_imp(wo, wi)/|cos θi|, for
@@ -1012,10 +778,7 @@ fn roughdielectric_weights_energy_reciprocity() {
         }
     }
     // Nearly smooth: R + T ≈ 1 at normal incidence.
-    let b = make(
-        "roughdielectric",
-        &[("alpha", f(0.02)), ("distribution", st("ggx"))],
-    );
+    let b = make("roughdielectric", &[("alpha", f(0.02)), ("distribution", st("ggx"))]);
     let q = albedo_quadrature_h(&b, Vec3::Z, IMP, 1.5046 / 1.000277, 1000, 200);
     assert!(q.x > 0.985 && q.x <= 1.0 + 2e-3, "{q}");
     // Radiance mode: transmitted radiance is compressed by 1/η².
@@ -1025,20 +788,11 @@ fn roughdielectric_weights_energy_reciprocity() {
     let ratio = b.eval(RAD, UV, wi, wo).x / b.eval(IMP, UV, wi, wo).x;
     assert!((ratio - 1.0 / (eta * eta)).abs() < 1e-5, "{ratio}");
     // Defaults and errors.
-    let Bsdf::RoughDielectric(rd) = make("roughdielectric", &[]) else {
-        panic!()
-    };
+    let Bsdf::RoughDielectric(rd) = make("roughdielectric", &[]) else { panic!() };
     let d = rd.distr.at(UV);
-    assert_eq!(
-        (d.kind, d.alpha_u, d.sample_visible),
-        (microfacet::MicrofacetType::Beckmann, 0.1, true)
-    );
+    assert_eq!((d.kind, d.alpha_u, d.sample_visible), (microfacet::MicrofacetType::Beckmann, 0.1, true));
     assert!((rd.eta - 1.5046 / 1.000277).abs() < 1e-6);
-    assert!(Bsdf::from_props(&props(
-        "roughdielectric",
-        &[("int_ior", f(1.2)), ("ext_ior", f(1.2))]
-    ))
-    .is_err());
+    assert!(Bsdf::from_props(&props("roughdielectric", &[("int_ior", f(1.2)), ("ext_ior", f(1.2))])).is_err());
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1047,41 +801,20 @@ fn roughdielectric_weights_energy_reciprocity() {
 #[test]
 fn twosided_mirrors_the_back_side() {
     let diff = Arc::new(make("diffuse", &[("reflectance", rgb(0.2, 0.4, 0.6))]));
-    let rough = Arc::new(make(
-        "roughconductor",
-        &[("alpha", f(0.3)), ("distribution", st("ggx"))],
-    ));
+    let rough = Arc::new(make("roughconductor", &[("alpha", f(0.3)), ("distribution", st("ggx"))]));
     let one = make("twosided", &[("a", Value::Bsdf(diff.clone()))]);
-    let two = make(
-        "twosided",
-        &[
-            ("a", Value::Bsdf(diff.clone())),
-            ("b", Value::Bsdf(rough.clone())),
-        ],
-    );
+    let two = make("twosided", &[("a", Value::Bsdf(diff.clone())), ("b", Value::Bsdf(rough.clone()))]);
     assert_eq!(one.flags(), flags::DIFFUSE_REFLECTION);
-    assert_eq!(
-        two.flags(),
-        flags::DIFFUSE_REFLECTION | flags::GLOSSY_REFLECTION
-    );
+    assert_eq!(two.flags(), flags::DIFFUSE_REFLECTION | flags::GLOSSY_REFLECTION);
     let mut rng = Uniform::new(23);
     for _ in 0..2000 {
         let wi = dir(89.0 * rng.next_f32(), 360.0 * rng.next_f32());
         let wo = dir(89.0 * rng.next_f32(), 360.0 * rng.next_f32());
         // Front: the nested BSDF; back: the nested BSDF with both directions mirrored.
         assert_eq!(one.eval(RAD, UV, wi, wo), diff.eval(RAD, UV, wi, wo));
-        assert_eq!(
-            one.eval(RAD, UV, flipz(wi), flipz(wo)),
-            diff.eval(RAD, UV, wi, wo)
-        );
-        assert_eq!(
-            two.eval(RAD, UV, flipz(wi), flipz(wo)),
-            rough.eval(RAD, UV, wi, wo)
-        );
-        assert_eq!(
-            two.pdf(RAD, UV, flipz(wi), flipz(wo)),
-            rough.pdf(RAD, UV, wi, wo)
-        );
+        assert_eq!(one.eval(RAD, UV, flipz(wi), flipz(wo)), diff.eval(RAD, UV, wi, wo));
+        assert_eq!(two.eval(RAD, UV, flipz(wi), flipz(wo)), rough.eval(RAD, UV, wi, wo));
+        assert_eq!(two.pdf(RAD, UV, flipz(wi), flipz(wo)), rough.pdf(RAD, UV, wi, wo));
         // No transmission through a two-sided reflector.
         assert_eq!(one.eval(RAD, UV, flipz(wi), wo), Rgb::ZERO);
         assert_eq!(two.eval(RAD, UV, wi, flipz(wo)), Rgb::ZERO);
@@ -1094,33 +827,17 @@ fn twosided_mirrors_the_back_side() {
     }
     for wi in wis() {
         chi2_smooth("twosided(diffuse) back", &one, flipz(wi), RAD, 6);
-        chi2_smooth(
-            "twosided(diffuse, roughconductor) back",
-            &two,
-            flipz(wi),
-            RAD,
-            6,
-        );
+        chi2_smooth("twosided(diffuse, roughconductor) back", &two, flipz(wi), RAD, 6);
         check_weights("twosided back", &two, flipz(wi), RAD, 10_000);
     }
     // Transmission is refused unless allowed; 0 or 3 nested BSDFs are errors.
     let glass = Arc::new(make("dielectric", &[]));
     assert!(Bsdf::from_props(&props("twosided", &[("a", Value::Bsdf(glass.clone()))])).is_err());
-    make(
-        "twosided",
-        &[
-            ("a", Value::Bsdf(glass)),
-            ("allow_transmission", Value::Bool(true)),
-        ],
-    );
+    make("twosided", &[("a", Value::Bsdf(glass)), ("allow_transmission", Value::Bool(true))]);
     assert!(Bsdf::from_props(&props("twosided", &[])).is_err());
     let three = props(
         "twosided",
-        &[
-            ("a", Value::Bsdf(diff.clone())),
-            ("b", Value::Bsdf(diff.clone())),
-            ("c", Value::Bsdf(diff)),
-        ],
+        &[("a", Value::Bsdf(diff.clone())), ("b", Value::Bsdf(diff.clone())), ("c", Value::Bsdf(diff))],
     );
     assert!(Bsdf::from_props(&three).is_err());
 }
@@ -1143,20 +860,13 @@ fn no_nan_on_degenerate_input() {
         make("roughconductor", &[("alpha", f(0.0))]),
         make(
             "roughconductor",
-            &[
-                ("alpha", f(0.3)),
-                ("distribution", st("ggx")),
-                ("sample_visible", Value::Bool(false)),
-            ],
+            &[("alpha", f(0.3)), ("distribution", st("ggx")), ("sample_visible", Value::Bool(false))],
         ),
         make("plastic", &[]),
         make("roughplastic", &[("alpha", f(0.0001))]),
         make("dielectric", &[]),
         make("roughdielectric", &[("alpha", f(0.0))]),
-        make(
-            "roughdielectric",
-            &[("alpha", f(0.3)), ("sample_visible", Value::Bool(false))],
-        ),
+        make("roughdielectric", &[("alpha", f(0.3)), ("sample_visible", Value::Bool(false))]),
         make("thindielectric", &[]),
     ];
     let dirs = [
@@ -1178,10 +888,7 @@ fn no_nan_on_degenerate_input() {
                 for &ux in &us {
                     for &uy in &us {
                         if let Some(s) = b.sample(RAD, UV, wi, u1, Vec2::new(ux, uy)) {
-                            assert!(
-                                spectrum::is_finite(s.weight) && s.pdf > 0.0 && s.wo.is_finite(),
-                                "{b:?}: {s:?}"
-                            );
+                            assert!(spectrum::is_finite(s.weight) && s.pdf > 0.0 && s.wo.is_finite(), "{b:?}: {s:?}");
                         }
                     }
                 }
@@ -1194,11 +901,7 @@ fn no_nan_on_degenerate_input() {
 // closed forms (f64, from the textbook formulas, independent of the implementation)
 
 fn fresnel64(cos_i: f64, eta: f64) -> f64 {
-    let (c, e) = if cos_i < 0.0 {
-        (-cos_i, 1.0 / eta)
-    } else {
-        (cos_i, eta)
-    };
+    let (c, e) = if cos_i < 0.0 { (-cos_i, 1.0 / eta) } else { (cos_i, eta) };
     let st2 = (1.0 - c * c) / (e * e);
     if st2 >= 1.0 {
         return 1.0;
@@ -1228,27 +931,12 @@ fn ggx_g1(v: glam::DVec3, a: f64) -> f64 {
 fn closed_forms() {
     let mut rng = Uniform::new(31);
     let a = 0.35f64;
-    let rc = make(
-        "roughconductor",
-        &[("alpha", f(a as f32)), ("distribution", st("ggx"))],
-    );
+    let rc = make("roughconductor", &[("alpha", f(a as f32)), ("distribution", st("ggx"))]);
     let rd = make(
         "roughdielectric",
-        &[
-            ("alpha", f(a as f32)),
-            ("distribution", st("ggx")),
-            ("int_ior", f(1.5)),
-            ("ext_ior", f(1.0)),
-        ],
+        &[("alpha", f(a as f32)), ("distribution", st("ggx")), ("int_ior", f(1.5)), ("ext_ior", f(1.0))],
     );
-    let pl = make(
-        "plastic",
-        &[
-            ("diffuse_reflectance", rgb(0.3, 0.6, 0.9)),
-            ("int_ior", f(1.6)),
-            ("ext_ior", f(1.0)),
-        ],
-    );
+    let pl = make("plastic", &[("diffuse_reflectance", rgb(0.3, 0.6, 0.9)), ("int_ior", f(1.6)), ("ext_ior", f(1.0))]);
     let rel = |x: f64, y: f64| (x - y).abs() <= 2e-4 * x.abs().max(y.abs()) + 1e-7;
     for _ in 0..500 {
         let wi = dir(80.0 * rng.next_f32(), 360.0 * rng.next_f32());
@@ -1258,17 +946,11 @@ fn closed_forms() {
         let h = (i + o).normalize();
         let expect = ggx_d(h, a) * ggx_g1(i, a) * ggx_g1(o, a) / (4.0 * i.z);
         let got = rc.eval(RAD, UV, wi, wo).x as f64;
-        assert!(
-            rel(got, expect),
-            "roughconductor {wi} {wo}: {got} vs {expect}"
-        );
+        assert!(rel(got, expect), "roughconductor {wi} {wo}: {got} vs {expect}");
         // Rough dielectric reflection: F(i·h) D G / (4 cos θi).
         let expect_r = fresnel64(i.dot(h), 1.5) * expect;
         let got = rd.eval(RAD, UV, wi, wo).x as f64;
-        assert!(
-            rel(got, expect_r),
-            "roughdielectric R {wi} {wo}: {got} vs {expect_r}"
-        );
+        assert!(rel(got, expect_r), "roughdielectric R {wi} {wo}: {got} vs {expect_r}");
         // Rough dielectric transmission into the glass (η = 1.5), Walter et al. eq. 21, times
         // cos θo and the radiance compression 1/η².
         let ot = glam::DVec3::new(o.x, o.y, -o.z);
@@ -1284,30 +966,19 @@ fn closed_forms() {
         let (dih, doh) = (i.dot(ht), ot.dot(ht));
         let valid = dih > 0.0 && doh < 0.0;
         let walter = if valid {
-            (dih * doh).abs()
-                * eta
-                * eta
-                * (1.0 - fresnel64(dih, eta))
-                * ggx_d(ht, a)
-                * ggx_g1(i, a)
-                * ggx_g1(ot, a)
+            (dih * doh).abs() * eta * eta * (1.0 - fresnel64(dih, eta)) * ggx_d(ht, a) * ggx_g1(i, a) * ggx_g1(ot, a)
                 / (i.z.abs() * ot.z.abs() * (dih + eta * doh).powi(2))
         } else {
             0.0
         };
         let expect_t = walter * ot.z.abs() / (eta * eta);
         let got = rd.eval(RAD, UV, wi, ot.as_vec3()).x as f64;
-        assert!(
-            rel(got, expect_t),
-            "roughdielectric T {wi} {ot}: {got} vs {expect_t}"
-        );
+        assert!(rel(got, expect_t), "roughdielectric T {wi} {ot}: {got} vs {expect_t}");
         // Plastic diffuse lobe: ρ/(1 − Fdr) (1 − F(θi))(1 − F(θo)) / η² cos θo / π.
         let fdr = fresnel::fresnel_diffuse_reflectance(1.0 / 1.6) as f64;
-        let expect_p =
-            0.6 / (1.0 - fdr) * (1.0 - fresnel64(i.z, 1.6)) * (1.0 - fresnel64(o.z, 1.6))
-                / (1.6 * 1.6)
-                * o.z
-                / std::f64::consts::PI;
+        let expect_p = 0.6 / (1.0 - fdr) * (1.0 - fresnel64(i.z, 1.6)) * (1.0 - fresnel64(o.z, 1.6)) / (1.6 * 1.6)
+            * o.z
+            / std::f64::consts::PI;
         let got = pl.eval(RAD, UV, wi, wo).y as f64;
         assert!(rel(got, expect_p), "plastic {wi} {wo}: {got} vs {expect_p}");
     }
@@ -1317,14 +988,7 @@ fn closed_forms() {
 fn reflectance_parameters_are_range_checked_like_mitsuba() {
     // <rgb> reflectances outside [0, 1] are refused; floats and unbounded IOR colours are not.
     assert!(Bsdf::from_props(&props("diffuse", &[("reflectance", rgb(1.2, 0.5, 0.5))])).is_err());
-    assert!(Bsdf::from_props(&props(
-        "plastic",
-        &[("specular_reflectance", rgb(-0.1, 0.5, 0.5))]
-    ))
-    .is_err());
+    assert!(Bsdf::from_props(&props("plastic", &[("specular_reflectance", rgb(-0.1, 0.5, 0.5))])).is_err());
     make("diffuse", &[("reflectance", f(1.5))]);
-    make(
-        "conductor",
-        &[("eta", rgb(1.5, 2.0, 3.0)), ("k", rgb(4.0, 3.0, 2.0))],
-    );
+    make("conductor", &[("eta", rgb(1.5, 2.0, 3.0)), ("k", rgb(4.0, 3.0, 2.0))]);
 }

@@ -39,11 +39,7 @@ impl ThinDielectric {
         let eta = relative_ior(props, "bk7", false)?;
         let specular_reflectance = reflectance_texture_opt(props, "specular_reflectance")?;
         let specular_transmittance = reflectance_texture_opt(props, "specular_transmittance")?;
-        Ok(ThinDielectric {
-            eta,
-            specular_reflectance,
-            specular_transmittance,
-        })
+        Ok(ThinDielectric { eta, specular_reflectance, specular_transmittance })
     }
 
     /// Lobe flags.
@@ -62,29 +58,11 @@ impl ThinDielectric {
     pub fn sample(&self, uv: Vec2, wi: Vec3, u1: f32) -> Option<BsdfSample> {
         let r = self.reflectance(wi.z);
         if u1 < r {
-            let weight = self
-                .specular_reflectance
-                .as_ref()
-                .map_or(Rgb::ONE, |t| t.eval(uv));
-            Some(BsdfSample {
-                wo: reflect_local(wi),
-                pdf: r,
-                eta: 1.0,
-                lobe: flags::DELTA_REFLECTION,
-                weight,
-            })
+            let weight = self.specular_reflectance.as_ref().map_or(Rgb::ONE, |t| t.eval(uv));
+            Some(BsdfSample { wo: reflect_local(wi), pdf: r, eta: 1.0, lobe: flags::DELTA_REFLECTION, weight })
         } else {
-            let weight = self
-                .specular_transmittance
-                .as_ref()
-                .map_or(Rgb::ONE, |t| t.eval(uv));
-            Some(BsdfSample {
-                wo: -wi,
-                pdf: 1.0 - r,
-                eta: 1.0,
-                lobe: flags::DELTA_TRANSMISSION,
-                weight,
-            })
+            let weight = self.specular_transmittance.as_ref().map_or(Rgb::ONE, |t| t.eval(uv));
+            Some(BsdfSample { wo: -wi, pdf: 1.0 - r, eta: 1.0, lobe: flags::DELTA_TRANSMISSION, weight })
         }
     }
 }

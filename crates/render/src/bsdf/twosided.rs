@@ -43,12 +43,9 @@ impl TwoSided {
             _ => return Err(props.plugin_error("at most two nested BSDFs can be specified")),
         };
         let t = TwoSided { front, back };
-        let transmission =
-            flags::DIFFUSE_TRANSMISSION | flags::GLOSSY_TRANSMISSION | flags::DELTA_TRANSMISSION;
+        let transmission = flags::DIFFUSE_TRANSMISSION | flags::GLOSSY_TRANSMISSION | flags::DELTA_TRANSMISSION;
         if !allow_transmission && t.flags() & transmission != 0 {
-            return Err(
-                props.plugin_error("only materials without a transmission component can be nested")
-            );
+            return Err(props.plugin_error("only materials without a transmission component can be nested"));
         }
         Ok(t)
     }
@@ -60,19 +57,10 @@ impl TwoSided {
     }
 
     /// Sample the side `wi` is on.
-    pub fn sample(
-        &self,
-        mode: TransportMode,
-        uv: Vec2,
-        wi: Vec3,
-        u1: f32,
-        u2: Vec2,
-    ) -> Option<BsdfSample> {
+    pub fn sample(&self, mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, u2: Vec2) -> Option<BsdfSample> {
         match &self.back {
             None => {
-                let mut s =
-                    self.front
-                        .sample(mode, uv, Vec3::new(wi.x, wi.y, wi.z.abs()), u1, u2)?;
+                let mut s = self.front.sample(mode, uv, Vec3::new(wi.x, wi.y, wi.z.abs()), u1, u2)?;
                 if wi.z < 0.0 {
                     s.wo.z = -s.wo.z;
                 }
