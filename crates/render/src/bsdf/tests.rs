@@ -63,7 +63,6 @@ fn flipz(v: Vec3) -> Vec3 {
 /// instead of at its poles, where a near-specular lobe would fall within one sliver of cos θ. The
 /// shading normal maps to φ = 0, so the horizon (the pdf's discontinuity) is the cell boundary
 /// φ = ±π/2.
-
 fn chi2_smooth_cfg(name: &str, b: &Bsdf, wi: Vec3, mode: TransportMode, test_count: usize, beckmann_visible: bool) {
     let horiz = Vec3::new(wi.x, wi.y, 0.0);
     let hz = if horiz.length() > 1e-4 { Vec3::Z.cross(horiz).normalize() } else { Vec3::Y };
