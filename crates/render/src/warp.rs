@@ -12,6 +12,12 @@
 
 use crate::math::{safe_sqrt, Vec2, Vec3, INV_FOUR_PI, INV_PI, INV_TWO_PI, PI};
 
+/// True for a number greater than zero (false for NaN).
+#[inline]
+pub(crate) fn positive(x: f64) -> bool {
+    x > 0.0
+}
+
 /// Cosine-weighted hemisphere (Malley's method via the concentric disk).
 pub fn square_to_cosine_hemisphere(u: Vec2) -> Vec3 {
     let d = square_to_uniform_disk_concentric(u);
@@ -170,7 +176,7 @@ pub fn interval_to_linear(v0: f32, v1: f32, u: f32) -> f32 {
     let v1 = v1 as f64;
     let u = u as f64;
     let sum = v0 + v1;
-    if !(sum > 0.0) {
+    if !positive(sum) {
         return u as f32;
     }
     // x = (√lerp(v0², v1², u) − v0)/(v1 − v0), multiplied through by its conjugate.
@@ -275,7 +281,7 @@ impl Bilinear2D {
 
     /// The normalised density at `p` (zero everywhere if the function is zero).
     pub fn pdf(&self, p: Vec2) -> f32 {
-        if !(self.integral > 0.0) {
+        if !positive(self.integral) {
             return 0.0;
         }
         (self.eval_unnormalized(p) as f64 / self.integral) as f32
@@ -283,7 +289,7 @@ impl Bilinear2D {
 
     /// Sample a point and its density; `None` if the function is zero everywhere.
     pub fn sample(&self, u: Vec2) -> Option<(Vec2, f32)> {
-        if !(self.integral > 0.0) || !u.is_finite() {
+        if !positive(self.integral) || !u.is_finite() {
             return None;
         }
         let (px, py) = (self.nx - 1, self.ny - 1);
@@ -293,7 +299,7 @@ impl Bilinear2D {
         let j = self.marg_cdf.partition_point(|&c| c <= ty).min(py - 1);
         let row_lo = if j == 0 { 0.0 } else { self.marg_cdf[j - 1] };
         let row_mass = self.marg_cdf[j] - row_lo;
-        if !(row_mass > 0.0) {
+        if !positive(row_mass) {
             return None;
         }
         let uy = ((ty - row_lo) / row_mass).clamp(0.0, 1.0) as f32;
@@ -303,7 +309,7 @@ impl Bilinear2D {
         let i = row.partition_point(|&c| c <= tx).min(px - 1);
         let col_lo = if i == 0 { 0.0 } else { row[i - 1] };
         let col_mass = row[i] - col_lo;
-        if !(col_mass > 0.0) {
+        if !positive(col_mass) {
             return None;
         }
         let ux = ((tx - col_lo) / col_mass).clamp(0.0, 1.0) as f32;
@@ -319,7 +325,7 @@ impl Bilinear2D {
         let p = Vec2::new((i as f32 + q.x) / px as f32, (j as f32 + q.y) / py as f32)
             .clamp(Vec2::ZERO, Vec2::ONE);
         let pdf = self.pdf(p);
-        if !(pdf > 0.0) || !pdf.is_finite() {
+        if !positive(pdf as f64) || !pdf.is_finite() {
             return None;
         }
         Some((p, pdf))
