@@ -1,9 +1,13 @@
 //! Scenes: Mitsuba 3 XML loading (`xml`, `loader`, `properties`, mesh readers) and the runtime
 //! `Scene` that integrators query.
 
+pub mod loader;
+pub mod obj;
+pub mod ply;
 pub mod properties;
+pub mod xml;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::bsdf::Bsdf;
 use crate::camera::Camera;
@@ -38,6 +42,8 @@ pub struct Scene {
     pub accel: Accel,
     /// The camera.
     pub camera: Camera,
+    /// The `<sensor>` element's properties (to rebuild the camera for another resolution).
+    pub sensor_props: Properties,
     /// Film size and filter.
     pub film: FilmSpec,
     /// `sample_count` of the sensor's sampler.
@@ -51,6 +57,16 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// Load a Mitsuba 3 XML scene file. `overrides` are Mitsuba's `-D name=value` parameters.
+    pub fn load(path: &Path, overrides: &[(String, String)]) -> crate::Result<Scene> {
+        loader::build_scene(&xml::parse_file(path, overrides)?)
+    }
+
+    /// Load a scene given as XML text; relative paths resolve against `base_dir`.
+    pub fn load_from_str(xml: &str, base_dir: &Path, overrides: &[(String, String)]) -> crate::Result<Scene> {
+        loader::build_scene(&xml::parse_str(xml, base_dir, overrides)?)
+    }
+
     /// Closest surface hit along `ray`.
     #[inline]
     pub fn intersect(&self, ray: &Ray) -> Option<SurfaceInteraction> {
@@ -86,5 +102,15 @@ impl Scene {
             return 0.0;
         }
         self.light_sampler.pmf(emitter as usize) * e.pdf_direction(&self.shapes, ref_p, p, n, d)
+    }
+}
+
+impl Scene {
+    /// Change the film resolution, rebuilding the camera for the new aspect ratio.
+    pub fn set_resolution(&mut self, width: u32, height: u32) -> crate::error::Result<()> {
+        self.camera = Camera::from_props(&self.sensor_props, width, height)?;
+        self.film.width = width;
+        self.film.height = height;
+        Ok(())
     }
 }
