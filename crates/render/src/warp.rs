@@ -41,11 +41,8 @@ pub fn square_to_uniform_disk_concentric(u: Vec2) -> Vec2 {
     if r1 == 0.0 && r2 == 0.0 {
         return Vec2::ZERO;
     }
-    let (r, phi) = if r1 * r1 > r2 * r2 {
-        (r1, (PI / 4.0) * (r2 / r1))
-    } else {
-        (r2, PI / 2.0 - (r1 / r2) * (PI / 4.0))
-    };
+    let (r, phi) =
+        if r1 * r1 > r2 * r2 { (r1, (PI / 4.0) * (r2 / r1)) } else { (r2, PI / 2.0 - (r1 / r2) * (PI / 4.0)) };
     Vec2::new(r * phi.cos(), r * phi.sin())
 }
 
@@ -224,10 +221,7 @@ impl Bilinear2D {
         if nx < 2 || ny < 2 || values.len() != nx * ny {
             return None;
         }
-        let values: Vec<f32> = values
-            .iter()
-            .map(|&v| if v.is_finite() && v > 0.0 { v } else { 0.0 })
-            .collect();
+        let values: Vec<f32> = values.iter().map(|&v| if v.is_finite() && v > 0.0 { v } else { 0.0 }).collect();
         let (px, py) = (nx - 1, ny - 1);
         let mut cond_cdf = Vec::with_capacity(px * py);
         let mut marg_cdf = Vec::with_capacity(py);
@@ -247,14 +241,7 @@ impl Bilinear2D {
         }
         // Each patch integrates to (sum of corners)/4 × patch area.
         let integral = total * 0.25 / (px * py) as f64;
-        Some(Bilinear2D {
-            nx,
-            ny,
-            values,
-            cond_cdf,
-            marg_cdf,
-            integral,
-        })
+        Some(Bilinear2D { nx, ny, values, cond_cdf, marg_cdf, integral })
     }
 
     /// ∫ of the (unnormalised) interpolant over the unit square.
@@ -315,15 +302,8 @@ impl Bilinear2D {
         let ux = ((tx - col_lo) / col_mass).clamp(0.0, 1.0) as f32;
         // Inside the patch.
         let v = |a: usize, b: usize| self.values[b * self.nx + a];
-        let (q, _) = square_to_bilinear(
-            v(i, j),
-            v(i + 1, j),
-            v(i, j + 1),
-            v(i + 1, j + 1),
-            Vec2::new(ux, uy),
-        );
-        let p = Vec2::new((i as f32 + q.x) / px as f32, (j as f32 + q.y) / py as f32)
-            .clamp(Vec2::ZERO, Vec2::ONE);
+        let (q, _) = square_to_bilinear(v(i, j), v(i + 1, j), v(i, j + 1), v(i + 1, j + 1), Vec2::new(ux, uy));
+        let p = Vec2::new((i as f32 + q.x) / px as f32, (j as f32 + q.y) / py as f32).clamp(Vec2::ZERO, Vec2::ONE);
         let pdf = self.pdf(p);
         if !positive(pdf as f64) || !pdf.is_finite() {
             return None;
@@ -344,11 +324,7 @@ mod tests {
         Vec3::new(d[0], d[1], d[2])
     }
     fn cfg() -> Config {
-        Config {
-            sample_count: 300_000,
-            test_count: 12,
-            ..Config::default()
-        }
+        Config { sample_count: 300_000, test_count: 12, ..Config::default() }
     }
 
     #[test]
@@ -387,12 +363,7 @@ mod tests {
         for cos_cutoff in [0.8f32, 0.0, -0.5] {
             test_directions(
                 &cfg(),
-                |u| {
-                    Some(v3(square_to_uniform_cone(
-                        Vec2::new(u[0], u[1]),
-                        cos_cutoff,
-                    )))
-                },
+                |u| Some(v3(square_to_uniform_cone(Vec2::new(u[0], u[1]), cos_cutoff))),
                 |d| square_to_uniform_cone_pdf(from(d), cos_cutoff) as f64,
             )
             .unwrap_or_else(|e| panic!("cos_cutoff {cos_cutoff}: {e}"));
@@ -412,12 +383,7 @@ mod tests {
 
     #[test]
     fn planar_concentric_disk() {
-        let c = Config {
-            res_x: 40,
-            res_y: 40,
-            integral_tolerance: 4e-3,
-            ..cfg()
-        };
+        let c = Config { res_x: 40, res_y: 40, integral_tolerance: 4e-3, ..cfg() };
         test_planar(
             &c,
             (-1.0, 1.0),
@@ -433,12 +399,7 @@ mod tests {
 
     #[test]
     fn planar_polar_disk() {
-        let c = Config {
-            res_x: 40,
-            res_y: 40,
-            integral_tolerance: 4e-3,
-            ..cfg()
-        };
+        let c = Config { res_x: 40, res_y: 40, integral_tolerance: 4e-3, ..cfg() };
         test_planar(
             &c,
             (-1.0, 1.0),
@@ -454,12 +415,7 @@ mod tests {
 
     #[test]
     fn planar_uniform_triangle() {
-        let c = Config {
-            res_x: 30,
-            res_y: 30,
-            integral_tolerance: 4e-3,
-            ..cfg()
-        };
+        let c = Config { res_x: 30, res_y: 30, integral_tolerance: 4e-3, ..cfg() };
         test_planar(
             &c,
             (0.0, 1.0),
@@ -511,23 +467,14 @@ mod tests {
 
     #[test]
     fn interval_to_linear_inverts_the_cdf() {
-        for (v0, v1) in [
-            (1.0f32, 3.0f32),
-            (2.0, 0.0),
-            (0.0, 5.0),
-            (1.0, 1.0),
-            (1.0, 1.00001),
-        ] {
+        for (v0, v1) in [(1.0f32, 3.0f32), (2.0, 0.0), (0.0, 5.0), (1.0, 1.0), (1.0, 1.00001)] {
             for k in 0..=10 {
                 let u = k as f32 / 10.0;
                 let x = interval_to_linear(v0, v1, u) as f64;
                 let (a, b) = (v0 as f64, v1 as f64);
                 // Normalised CDF of (1−x)a + xb.
                 let cdf = (a * x + 0.5 * (b - a) * x * x) / (0.5 * (a + b));
-                assert!(
-                    (cdf - u as f64).abs() < 1e-5,
-                    "v0 {v0} v1 {v1} u {u}: x {x} cdf {cdf}"
-                );
+                assert!((cdf - u as f64).abs() < 1e-5, "v0 {v0} v1 {v1} u {u}: x {x} cdf {cdf}");
             }
         }
     }
@@ -550,11 +497,7 @@ mod tests {
             vals[j * nx + 1] = 0.0;
         }
         let d = Bilinear2D::new(nx, ny, &vals).unwrap();
-        let c = Config {
-            res_x: 32,
-            res_y: 24,
-            ..cfg()
-        };
+        let c = Config { res_x: 32, res_y: 24, ..cfg() };
         test_planar(
             &c,
             (0.0, 1.0),
@@ -575,22 +518,12 @@ mod tests {
         let mut acc = 0.0f64;
         for a in 0..n {
             for b in 0..n {
-                acc += d.eval_unnormalized(Vec2::new(
-                    (a as f32 + 0.5) / n as f32,
-                    (b as f32 + 0.5) / n as f32,
-                )) as f64;
+                acc += d.eval_unnormalized(Vec2::new((a as f32 + 0.5) / n as f32, (b as f32 + 0.5) / n as f32)) as f64;
             }
         }
         acc /= (n * n) as f64;
-        assert!(
-            (acc - d.integral()).abs() < 1e-4 * d.integral(),
-            "{acc} vs {}",
-            d.integral()
-        );
+        assert!((acc - d.integral()).abs() < 1e-4 * d.integral(), "{acc} vs {}", d.integral());
         assert!(Bilinear2D::new(1, 3, &[1.0; 3]).is_none());
-        assert!(Bilinear2D::new(2, 2, &[0.0; 4])
-            .unwrap()
-            .sample(Vec2::splat(0.5))
-            .is_none());
+        assert!(Bilinear2D::new(2, 2, &[0.0; 4]).unwrap().sample(Vec2::splat(0.5)).is_none());
     }
 }

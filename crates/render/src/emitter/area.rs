@@ -40,11 +40,7 @@ pub struct AreaLight {
 impl AreaLight {
     /// An area light of radiance `radiance` on shape `shape`.
     pub fn new(shape: u32, radiance: Texture) -> AreaLight {
-        AreaLight {
-            shape,
-            radiance,
-            sampling_weight: 1.0,
-        }
+        AreaLight { shape, radiance, sampling_weight: 1.0 }
     }
 
     /// Build from an `<emitter type="area">` nested in shape number `shape`.
@@ -73,27 +69,14 @@ impl AreaLight {
     }
 
     /// Sample a point on the shape as seen from `ref_p`.
-    pub fn sample_direction(
-        &self,
-        shapes: &[Shape],
-        ref_p: Vec3,
-        u: Vec2,
-    ) -> Option<EmitterSample> {
+    pub fn sample_direction(&self, shapes: &[Shape], ref_p: Vec3, u: Vec2) -> Option<EmitterSample> {
         let ds = self.shape(shapes)?.sample_direction(ref_p, u)?;
         // The emitting side must face the reference point.
         if !(ds.d.dot(ds.n) < 0.0 && ds.pdf > 0.0 && ds.pdf.is_finite()) {
             return None;
         }
         let weight = self.radiance.eval(ds.uv) / ds.pdf;
-        Some(EmitterSample {
-            d: ds.d,
-            dist: ds.dist,
-            p: ds.p,
-            n: ds.n,
-            pdf: ds.pdf,
-            is_delta: false,
-            weight,
-        })
+        Some(EmitterSample { d: ds.d, dist: ds.dist, p: ds.p, n: ds.n, pdf: ds.pdf, is_delta: false, weight })
     }
 
     /// Solid-angle density of `sample_direction` for the point `p` with normal `n`.
@@ -149,43 +132,25 @@ mod tests {
     #[test]
     fn one_sided_emission_and_parameters() {
         let mut props = Properties::new("area", Location::new("s.xml", Some(1)));
-        props
-            .set("radiance", Value::Rgb(Rgb::new(1.0, 2.0, 3.0)), Some(2))
-            .unwrap();
+        props.set("radiance", Value::Rgb(Rgb::new(1.0, 2.0, 3.0)), Some(2)).unwrap();
         let e = Emitter::from_props(&props, Some(4)).unwrap();
         props.check_unused().unwrap();
         assert!(!e.is_delta() && !e.is_environment());
         let n = Vec3::new(0.0, 0.0, 1.0);
-        assert_eq!(
-            e.eval_surface(Vec2::ZERO, n, Vec3::new(0.3, 0.0, 0.9).normalize()),
-            Rgb::new(1.0, 2.0, 3.0)
-        );
-        assert_eq!(
-            e.eval_surface(Vec2::ZERO, n, Vec3::new(0.3, 0.0, -0.9).normalize()),
-            Rgb::ZERO
-        );
+        assert_eq!(e.eval_surface(Vec2::ZERO, n, Vec3::new(0.3, 0.0, 0.9).normalize()), Rgb::new(1.0, 2.0, 3.0));
+        assert_eq!(e.eval_surface(Vec2::ZERO, n, Vec3::new(0.3, 0.0, -0.9).normalize()), Rgb::ZERO);
         assert_eq!(e.eval_environment(Vec3::Z), Rgb::ZERO);
         // No shapes given (index out of range): no samples, no density, no power, no panic.
-        assert!(e
-            .sample_direction(&[], Vec3::ZERO, Vec2::splat(0.5))
-            .is_none());
-        assert_eq!(
-            e.pdf_direction(&[], Vec3::ZERO, Vec3::Z, -Vec3::Z, Vec3::Z),
-            0.0
-        );
+        assert!(e.sample_direction(&[], Vec3::ZERO, Vec2::splat(0.5)).is_none());
+        assert_eq!(e.pdf_direction(&[], Vec3::ZERO, Vec3::Z, -Vec3::Z, Vec3::Z), 0.0);
         assert_eq!(e.power(&[]), 0.0);
-        assert!(e
-            .sample_ray(&[], Vec2::splat(0.5), Vec2::splat(0.5))
-            .is_none());
+        assert!(e.sample_ray(&[], Vec2::splat(0.5), Vec2::splat(0.5)).is_none());
         // Default radiance is 1; to_world is refused.
         let p = Properties::new("area", Location::new("s.xml", Some(1)));
-        let Emitter::Area(a) = Emitter::from_props(&p, Some(0)).unwrap() else {
-            panic!()
-        };
+        let Emitter::Area(a) = Emitter::from_props(&p, Some(0)).unwrap() else { panic!() };
         assert_eq!(a.radiance.eval(Vec2::ZERO), Rgb::ONE);
         let mut p = Properties::new("area", Location::new("s.xml", Some(1)));
-        p.set("to_world", Value::Transform(Mat4::IDENTITY), Some(2))
-            .unwrap();
+        p.set("to_world", Value::Transform(Mat4::IDENTITY), Some(2)).unwrap();
         assert!(Emitter::from_props(&p, Some(0)).is_err());
     }
 }

@@ -32,11 +32,7 @@ pub struct ConstantLight {
 impl ConstantLight {
     /// A constant environment of radiance `radiance`.
     pub fn new(radiance: Rgb) -> ConstantLight {
-        ConstantLight {
-            radiance,
-            bsphere: BoundingSphere::UNIT,
-            sampling_weight: 1.0,
-        }
+        ConstantLight { radiance, bsphere: BoundingSphere::UNIT, sampling_weight: 1.0 }
     }
 
     /// Build from an `<emitter type="constant">` element.
@@ -100,9 +96,7 @@ mod tests {
 
     fn emitter() -> Emitter {
         let mut props = Properties::new("constant", Location::new("s.xml", Some(1)));
-        props
-            .set("radiance", Value::Rgb(Rgb::new(0.5, 1.0, 2.0)), Some(2))
-            .unwrap();
+        props.set("radiance", Value::Rgb(Rgb::new(0.5, 1.0, 2.0)), Some(2)).unwrap();
         let e = Emitter::from_props(&props, None).unwrap();
         props.check_unused().unwrap();
         e
@@ -112,16 +106,10 @@ mod tests {
     fn chi2_direction_sampling() {
         let e = emitter();
         let p = Vec3::new(0.3, -0.2, 0.1);
-        let cfg = Config {
-            sample_count: 300_000,
-            ..Config::default()
-        };
+        let cfg = Config { sample_count: 300_000, ..Config::default() };
         test_directions(
             &cfg,
-            |u| {
-                e.sample_direction(&[], p, Vec2::new(u[0], u[1]))
-                    .map(|s| s.d.to_array())
-            },
+            |u| e.sample_direction(&[], p, Vec2::new(u[0], u[1])).map(|s| s.d.to_array()),
             |d| e.pdf_direction(&[], p, Vec3::ZERO, Vec3::ZERO, Vec3::from_array(d)) as f64,
         )
         .unwrap();
@@ -131,20 +119,10 @@ mod tests {
     fn eval_weight_power_and_photons() {
         let mut e = emitter();
         assert!(e.is_environment() && !e.is_delta());
-        let s = e
-            .sample_direction(&[], Vec3::ZERO, Vec2::new(0.1, 0.8))
-            .unwrap();
+        let s = e.sample_direction(&[], Vec3::ZERO, Vec2::new(0.1, 0.8)).unwrap();
         // weight = L / pdf = L · 4π, and eval agrees with it.
-        assert!(
-            (s.weight * s.pdf - e.eval_environment(s.d))
-                .abs()
-                .max_element()
-                < 1e-6
-        );
-        assert_eq!(
-            e.eval_environment(Vec3::new(0.0, -1.0, 0.0)),
-            Rgb::new(0.5, 1.0, 2.0)
-        );
+        assert!((s.weight * s.pdf - e.eval_environment(s.d)).abs().max_element() < 1e-6);
+        assert_eq!(e.eval_environment(Vec3::new(0.0, -1.0, 0.0)), Rgb::new(0.5, 1.0, 2.0));
         assert!(s.dist.is_infinite() && (s.n + s.d).length() < 1e-6);
         // Unit sphere before the scene is known: power 4π · π · 7/6.
         assert!((e.power(&[]) - 4.0 * PI * PI * 7.0 / 6.0).abs() < 1e-3);
@@ -160,23 +138,14 @@ mod tests {
             let (ray, w) = e.sample_ray(&[], u, Vec2::new(u.y, u.x)).unwrap();
             assert!((ray.o.length() - r).abs() < 1e-4);
             assert!(ray.d.dot(-ray.o) >= -1e-6);
-            assert!(
-                (w - Rgb::new(0.5, 1.0, 2.0) * 4.0 * PI * PI * r * r)
-                    .abs()
-                    .max_element()
-                    < 1e-2
-            );
+            assert!((w - Rgb::new(0.5, 1.0, 2.0) * 4.0 * PI * PI * r * r).abs().max_element() < 1e-2);
         }
     }
 
     #[test]
     fn textured_radiance_is_refused() {
         let mut props = Properties::new("constant", Location::new("s.xml", Some(1)));
-        let cb = crate::texture::Texture::from_props(&Properties::new(
-            "checkerboard",
-            Location::default(),
-        ))
-        .unwrap();
+        let cb = crate::texture::Texture::from_props(&Properties::new("checkerboard", Location::default())).unwrap();
         props.set("radiance", Value::Texture(cb), Some(2)).unwrap();
         assert!(Emitter::from_props(&props, None).is_err());
     }

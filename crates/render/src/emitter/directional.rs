@@ -50,9 +50,7 @@ impl DirectionalLight {
         let dir = match props.point_opt("direction")? {
             Some(d) => {
                 if props.has("to_world") {
-                    return Err(
-                        props.plugin_error("only one of 'direction' and 'to_world' can be given")
-                    );
+                    return Err(props.plugin_error("only one of 'direction' and 'to_world' can be given"));
                 }
                 d
             }
@@ -110,22 +108,12 @@ mod tests {
     #[test]
     fn delta_behaviour() {
         let mut props = Properties::new("directional", Location::new("s.xml", Some(1)));
-        props
-            .set(
-                "direction",
-                Value::Vector(Vec3::new(0.0, -2.0, 0.0)),
-                Some(2),
-            )
-            .unwrap();
-        props
-            .set("irradiance", Value::Rgb(Rgb::new(3.0, 2.0, 1.0)), Some(3))
-            .unwrap();
+        props.set("direction", Value::Vector(Vec3::new(0.0, -2.0, 0.0)), Some(2)).unwrap();
+        props.set("irradiance", Value::Rgb(Rgb::new(3.0, 2.0, 1.0)), Some(3)).unwrap();
         let mut e = Emitter::from_props(&props, None).unwrap();
         props.check_unused().unwrap();
         assert!(e.is_delta() && !e.is_environment());
-        let s = e
-            .sample_direction(&[], Vec3::new(5.0, 0.0, 0.0), Vec2::new(0.4, 0.4))
-            .unwrap();
+        let s = e.sample_direction(&[], Vec3::new(5.0, 0.0, 0.0), Vec2::new(0.4, 0.4)).unwrap();
         assert!(s.is_delta && s.pdf == 1.0 && s.dist.is_infinite());
         assert!((s.d - Vec3::Y).length() < 1e-6);
         assert_eq!(s.weight, Rgb::new(3.0, 2.0, 1.0));
@@ -147,38 +135,23 @@ mod tests {
             let rel = ray.o - c;
             assert!((rel.dot(Vec3::Y) - r).abs() < 1e-4);
             assert!((rel - Vec3::Y * r).length() <= r + 1e-4);
-            assert!(
-                (w - Rgb::new(3.0, 2.0, 1.0) * PI * r * r)
-                    .abs()
-                    .max_element()
-                    < 1e-3
-            );
+            assert!((w - Rgb::new(3.0, 2.0, 1.0) * PI * r * r).abs().max_element() < 1e-3);
         }
     }
 
     #[test]
     fn to_world_default_and_conflicts() {
         let p = Properties::new("directional", Location::new("s.xml", Some(1)));
-        let Emitter::Directional(l) = Emitter::from_props(&p, None).unwrap() else {
-            panic!()
-        };
+        let Emitter::Directional(l) = Emitter::from_props(&p, None).unwrap() else { panic!() };
         assert_eq!(l.direction, Vec3::Z);
         let mut p = Properties::new("directional", Location::new("s.xml", Some(1)));
-        p.set(
-            "to_world",
-            Value::Transform(Mat4::from_rotation_x(std::f32::consts::FRAC_PI_2)),
-            Some(2),
-        )
-        .unwrap();
-        let Emitter::Directional(l) = Emitter::from_props(&p, None).unwrap() else {
-            panic!()
-        };
+        p.set("to_world", Value::Transform(Mat4::from_rotation_x(std::f32::consts::FRAC_PI_2)), Some(2)).unwrap();
+        let Emitter::Directional(l) = Emitter::from_props(&p, None).unwrap() else { panic!() };
         assert!((l.direction - Vec3::new(0.0, -1.0, 0.0)).length() < 1e-6);
         p.set("direction", Value::Vector(Vec3::X), Some(3)).unwrap();
         assert!(Emitter::from_props(&p, None).is_err());
         let mut p = Properties::new("directional", Location::new("s.xml", Some(1)));
-        p.set("direction", Value::Vector(Vec3::ZERO), Some(2))
-            .unwrap();
+        p.set("direction", Value::Vector(Vec3::ZERO), Some(2)).unwrap();
         assert!(Emitter::from_props(&p, None).is_err());
     }
 }

@@ -109,11 +109,8 @@ impl EnvMap {
         let ring = (PI / (h - 1) as f32).sin();
         let mut grid = Vec::with_capacity((w + 1) * h);
         for y in 0..h {
-            let s = if y == 0 || y == h - 1 {
-                POLE_WEIGHT * ring
-            } else {
-                (y as f32 * PI / (h - 1) as f32).sin().max(0.0)
-            };
+            let s =
+                if y == 0 || y == h - 1 { POLE_WEIGHT * ring } else { (y as f32 * PI / (h - 1) as f32).sin().max(0.0) };
             for j in 0..=w {
                 grid.push((lum[y * w + j % w] - offset).max(0.0) * s);
             }
@@ -140,9 +137,8 @@ impl EnvMap {
 
     /// Build from an `<emitter type="envmap">` element.
     pub fn from_props(props: &Properties) -> Result<EnvMap> {
-        let filename = props
-            .string_opt("filename")?
-            .ok_or_else(|| props.plugin_error("the 'filename' parameter is required"))?;
+        let filename =
+            props.string_opt("filename")?.ok_or_else(|| props.plugin_error("the 'filename' parameter is required"))?;
         let scale = props.float("scale", 1.0)?;
         if !scale.is_finite() {
             return Err(props.error("scale", "must be finite"));
@@ -245,15 +241,7 @@ impl EnvMap {
     pub fn sample_direction(&self, ref_p: Vec3, u: Vec2) -> Option<EmitterSample> {
         let (d, pdf, l) = self.sample_local(u)?;
         let far = self.bsphere.far_distance(ref_p);
-        Some(EmitterSample {
-            d,
-            dist: f32::INFINITY,
-            p: ref_p + d * far,
-            n: -d,
-            pdf,
-            is_delta: false,
-            weight: l / pdf,
-        })
+        Some(EmitterSample { d, dist: f32::INFINITY, p: ref_p + d * far, n: -d, pdf, is_delta: false, weight: l / pdf })
     }
 
     /// Solid-angle density of `sample_direction` for world direction `d`.
@@ -280,9 +268,7 @@ impl EnvMap {
     pub fn sample_ray(&self, u_pos: Vec2, u_dir: Vec2) -> Option<(Ray, Rgb)> {
         let (d, pdf, l) = self.sample_local(u_dir)?;
         let w = -d;
-        let o = self
-            .bsphere
-            .disk_origin(w, square_to_uniform_disk_concentric(u_pos));
+        let o = self.bsphere.disk_origin(w, square_to_uniform_disk_concentric(u_pos));
         let r = self.bsphere.radius;
         Some((Ray::new(o, w), l * (PI * r * r / pdf)))
     }
@@ -299,10 +285,7 @@ fn rotation_part(m: &Mat4) -> Option<(Mat3, Mat3)> {
     let s = det.abs().cbrt();
     let r = a * (1.0 / s);
     let rtr = r.transpose() * r;
-    let err = (rtr - Mat3::IDENTITY)
-        .to_cols_array()
-        .iter()
-        .fold(0.0f32, |e, x| e.max(x.abs()));
+    let err = (rtr - Mat3::IDENTITY).to_cols_array().iter().fold(0.0f32, |e, x| e.max(x.abs()));
     if err > 1e-3 {
         return None;
     }
@@ -335,11 +318,7 @@ fn integrate_bilinear(pixels: &[Rgb], w: usize, h: usize) -> Rgb {
         }
     }
     let k = 2.0 * std::f64::consts::PI * std::f64::consts::PI;
-    Rgb::new(
-        (total[0] * k) as f32,
-        (total[1] * k) as f32,
-        (total[2] * k) as f32,
-    )
+    Rgb::new((total[0] * k) as f32, (total[1] * k) as f32, (total[2] * k) as f32)
 }
 
 #[cfg(test)]
@@ -357,11 +336,7 @@ mod tests {
         let mut data = Vec::new();
         for y in 0..h {
             for x in 0..w {
-                let mut c = Rgb::new(
-                    0.5 + 0.1 * x as f32,
-                    1.0 + 0.2 * y as f32,
-                    2.0 - 0.1 * x as f32,
-                );
+                let mut c = Rgb::new(0.5 + 0.1 * x as f32, 1.0 + 0.2 * y as f32, 2.0 - 0.1 * x as f32);
                 if y <= 1 || y == h - 1 || ((10..13).contains(&x) && (3..6).contains(&y)) {
                     c = Rgb::ZERO;
                 }
@@ -371,27 +346,15 @@ mod tests {
                 data.push(c);
             }
         }
-        RgbImage {
-            width: w,
-            height: h,
-            data,
-            grey: false,
-        }
+        RgbImage { width: w, height: h, data, grey: false }
     }
 
     fn chi2_env(e: &EnvMap) {
-        let cfg = Config {
-            sample_count: 500_000,
-            test_count: 2,
-            ..Config::default()
-        };
+        let cfg = Config { sample_count: 500_000, test_count: 2, ..Config::default() };
         let p = Vec3::new(0.1, 0.2, -0.3);
         test_directions(
             &cfg,
-            |u| {
-                e.sample_direction(p, Vec2::new(u[0], u[1]))
-                    .map(|s| s.d.to_array())
-            },
+            |u| e.sample_direction(p, Vec2::new(u[0], u[1])).map(|s| s.d.to_array()),
             |d| e.pdf_direction(Vec3::from_array(d)) as f64,
         )
         .unwrap();
@@ -404,9 +367,7 @@ mod tests {
 
     #[test]
     fn chi2_direction_sampling_rotated_and_mirrored() {
-        let m = Mat4::from_rotation_x(0.7)
-            * Mat4::from_rotation_y(-1.1)
-            * Mat4::from_scale(Vec3::new(-2.0, 2.0, 2.0));
+        let m = Mat4::from_rotation_x(0.7) * Mat4::from_rotation_y(-1.1) * Mat4::from_scale(Vec3::new(-2.0, 2.0, 2.0));
         chi2_env(&EnvMap::new(test_image(), 3.0, &m, false));
     }
 
@@ -414,20 +375,8 @@ mod tests {
     fn direction_to_uv_convention() {
         // One distinct value per column, constant along rows: value(x) = x + 1.
         let (w, h) = (8u32, 5u32);
-        let data = (0..h)
-            .flat_map(|_| (0..w).map(|x| Rgb::splat(x as f32 + 1.0)))
-            .collect();
-        let e = EnvMap::new(
-            RgbImage {
-                width: w,
-                height: h,
-                data,
-                grey: true,
-            },
-            1.0,
-            &Mat4::IDENTITY,
-            false,
-        );
+        let data = (0..h).flat_map(|_| (0..w).map(|x| Rgb::splat(x as f32 + 1.0))).collect();
+        let e = EnvMap::new(RgbImage { width: w, height: h, data, grey: true }, 1.0, &Mat4::IDENTITY, false);
         let col = |x: f32| -> f32 {
             // Periodic linear interpolation of x + 1 at column coordinate x.
             let x0 = x.floor();
@@ -437,50 +386,27 @@ mod tests {
             a * (1.0 - f) + b * f
         };
         // u = ¼ along +X, ½ along +Z, ¾ along −X, 0 along −Z; column coordinate u·W − ½.
-        for (d, u) in [
-            (Vec3::X, 0.25f32),
-            (Vec3::Z, 0.5),
-            (-Vec3::X, 0.75),
-            (-Vec3::Z, 0.0),
-        ] {
+        for (d, u) in [(Vec3::X, 0.25f32), (Vec3::Z, 0.5), (-Vec3::X, 0.75), (-Vec3::Z, 0.0)] {
             let got = e.eval(d).x;
             assert!((got - col(u * w as f32 - 0.5)).abs() < 1e-5, "{d:?}: {got}");
         }
         // −Z sits between the last and the first column: (8 + 1)/2.
         assert!((e.eval(-Vec3::Z).x - 4.5).abs() < 1e-5);
         // Rows: align-corners in v. A row-only image: value(y) = 10y.
-        let data = (0..h)
-            .flat_map(|y| (0..w).map(move |_| Rgb::new(10.0 * y as f32, 0.0, 1.0)))
-            .collect();
-        let e = EnvMap::new(
-            RgbImage {
-                width: w,
-                height: h,
-                data,
-                grey: false,
-            },
-            2.0,
-            &Mat4::IDENTITY,
-            false,
-        );
+        let data = (0..h).flat_map(|y| (0..w).map(move |_| Rgb::new(10.0 * y as f32, 0.0, 1.0))).collect();
+        let e = EnvMap::new(RgbImage { width: w, height: h, data, grey: false }, 2.0, &Mat4::IDENTITY, false);
         assert!((e.eval(Vec3::Y).x - 0.0).abs() < 1e-5); // top row, straight up
         assert!((e.eval(-Vec3::Y).x - 2.0 * 40.0).abs() < 1e-4); // bottom row (scale 2)
         assert!((e.eval(Vec3::X).x - 2.0 * 20.0).abs() < 1e-4); // horizon = row (H−1)/2 = 2
                                                                 // θ = 60°: v = 1/3, row coordinate 4/3 → 13.33…, times 2.
         let d = Vec3::new(0.0, 0.5, -(0.75f32).sqrt());
-        assert!(
-            (e.eval(d).x - 2.0 * 40.0 / 3.0).abs() < 1e-3,
-            "{}",
-            e.eval(d).x
-        );
+        assert!((e.eval(d).x - 2.0 * 40.0 / 3.0).abs() < 1e-3, "{}", e.eval(d).x);
         // to_world rotates the map: a rotation by 90° about X takes local +Y (the top row) to +Z.
         let rot = EnvMap::new(
             RgbImage {
                 width: w,
                 height: h,
-                data: (0..h)
-                    .flat_map(|y| (0..w).map(move |_| Rgb::splat(10.0 * y as f32)))
-                    .collect(),
+                data: (0..h).flat_map(|y| (0..w).map(move |_| Rgb::splat(10.0 * y as f32))).collect(),
                 grey: true,
             },
             1.0,
@@ -496,12 +422,7 @@ mod tests {
     /// emitter's closed form.
     fn reference_integral(img: &RgbImage, scale: f32) -> Rgb {
         let (w, h) = (img.width as usize, img.height as usize);
-        let mean = |y: usize| {
-            img.data[y * w..(y + 1) * w]
-                .iter()
-                .fold(Rgb::ZERO, |a, &p| a + p)
-                / w as f32
-        };
+        let mean = |y: usize| img.data[y * w..(y + 1) * w].iter().fold(Rgb::ZERO, |a, &p| a + p) / w as f32;
         let n = 20_000;
         let mut acc = [0f64; 3];
         for k in 0..n {
@@ -510,8 +431,7 @@ mod tests {
             let y0 = (yf.floor() as usize).min(h - 2);
             let f = (yf - y0 as f64) as f32;
             let m = mean(y0) * (1.0 - f) + mean(y0 + 1) * f;
-            let jac =
-                2.0 * std::f64::consts::PI.powi(2) * (std::f64::consts::PI * v).sin() / n as f64;
+            let jac = 2.0 * std::f64::consts::PI.powi(2) * (std::f64::consts::PI * v).sin() / n as f64;
             acc[0] += m.x as f64 * jac;
             acc[1] += m.y as f64 * jac;
             acc[2] += m.z as f64 * jac;
@@ -522,8 +442,7 @@ mod tests {
     fn mc_check(e: &EnvMap, img: &RgbImage, scale: f32) {
         let reference = reference_integral(img, scale);
         assert!(
-            (e.radiance_integral() - reference).abs().max_element()
-                < 1e-3 * reference.max_element(),
+            (e.radiance_integral() - reference).abs().max_element() < 1e-3 * reference.max_element(),
             "{:?} vs {reference:?}",
             e.radiance_integral()
         );
@@ -538,11 +457,7 @@ mod tests {
             };
             let l = e.eval(s.d);
             let pdf = e.pdf_direction(s.d);
-            assert!(
-                pdf > 0.0 && (pdf - s.pdf).abs() <= 2e-3 * s.pdf + 1e-6,
-                "pdf {pdf} vs {}",
-                s.pdf
-            );
+            assert!(pdf > 0.0 && (pdf - s.pdf).abs() <= 2e-3 * s.pdf + 1e-6, "pdf {pdf} vs {}", s.pdf);
             assert!((s.weight * s.pdf - l).abs().max_element() <= 2e-3 * l.max_element() + 1e-5);
             let x = s.weight.as_dvec3();
             sum += x;
@@ -576,22 +491,9 @@ mod tests {
         // radiance just below the pole unsampled; here it must have a positive density.
         let (w, h) = (8u32, 6u32);
         let data = (0..h)
-            .flat_map(|y| {
-                (0..w).map(move |x| {
-                    if y == 0 {
-                        Rgb::new(5.0 + x as f32, 1.0, 1.0)
-                    } else {
-                        Rgb::ZERO
-                    }
-                })
-            })
+            .flat_map(|y| (0..w).map(move |x| if y == 0 { Rgb::new(5.0 + x as f32, 1.0, 1.0) } else { Rgb::ZERO }))
             .collect();
-        let img = RgbImage {
-            width: w,
-            height: h,
-            data,
-            grey: false,
-        };
+        let img = RgbImage { width: w, height: h, data, grey: false };
         let e = EnvMap::new(img.clone(), 1.0, &Mat4::IDENTITY, false);
         let d = Vec3::new(0.1, 0.99, 0.05).normalize();
         assert!(e.eval(d).x > 0.0 && e.pdf_direction(d) > 0.0);
@@ -604,8 +506,7 @@ mod tests {
         let mut rng = Uniform::new(5);
         let (mut zero, mut lit) = (0, 0);
         for _ in 0..100_000 {
-            let d =
-                crate::warp::square_to_uniform_sphere(Vec2::new(rng.next_f32(), rng.next_f32()));
+            let d = crate::warp::square_to_uniform_sphere(Vec2::new(rng.next_f32(), rng.next_f32()));
             let l = e.eval(d);
             let p = e.pdf_direction(d);
             assert!(p.is_finite() && p >= 0.0);
@@ -626,19 +527,14 @@ mod tests {
         let f = |x: usize, y: usize| (1.0 + x as f32, 0.5, if y == 1 { 4.0 } else { 0.25 });
         exr::prelude::write_rgb_file(dir.join("sky.exr"), 4, 3, f).unwrap();
         let mut props = Properties::new("envmap", Location::new(dir.join("scene.xml"), Some(2)));
-        props
-            .set("filename", Value::String("sky.exr".into()), Some(3))
-            .unwrap();
+        props.set("filename", Value::String("sky.exr".into()), Some(3)).unwrap();
         props.set("scale", Value::Float(2.0), Some(4)).unwrap();
         let mut e = Emitter::from_props(&props, None).unwrap();
         props.check_unused().unwrap();
         assert!(e.is_environment() && !e.is_delta());
         // Horizon along +X: u = ¼ → column coordinate 0.5 → between columns 0 and 1; row 1.
         let c = e.eval_environment(Vec3::X);
-        assert!(
-            (c - Rgb::new(2.0 * 1.5, 1.0, 8.0)).abs().max_element() < 1e-4,
-            "{c:?}"
-        );
+        assert!((c - Rgb::new(2.0 * 1.5, 1.0, 8.0)).abs().max_element() < 1e-4, "{c:?}");
         let Emitter::EnvMap(env) = &e else { panic!() };
         let integral = env.radiance_integral();
         assert!((e.power(&[]) - PI * average(integral)).abs() < 1e-3 * e.power(&[]));
@@ -663,37 +559,22 @@ mod tests {
         }
         let flux = (sum / n as f64).as_vec3();
         let want = integral * (PI * r * r);
-        assert!(
-            (flux - want).abs().max_element() < 0.02 * want.max_element(),
-            "{flux:?} vs {want:?}"
-        );
+        assert!((flux - want).abs().max_element() < 0.02 * want.max_element(), "{flux:?} vs {want:?}");
 
         // Errors: missing file, non-rotation to_world.
         let mut bad = Properties::new("envmap", Location::new(dir.join("scene.xml"), Some(2)));
-        bad.set("filename", Value::String("nope.hdr".into()), Some(3))
-            .unwrap();
+        bad.set("filename", Value::String("nope.hdr".into()), Some(3)).unwrap();
         let msg = Emitter::from_props(&bad, None).unwrap_err().to_string();
         assert!(msg.contains("nope.hdr"), "{msg}");
         let mut bad = Properties::new("envmap", Location::new(dir.join("scene.xml"), Some(2)));
-        bad.set("filename", Value::String("sky.exr".into()), Some(3))
-            .unwrap();
-        bad.set(
-            "to_world",
-            Value::Transform(Mat4::from_scale(Vec3::new(1.0, 2.0, 1.0))),
-            Some(4),
-        )
-        .unwrap();
+        bad.set("filename", Value::String("sky.exr".into()), Some(3)).unwrap();
+        bad.set("to_world", Value::Transform(Mat4::from_scale(Vec3::new(1.0, 2.0, 1.0))), Some(4)).unwrap();
         assert!(Emitter::from_props(&bad, None).is_err());
     }
 
     #[test]
     fn black_map_and_mis_compensation() {
-        let black = RgbImage {
-            width: 4,
-            height: 3,
-            data: vec![Rgb::ZERO; 12],
-            grey: true,
-        };
+        let black = RgbImage { width: 4, height: 3, data: vec![Rgb::ZERO; 12], grey: true };
         let e = EnvMap::new(black, 1.0, &Mat4::IDENTITY, false);
         assert!(e.sample_direction(Vec3::ZERO, Vec2::splat(0.5)).is_none());
         assert_eq!(e.pdf_direction(Vec3::Y), 0.0);
@@ -708,26 +589,11 @@ mod tests {
 
     #[test]
     fn tiny_images_are_padded() {
-        let one = RgbImage {
-            width: 1,
-            height: 1,
-            data: vec![Rgb::new(1.0, 2.0, 3.0)],
-            grey: false,
-        };
+        let one = RgbImage { width: 1, height: 1, data: vec![Rgb::new(1.0, 2.0, 3.0)], grey: false };
         let e = EnvMap::new(one.clone(), 1.0, &Mat4::IDENTITY, false);
         assert_eq!(e.resolution(), (2, 3));
-        assert!(
-            (e.eval(Vec3::new(0.3, -0.4, 0.5).normalize()) - Rgb::new(1.0, 2.0, 3.0))
-                .abs()
-                .max_element()
-                < 1e-5
-        );
+        assert!((e.eval(Vec3::new(0.3, -0.4, 0.5).normalize()) - Rgb::new(1.0, 2.0, 3.0)).abs().max_element() < 1e-5);
         // A constant map integrates to 4π L.
-        assert!(
-            (e.radiance_integral() - Rgb::new(1.0, 2.0, 3.0) * 4.0 * PI)
-                .abs()
-                .max_element()
-                < 1e-3
-        );
+        assert!((e.radiance_integral() - Rgb::new(1.0, 2.0, 3.0) * 4.0 * PI).abs().max_element() < 1e-3);
     }
 }

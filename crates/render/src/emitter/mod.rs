@@ -137,12 +137,7 @@ impl Emitter {
     }
 
     /// Sample a direction toward the emitter from `ref_p`.
-    pub fn sample_direction(
-        &self,
-        shapes: &[Shape],
-        ref_p: Vec3,
-        u: Vec2,
-    ) -> Option<EmitterSample> {
+    pub fn sample_direction(&self, shapes: &[Shape], ref_p: Vec3, u: Vec2) -> Option<EmitterSample> {
         let s = match self {
             Emitter::Area(e) => e.sample_direction(shapes, ref_p, u),
             Emitter::Point(e) => e.sample_direction(ref_p),
@@ -151,11 +146,7 @@ impl Emitter {
             Emitter::Directional(e) => e.sample_direction(ref_p),
         }?;
         // Nothing non-finite leaves the emitters.
-        let ok = s.pdf.is_finite()
-            && s.pdf > 0.0
-            && s.weight.is_finite()
-            && s.d.is_finite()
-            && !s.dist.is_nan();
+        let ok = s.pdf.is_finite() && s.pdf > 0.0 && s.weight.is_finite() && s.d.is_finite() && !s.dist.is_nan();
         ok.then_some(s)
     }
 
@@ -237,19 +228,13 @@ pub struct BoundingSphere {
 
 impl BoundingSphere {
     /// The default before the scene is known: the unit sphere at the origin.
-    pub const UNIT: BoundingSphere = BoundingSphere {
-        center: Vec3::ZERO,
-        radius: 1.0,
-    };
+    pub const UNIT: BoundingSphere = BoundingSphere { center: Vec3::ZERO, radius: 1.0 };
 
     /// Mitsuba's `set_scene`: the box's bounding sphere (centre, half diagonal), grown by a factor
     /// 1 + RayEpsilon and at least RayEpsilon; an empty box gives a tiny sphere at the origin.
     pub fn from_aabb(bbox: &Aabb) -> BoundingSphere {
         if bbox.is_empty() || !bbox.min.is_finite() || !bbox.max.is_finite() {
-            return BoundingSphere {
-                center: Vec3::ZERO,
-                radius: RAY_EPSILON,
-            };
+            return BoundingSphere { center: Vec3::ZERO, radius: RAY_EPSILON };
         }
         let center = bbox.center();
         let radius = ((bbox.max - center).length() * (1.0 + RAY_EPSILON)).max(RAY_EPSILON);
@@ -298,29 +283,12 @@ impl LightSampler {
         if n == 0 {
             return LightSampler::default();
         }
-        let p: Vec<f64> = powers
-            .iter()
-            .map(|&x| {
-                if x.is_finite() && x > 0.0 {
-                    x as f64
-                } else {
-                    0.0
-                }
-            })
-            .collect();
+        let p: Vec<f64> = powers.iter().map(|&x| if x.is_finite() && x > 0.0 { x as f64 } else { 0.0 }).collect();
         let total: f64 = p.iter().sum();
         let n_pos = p.iter().filter(|&&x| x > 0.0).count();
         let pmf64: Vec<f64> = if total > 0.0 && total.is_finite() {
             let beta = LIGHT_SAMPLER_UNIFORM_FRACTION as f64;
-            p.iter()
-                .map(|&x| {
-                    if x > 0.0 {
-                        (1.0 - beta) * x / total + beta / n_pos as f64
-                    } else {
-                        0.0
-                    }
-                })
-                .collect()
+            p.iter().map(|&x| if x > 0.0 { (1.0 - beta) * x / total + beta / n_pos as f64 } else { 0.0 }).collect()
         } else {
             vec![1.0 / n as f64; n]
         };
@@ -373,11 +341,7 @@ mod tests {
             0.0,
         ];
         for (i, e) in expect.iter().enumerate() {
-            assert!(
-                (ls.pmf(i) - e).abs() < 1e-6,
-                "pmf {i}: {} vs {e}",
-                ls.pmf(i)
-            );
+            assert!((ls.pmf(i) - e).abs() < 1e-6, "pmf {i}: {} vs {e}", ls.pmf(i));
         }
         assert_eq!(ls.pmf(17), 0.0);
         // Sampling frequencies match the pmf; zero-probability emitters never come out.
@@ -418,17 +382,13 @@ mod tests {
     fn plugin_errors() {
         let loc = Location::new("s.xml", Some(2));
         let p = Properties::new("spot", loc.clone());
-        assert!(Emitter::from_props(&p, None)
-            .unwrap_err()
-            .to_string()
-            .contains("spot"));
+        assert!(Emitter::from_props(&p, None).unwrap_err().to_string().contains("spot"));
         let p = Properties::new("area", loc.clone());
         assert!(Emitter::from_props(&p, None).is_err());
         let p = Properties::new("point", loc.clone());
         assert!(Emitter::from_props(&p, Some(0)).is_err());
         let mut p = Properties::new("point", loc);
-        p.set("sampling_weight", Value::Float(-1.0), Some(3))
-            .unwrap();
+        p.set("sampling_weight", Value::Float(-1.0), Some(3)).unwrap();
         assert!(Emitter::from_props(&p, None).is_err());
     }
 }

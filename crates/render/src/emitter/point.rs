@@ -35,11 +35,7 @@ pub struct PointLight {
 impl PointLight {
     /// A point light at `position` with intensity `intensity`.
     pub fn new(position: Vec3, intensity: Rgb) -> PointLight {
-        PointLight {
-            position,
-            intensity,
-            sampling_weight: 1.0,
-        }
+        PointLight { position, intensity, sampling_weight: 1.0 }
     }
 
     /// Build from an `<emitter type="point">` element.
@@ -47,9 +43,7 @@ impl PointLight {
         let position = match props.point_opt("position")? {
             Some(p) => {
                 if props.has("to_world") {
-                    return Err(
-                        props.plugin_error("only one of 'position' and 'to_world' can be given")
-                    );
+                    return Err(props.plugin_error("only one of 'position' and 'to_world' can be given"));
                 }
                 p
             }
@@ -91,10 +85,7 @@ impl PointLight {
 
     /// A photon: uniform direction, weight 4π I.
     pub fn sample_ray(&self, u_dir: Vec2) -> Option<(Ray, Rgb)> {
-        Some((
-            Ray::new(self.position, square_to_uniform_sphere(u_dir)),
-            self.intensity * (4.0 * PI),
-        ))
+        Some((Ray::new(self.position, square_to_uniform_sphere(u_dir)), self.intensity * (4.0 * PI)))
     }
 }
 
@@ -109,18 +100,12 @@ mod tests {
     #[test]
     fn delta_behaviour() {
         let mut props = Properties::new("point", Location::new("s.xml", Some(1)));
-        props
-            .set("position", Value::Point(Vec3::new(1.0, 2.0, 3.0)), Some(2))
-            .unwrap();
-        props
-            .set("intensity", Value::Rgb(Rgb::new(8.0, 4.0, 2.0)), Some(3))
-            .unwrap();
+        props.set("position", Value::Point(Vec3::new(1.0, 2.0, 3.0)), Some(2)).unwrap();
+        props.set("intensity", Value::Rgb(Rgb::new(8.0, 4.0, 2.0)), Some(3)).unwrap();
         let e = Emitter::from_props(&props, None).unwrap();
         props.check_unused().unwrap();
         assert!(e.is_delta() && !e.is_environment());
-        let s = e
-            .sample_direction(&[], Vec3::new(1.0, 2.0, 1.0), Vec2::new(0.3, 0.7))
-            .unwrap();
+        let s = e.sample_direction(&[], Vec3::new(1.0, 2.0, 1.0), Vec2::new(0.3, 0.7)).unwrap();
         assert!(s.is_delta);
         assert_eq!(s.pdf, 1.0);
         assert_eq!(s.dist, 2.0);
@@ -132,9 +117,7 @@ mod tests {
         assert_eq!(e.eval_environment(s.d), Rgb::ZERO);
         assert_eq!(e.eval_surface(Vec2::ZERO, Vec3::Z, Vec3::Z), Rgb::ZERO);
         // At the light itself: no sample rather than inf.
-        assert!(e
-            .sample_direction(&[], Vec3::new(1.0, 2.0, 3.0), Vec2::ZERO)
-            .is_none());
+        assert!(e.sample_direction(&[], Vec3::new(1.0, 2.0, 3.0), Vec2::ZERO).is_none());
         // Power and photons: 4π × mean intensity.
         assert!((e.power(&[]) - 4.0 * PI * 14.0 / 3.0).abs() < 1e-4);
         let (ray, w) = e.sample_ray(&[], Vec2::ZERO, Vec2::new(0.2, 0.9)).unwrap();
@@ -146,19 +129,11 @@ mod tests {
     #[test]
     fn position_from_to_world_and_conflicts() {
         let mut p = Properties::new("point", Location::new("s.xml", Some(1)));
-        p.set(
-            "to_world",
-            Value::Transform(Mat4::from_translation(Vec3::new(-1.0, 0.5, 4.0))),
-            Some(2),
-        )
-        .unwrap();
-        let Emitter::Point(l) = Emitter::from_props(&p, None).unwrap() else {
-            panic!()
-        };
+        p.set("to_world", Value::Transform(Mat4::from_translation(Vec3::new(-1.0, 0.5, 4.0))), Some(2)).unwrap();
+        let Emitter::Point(l) = Emitter::from_props(&p, None).unwrap() else { panic!() };
         assert_eq!(l.position, Vec3::new(-1.0, 0.5, 4.0));
         assert_eq!(l.intensity, Rgb::ONE);
-        p.set("position", Value::Point(Vec3::ZERO), Some(3))
-            .unwrap();
+        p.set("position", Value::Point(Vec3::ZERO), Some(3)).unwrap();
         assert!(Emitter::from_props(&p, None).is_err());
     }
 }

@@ -65,22 +65,11 @@ pub struct BitmapTexture {
 
 impl BitmapTexture {
     /// A texture over an already decoded (linear) image.
-    pub fn new(
-        mut image: RgbImage,
-        filter: FilterType,
-        wrap: WrapMode,
-        to_uv: UvTransform,
-    ) -> BitmapTexture {
+    pub fn new(mut image: RgbImage, filter: FilterType, wrap: WrapMode, to_uv: UvTransform) -> BitmapTexture {
         image.pad_to(2, 2);
         let n = image.data.len().max(1) as f64;
-        let sum = image.data.iter().fold([0f64; 3], |a, p| {
-            [a[0] + p.x as f64, a[1] + p.y as f64, a[2] + p.z as f64]
-        });
-        let mean = Rgb::new(
-            (sum[0] / n) as f32,
-            (sum[1] / n) as f32,
-            (sum[2] / n) as f32,
-        );
+        let sum = image.data.iter().fold([0f64; 3], |a, p| [a[0] + p.x as f64, a[1] + p.y as f64, a[2] + p.z as f64]);
+        let mean = Rgb::new((sum[0] / n) as f32, (sum[1] / n) as f32, (sum[2] / n) as f32);
         BitmapTexture {
             width: image.width as usize,
             height: image.height as usize,
@@ -96,9 +85,8 @@ impl BitmapTexture {
 
     /// Build from a `<texture type="bitmap">` element.
     pub fn from_props(props: &Properties) -> Result<BitmapTexture> {
-        let filename = props
-            .string_opt("filename")?
-            .ok_or_else(|| props.plugin_error("the 'filename' parameter is required"))?;
+        let filename =
+            props.string_opt("filename")?.ok_or_else(|| props.plugin_error("the 'filename' parameter is required"))?;
         let filter = match props.string("filter_type", "bilinear")?.as_str() {
             "bilinear" => FilterType::Bilinear,
             "nearest" => FilterType::Nearest,
@@ -116,9 +104,7 @@ impl BitmapTexture {
             other => {
                 return Err(props.error(
                     "wrap_mode",
-                    format!(
-                    "invalid wrap mode \"{other}\", must be \"repeat\", \"mirror\" or \"clamp\""
-                ),
+                    format!("invalid wrap mode \"{other}\", must be \"repeat\", \"mirror\" or \"clamp\""),
                 ))
             }
         };
@@ -255,19 +241,10 @@ mod tests {
         let mut data = Vec::new();
         for y in 0..2 {
             for x in 0..3 {
-                data.push(Rgb::new(
-                    x as f32 + 10.0 * y as f32,
-                    2.0 * x as f32,
-                    y as f32,
-                ));
+                data.push(Rgb::new(x as f32 + 10.0 * y as f32, 2.0 * x as f32, y as f32));
             }
         }
-        RgbImage {
-            width: 3,
-            height: 2,
-            data,
-            grey: false,
-        }
+        RgbImage { width: 3, height: 2, data, grey: false }
     }
     fn t(x: i64, y: i64) -> Rgb {
         Rgb::new(x as f32 + 10.0 * y as f32, 2.0 * x as f32, y as f32)
@@ -278,21 +255,12 @@ mod tests {
 
     #[test]
     fn bilinear_at_known_points() {
-        let tex = BitmapTexture::new(
-            image(),
-            FilterType::Bilinear,
-            WrapMode::Repeat,
-            UvTransform::IDENTITY,
-        );
+        let tex = BitmapTexture::new(image(), FilterType::Bilinear, WrapMode::Repeat, UvTransform::IDENTITY);
         // Texel centres: u = (x + 0.5)/3, v = (y + 0.5)/2 give the texel itself.
         for y in 0..2 {
             for x in 0..3 {
                 let uv = Vec2::new((x as f32 + 0.5) / 3.0, (y as f32 + 0.5) / 2.0);
-                assert!(
-                    close(tex.eval(uv), t(x, y)),
-                    "centre {x},{y}: {:?}",
-                    tex.eval(uv)
-                );
+                assert!(close(tex.eval(uv), t(x, y)), "centre {x},{y}: {:?}", tex.eval(uv));
             }
         }
         // Halfway between texels (0,0),(1,0),(0,1),(1,1): uv = (1/3, 1/2) → average of the four.
@@ -300,11 +268,7 @@ mod tests {
         assert!(close(tex.eval(Vec2::new(1.0 / 3.0, 0.5)), avg));
         // uv = (0.25, 0.4): px = 0.25, py = 0.3 → weights fx = 0.25, fy = 0.3 over texels x 0..1, y 0..1.
         let e = (t(0, 0) * 0.75 + t(1, 0) * 0.25) * 0.7 + (t(0, 1) * 0.75 + t(1, 1) * 0.25) * 0.3;
-        assert!(
-            close(tex.eval(Vec2::new(0.25, 0.4)), e),
-            "{:?} vs {e:?}",
-            tex.eval(Vec2::new(0.25, 0.4))
-        );
+        assert!(close(tex.eval(Vec2::new(0.25, 0.4)), e), "{:?} vs {e:?}", tex.eval(Vec2::new(0.25, 0.4)));
         // At uv = (0,0) with repeat: px = py = −0.5 → the four corner texels (2,1),(0,1),(2,0),(0,0) equally.
         let corner = (t(2, 1) + t(0, 1) + t(2, 0) + t(0, 0)) * 0.25;
         assert!(close(tex.eval(Vec2::ZERO), corner));
@@ -314,12 +278,7 @@ mod tests {
 
     #[test]
     fn nearest_lookups() {
-        let tex = BitmapTexture::new(
-            image(),
-            FilterType::Nearest,
-            WrapMode::Repeat,
-            UvTransform::IDENTITY,
-        );
+        let tex = BitmapTexture::new(image(), FilterType::Nearest, WrapMode::Repeat, UvTransform::IDENTITY);
         assert_eq!(tex.eval(Vec2::new(0.0, 0.0)), t(0, 0));
         assert_eq!(tex.eval(Vec2::new(0.34, 0.49)), t(1, 0));
         assert_eq!(tex.eval(Vec2::new(0.999, 0.5)), t(2, 1));
@@ -329,20 +288,10 @@ mod tests {
     #[test]
     fn wrap_modes() {
         let mk = |w| BitmapTexture::new(image(), FilterType::Nearest, w, UvTransform::IDENTITY);
-        let (rep, mir, cla) = (
-            mk(WrapMode::Repeat),
-            mk(WrapMode::Mirror),
-            mk(WrapMode::Clamp),
-        );
+        let (rep, mir, cla) = (mk(WrapMode::Repeat), mk(WrapMode::Mirror), mk(WrapMode::Clamp));
         // u = −0.1 → texel column −1; u = 1.1 → column 3; u = 1.5 → column 4; u = 2.1 → column 6.
         let v = 0.25; // row 0
-        let cases = [
-            (-0.1f32, (2, 0, 0)),
-            (1.1, (0, 2, 2)),
-            (1.5, (1, 1, 2)),
-            (2.1, (0, 0, 2)),
-            (-1.2, (2, 2, 0)),
-        ];
+        let cases = [(-0.1f32, (2, 0, 0)), (1.1, (0, 2, 2)), (1.5, (1, 1, 2)), (2.1, (0, 0, 2)), (-1.2, (2, 2, 0))];
         for (u, (r, m, c)) in cases {
             let uv = Vec2::new(u, v);
             assert_eq!(rep.eval(uv), t(r, 0), "repeat u={u}");
@@ -351,17 +300,9 @@ mod tests {
         }
         // Rows: v = −0.25 → row −1: repeat → 1, mirror → 0, clamp → 0.
         let uv = Vec2::new(0.1, -0.25);
-        assert_eq!(
-            (rep.eval(uv), mir.eval(uv), cla.eval(uv)),
-            (t(0, 1), t(0, 0), t(0, 0))
-        );
+        assert_eq!((rep.eval(uv), mir.eval(uv), cla.eval(uv)), (t(0, 1), t(0, 0), t(0, 0)));
         // Bilinear + clamp at the corner gives the corner texel.
-        let b = BitmapTexture::new(
-            image(),
-            FilterType::Bilinear,
-            WrapMode::Clamp,
-            UvTransform::IDENTITY,
-        );
+        let b = BitmapTexture::new(image(), FilterType::Bilinear, WrapMode::Clamp, UvTransform::IDENTITY);
         assert!(close(b.eval(Vec2::ZERO), t(0, 0)));
         assert!(close(b.eval(Vec2::ONE), t(2, 1)));
         // Non-finite uvs give zero, not NaN or a panic.
@@ -371,12 +312,7 @@ mod tests {
 
     #[test]
     fn eval_1_is_luminance_and_mean_is_texel_average() {
-        let tex = BitmapTexture::new(
-            image(),
-            FilterType::Bilinear,
-            WrapMode::Repeat,
-            UvTransform::IDENTITY,
-        );
+        let tex = BitmapTexture::new(image(), FilterType::Bilinear, WrapMode::Repeat, UvTransform::IDENTITY);
         let uv = Vec2::new(0.3, 0.7);
         let c = tex.eval(uv);
         let lum = 0.212671 * c.x + 0.715160 * c.y + 0.072169 * c.z;
@@ -387,20 +323,10 @@ mod tests {
         let g = RgbImage {
             width: 2,
             height: 2,
-            data: vec![
-                Rgb::splat(0.1),
-                Rgb::splat(0.2),
-                Rgb::splat(0.3),
-                Rgb::splat(0.4),
-            ],
+            data: vec![Rgb::splat(0.1), Rgb::splat(0.2), Rgb::splat(0.3), Rgb::splat(0.4)],
             grey: true,
         };
-        let g = BitmapTexture::new(
-            g,
-            FilterType::Nearest,
-            WrapMode::Repeat,
-            UvTransform::IDENTITY,
-        );
+        let g = BitmapTexture::new(g, FilterType::Nearest, WrapMode::Repeat, UvTransform::IDENTITY);
         assert_eq!(g.eval_1(Vec2::new(0.75, 0.75)), 0.4);
         assert_eq!(g.eval(Vec2::new(0.75, 0.25)), Rgb::splat(0.2));
     }
@@ -410,35 +336,17 @@ mod tests {
         // Scale u by 3 and shift v by half a texture: uv (0.5/3 · ..) mapping.
         let m = Mat4::from_translation(crate::math::Vec3::new(0.0, 0.5, 0.0))
             * Mat4::from_scale(crate::math::Vec3::new(3.0, 1.0, 1.0));
-        let tex = BitmapTexture::new(
-            image(),
-            FilterType::Nearest,
-            WrapMode::Repeat,
-            UvTransform::from_mat4(&m),
-        );
+        let tex = BitmapTexture::new(image(), FilterType::Nearest, WrapMode::Repeat, UvTransform::from_mat4(&m));
         // uv (0.4, 0.2) → (1.2, 0.7): column floor(3.6)=3 → 0 (repeat), row floor(1.4) = 1.
         assert_eq!(tex.eval(Vec2::new(0.4, 0.2)), t(0, 1));
     }
 
     #[test]
     fn tiny_images_are_padded() {
-        let one = RgbImage {
-            width: 1,
-            height: 1,
-            data: vec![Rgb::new(0.3, 0.2, 0.1)],
-            grey: false,
-        };
-        let tex = BitmapTexture::new(
-            one,
-            FilterType::Bilinear,
-            WrapMode::Repeat,
-            UvTransform::IDENTITY,
-        );
+        let one = RgbImage { width: 1, height: 1, data: vec![Rgb::new(0.3, 0.2, 0.1)], grey: false };
+        let tex = BitmapTexture::new(one, FilterType::Bilinear, WrapMode::Repeat, UvTransform::IDENTITY);
         assert_eq!(tex.resolution(), (2, 2));
-        assert!(close(
-            tex.eval(Vec2::new(0.1, 0.9)),
-            Rgb::new(0.3, 0.2, 0.1)
-        ));
+        assert!(close(tex.eval(Vec2::new(0.1, 0.9)), Rgb::new(0.3, 0.2, 0.1)));
     }
 
     #[test]
@@ -446,17 +354,10 @@ mod tests {
         let dir = scratch_dir("bitmap-props");
         std::fs::create_dir_all(dir.join("tex")).unwrap();
         // 2×2 8-bit: top row (128, 0), bottom row (255, 10) in every channel.
-        image::GrayImage::from_raw(2, 2, vec![128, 0, 255, 10])
-            .unwrap()
-            .save(dir.join("tex/g.png"))
-            .unwrap();
+        image::GrayImage::from_raw(2, 2, vec![128, 0, 255, 10]).unwrap().save(dir.join("tex/g.png")).unwrap();
         let mut props = Properties::new("bitmap", Location::new(dir.join("scene.xml"), Some(4)));
-        props
-            .set("filename", Value::String("tex/g.png".into()), Some(5))
-            .unwrap();
-        props
-            .set("filter_type", Value::String("nearest".into()), Some(6))
-            .unwrap();
+        props.set("filename", Value::String("tex/g.png".into()), Some(5)).unwrap();
+        props.set("filter_type", Value::String("nearest".into()), Some(6)).unwrap();
         let tex = Texture::from_props(&props).unwrap();
         props.check_unused().unwrap();
         assert!(!tex.is_constant());
@@ -471,19 +372,13 @@ mod tests {
 
         // Errors: missing file (names the image and the XML), bad options.
         let mut bad = Properties::new("bitmap", Location::new(dir.join("scene.xml"), Some(9)));
-        bad.set("filename", Value::String("missing.exr".into()), Some(10))
-            .unwrap();
+        bad.set("filename", Value::String("missing.exr".into()), Some(10)).unwrap();
         let e = Texture::from_props(&bad).unwrap_err().to_string();
         assert!(e.contains("missing.exr") && e.contains("scene.xml"), "{e}");
         let mut bad = Properties::new("bitmap", Location::new(dir.join("scene.xml"), Some(9)));
-        bad.set("filename", Value::String("tex/g.png".into()), Some(10))
-            .unwrap();
-        bad.set("wrap_mode", Value::String("wobble".into()), Some(11))
-            .unwrap();
-        assert!(Texture::from_props(&bad)
-            .unwrap_err()
-            .to_string()
-            .contains("wobble"));
+        bad.set("filename", Value::String("tex/g.png".into()), Some(10)).unwrap();
+        bad.set("wrap_mode", Value::String("wobble".into()), Some(11)).unwrap();
+        assert!(Texture::from_props(&bad).unwrap_err().to_string().contains("wobble"));
         let none = Properties::new("bitmap", Location::new(dir.join("scene.xml"), Some(9)));
         assert!(Texture::from_props(&none).is_err());
     }

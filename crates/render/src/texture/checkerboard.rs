@@ -29,11 +29,7 @@ pub struct Checkerboard {
 impl Checkerboard {
     /// A checkerboard of two textures.
     pub fn new(color0: Texture, color1: Texture, to_uv: UvTransform) -> Checkerboard {
-        Checkerboard {
-            color0,
-            color1,
-            to_uv,
-        }
+        Checkerboard { color0, color1, to_uv }
     }
 
     /// Build from a `<texture type="checkerboard">` element.
@@ -41,11 +37,7 @@ impl Checkerboard {
         let color0 = props.texture("color0", Rgb::splat(0.4))?;
         let color1 = props.texture("color1", Rgb::splat(0.2))?;
         let to_uv = UvTransform::from_mat4(&props.transform("to_uv")?);
-        Ok(Checkerboard {
-            color0,
-            color1,
-            to_uv,
-        })
+        Ok(Checkerboard { color0, color1, to_uv })
     }
 
     /// `(frac(u') > ½, frac(v') > ½)` of the transformed uv.
@@ -114,17 +106,9 @@ mod tests {
     #[test]
     fn colours_and_to_uv() {
         let mut props = Properties::new("checkerboard", Location::new("s.xml", Some(1)));
-        props
-            .set("color0", Value::Rgb(Rgb::new(1.0, 0.0, 0.0)), Some(2))
-            .unwrap();
+        props.set("color0", Value::Rgb(Rgb::new(1.0, 0.0, 0.0)), Some(2)).unwrap();
         props.set("color1", Value::Float(0.5), Some(3)).unwrap();
-        props
-            .set(
-                "to_uv",
-                Value::Transform(Mat4::from_scale(Vec3::new(4.0, 4.0, 1.0))),
-                Some(4),
-            )
-            .unwrap();
+        props.set("to_uv", Value::Transform(Mat4::from_scale(Vec3::new(4.0, 4.0, 1.0))), Some(4)).unwrap();
         let t = Texture::from_props(&props).unwrap();
         props.check_unused().unwrap();
         // uv (0.2, 0.05) → (0.8, 0.2): mu = true, mv = false → color1.

@@ -77,11 +77,7 @@ pub fn load_image(path: &Path, raw: bool) -> Result<RgbImage> {
             }
         }
     }
-    let img = if magic == [0x76, 0x2f, 0x31, 0x01] {
-        read_exr(path)?
-    } else {
-        read_with_image_crate(path, raw)?
-    };
+    let img = if magic == [0x76, 0x2f, 0x31, 0x01] { read_exr(path)? } else { read_with_image_crate(path, raw)? };
     if img.width == 0 || img.height == 0 {
         return Err(fail("image has no pixels".into()));
     }
@@ -99,24 +95,12 @@ fn read_with_image_crate(path: &Path, raw: bool) -> Result<RgbImage> {
         .with_guessed_format()
         .map_err(|e| fail(format!("cannot read image: {e}")))?;
     if reader.format().is_none() {
-        return Err(fail(
-            "unrecognised image format (supported: PNG, JPEG, OpenEXR, Radiance HDR, TGA, BMP)"
-                .into(),
-        ));
+        return Err(fail("unrecognised image format (supported: PNG, JPEG, OpenEXR, Radiance HDR, TGA, BMP)".into()));
     }
-    let dynimg = reader
-        .decode()
-        .map_err(|e| fail(format!("cannot decode image: {e}")))?;
+    let dynimg = reader.decode().map_err(|e| fail(format!("cannot decode image: {e}")))?;
     let (width, height) = (dynimg.width(), dynimg.height());
-    let lut8: Vec<f32> = (0..256)
-        .map(|i| {
-            if raw {
-                i as f32 / 255.0
-            } else {
-                srgb_to_linear(i as f32 / 255.0)
-            }
-        })
-        .collect();
+    let lut8: Vec<f32> =
+        (0..256).map(|i| if raw { i as f32 / 255.0 } else { srgb_to_linear(i as f32 / 255.0) }).collect();
     let dec16 = |v: u16| {
         let x = v as f32 / 65535.0;
         if raw {
@@ -126,52 +110,23 @@ fn read_with_image_crate(path: &Path, raw: bool) -> Result<RgbImage> {
         }
     };
     let g8 = |v: u8| Vec3::splat(lut8[v as usize]);
-    let rgb8 = |p: &[u8]| {
-        Vec3::new(
-            lut8[p[0] as usize],
-            lut8[p[1] as usize],
-            lut8[p[2] as usize],
-        )
-    };
+    let rgb8 = |p: &[u8]| Vec3::new(lut8[p[0] as usize], lut8[p[1] as usize], lut8[p[2] as usize]);
     let rgb16 = |p: &[u16]| Vec3::new(dec16(p[0]), dec16(p[1]), dec16(p[2]));
     let (data, grey): (Vec<Vec3>, bool) = match &dynimg {
         D::ImageLuma8(b) => (b.pixels().map(|p| g8(p.0[0])).collect(), true),
         D::ImageLumaA8(b) => (b.pixels().map(|p| g8(p.0[0])).collect(), true),
         D::ImageRgb8(b) => (b.pixels().map(|p| rgb8(&p.0)).collect(), false),
         D::ImageRgba8(b) => (b.pixels().map(|p| rgb8(&p.0)).collect(), false),
-        D::ImageLuma16(b) => (
-            b.pixels().map(|p| Vec3::splat(dec16(p.0[0]))).collect(),
-            true,
-        ),
-        D::ImageLumaA16(b) => (
-            b.pixels().map(|p| Vec3::splat(dec16(p.0[0]))).collect(),
-            true,
-        ),
+        D::ImageLuma16(b) => (b.pixels().map(|p| Vec3::splat(dec16(p.0[0]))).collect(), true),
+        D::ImageLumaA16(b) => (b.pixels().map(|p| Vec3::splat(dec16(p.0[0]))).collect(), true),
         D::ImageRgb16(b) => (b.pixels().map(|p| rgb16(&p.0)).collect(), false),
         D::ImageRgba16(b) => (b.pixels().map(|p| rgb16(&p.0)).collect(), false),
         D::ImageRgb32F(b) => (b.pixels().map(|p| Vec3::from_array(p.0)).collect(), false),
-        D::ImageRgba32F(b) => (
-            b.pixels()
-                .map(|p| Vec3::new(p.0[0], p.0[1], p.0[2]))
-                .collect(),
-            false,
-        ),
+        D::ImageRgba32F(b) => (b.pixels().map(|p| Vec3::new(p.0[0], p.0[1], p.0[2])).collect(), false),
         // Formats the enabled decoders do not produce today; convert generically (float = linear).
-        other => (
-            other
-                .to_rgb32f()
-                .pixels()
-                .map(|p| Vec3::from_array(p.0))
-                .collect(),
-            false,
-        ),
+        other => (other.to_rgb32f().pixels().map(|p| Vec3::from_array(p.0)).collect(), false),
     };
-    Ok(RgbImage {
-        width,
-        height,
-        data,
-        grey,
-    })
+    Ok(RgbImage { width, height, data, grey })
 }
 
 fn read_exr(path: &Path) -> Result<RgbImage> {
@@ -194,13 +149,7 @@ fn read_exr(path: &Path) -> Result<RgbImage> {
         names
             .iter()
             .position(|n| n.eq_ignore_ascii_case(want))
-            .or_else(|| {
-                names.iter().position(|n| {
-                    n.rsplit('.')
-                        .next()
-                        .is_some_and(|s| s.eq_ignore_ascii_case(want))
-                })
-            })
+            .or_else(|| names.iter().position(|n| n.rsplit('.').next().is_some_and(|s| s.eq_ignore_ascii_case(want))))
     };
     let pick: Vec<usize> = match (find("R"), find("G"), find("B"), find("Y")) {
         (Some(r), Some(g), Some(b), _) => vec![r, g, b],
@@ -208,25 +157,16 @@ fn read_exr(path: &Path) -> Result<RgbImage> {
         _ if channels.len() == 1 => vec![0],
         _ => {
             let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
-            return Err(fail(format!(
-                "OpenEXR image has no R,G,B or Y channels (found {})",
-                names.join(", ")
-            )));
+            return Err(fail(format!("OpenEXR image has no R,G,B or Y channels (found {})", names.join(", "))));
         }
     };
     for &c in &pick {
         let ch = &channels[c];
         if ch.sampling != Vec2(1, 1) {
-            return Err(fail(format!(
-                "OpenEXR channel '{}' is subsampled, which is not supported",
-                ch.name
-            )));
+            return Err(fail(format!("OpenEXR channel '{}' is subsampled, which is not supported", ch.name)));
         }
         if ch.sample_data.len() != w * h {
-            return Err(fail(format!(
-                "OpenEXR channel '{}' has the wrong number of samples",
-                ch.name
-            )));
+            return Err(fail(format!("OpenEXR channel '{}' has the wrong number of samples", ch.name)));
         }
     }
     let n = w * h;
@@ -241,12 +181,7 @@ fn read_exr(path: &Path) -> Result<RgbImage> {
             }
         }
     }
-    Ok(RgbImage {
-        width: w as u32,
-        height: h as u32,
-        data,
-        grey,
-    })
+    Ok(RgbImage { width: w as u32, height: h as u32, data, grey })
 }
 
 #[cfg(test)]
@@ -256,8 +191,7 @@ pub(crate) mod tests {
 
     /// A fresh scratch directory for one test.
     pub(crate) fn scratch_dir(name: &str) -> PathBuf {
-        let dir =
-            std::env::temp_dir().join(format!("pathguide-texture-{}-{}", std::process::id(), name));
+        let dir = std::env::temp_dir().join(format!("pathguide-texture-{}-{}", std::process::id(), name));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir
@@ -273,26 +207,13 @@ pub(crate) mod tests {
         let lin = load_rgb_image(&path).unwrap();
         assert_eq!((lin.width, lin.height, lin.grey), (2, 1, false));
         // Reference values of the sRGB EOTF: 10/255/12.92; ((128/255+0.055)/1.055)^2.4; ...
-        let expect = [
-            Vec3::new(0.0, 0.003_035_27, 0.215_860_5),
-            Vec3::new(1.0, 0.577_580_4, 0.000_303_527),
-        ];
+        let expect = [Vec3::new(0.0, 0.003_035_27, 0.215_860_5), Vec3::new(1.0, 0.577_580_4, 0.000_303_527)];
         for (a, b) in lin.data.iter().zip(expect) {
             assert!((*a - b).abs().max_element() < 1e-5, "{a:?} vs {b:?}");
         }
         let raw = load_image(&path, true).unwrap();
-        assert!(
-            (raw.data[0] - Vec3::new(0.0, 10.0 / 255.0, 128.0 / 255.0))
-                .abs()
-                .max_element()
-                < 1e-6
-        );
-        assert!(
-            (raw.data[1] - Vec3::new(1.0, 200.0 / 255.0, 1.0 / 255.0))
-                .abs()
-                .max_element()
-                < 1e-6
-        );
+        assert!((raw.data[0] - Vec3::new(0.0, 10.0 / 255.0, 128.0 / 255.0)).abs().max_element() < 1e-6);
+        assert!((raw.data[1] - Vec3::new(1.0, 200.0 / 255.0, 1.0 / 255.0)).abs().max_element() < 1e-6);
     }
 
     #[test]
@@ -300,24 +221,15 @@ pub(crate) mod tests {
         let dir = scratch_dir("png16");
         // Grey + alpha: alpha is ignored, grey broadcast.
         let p = dir.join("ga.png");
-        image::GrayAlphaImage::from_raw(1, 2, vec![128, 0, 255, 7])
-            .unwrap()
-            .save(&p)
-            .unwrap();
+        image::GrayAlphaImage::from_raw(1, 2, vec![128, 0, 255, 7]).unwrap().save(&p).unwrap();
         let g = load_rgb_image(&p).unwrap();
         assert!(g.grey);
         assert!((g.data[0] - Vec3::splat(0.215_860_5)).abs().max_element() < 1e-5);
         assert_eq!(g.data[1], Vec3::ONE);
         // RGBA: alpha dropped, colour not premultiplied.
         let p = dir.join("rgba.png");
-        image::RgbaImage::from_raw(1, 1, vec![255, 0, 255, 0])
-            .unwrap()
-            .save(&p)
-            .unwrap();
-        assert_eq!(
-            load_rgb_image(&p).unwrap().data[0],
-            Vec3::new(1.0, 0.0, 1.0)
-        );
+        image::RgbaImage::from_raw(1, 1, vec![255, 0, 255, 0]).unwrap().save(&p).unwrap();
+        assert_eq!(load_rgb_image(&p).unwrap().data[0], Vec3::new(1.0, 0.0, 1.0));
         // 16-bit RGB.
         let p = dir.join("rgb16.png");
         let buf: image::ImageBuffer<image::Rgb<u16>, Vec<u16>> =
@@ -325,10 +237,7 @@ pub(crate) mod tests {
         buf.save(&p).unwrap();
         let c = load_rgb_image(&p).unwrap().data[0];
         let mid = ((32768.0f64 / 65535.0 + 0.055) / 1.055).powf(2.4) as f32;
-        assert!(
-            (c - Vec3::new(1.0, mid, 0.0)).abs().max_element() < 1e-5,
-            "{c:?}"
-        );
+        assert!((c - Vec3::new(1.0, mid, 0.0)).abs().max_element() < 1e-5, "{c:?}");
         let r = load_image(&p, true).unwrap().data[0];
         assert!((r.y - 32768.0 / 65535.0).abs() < 1e-6);
     }
@@ -359,24 +268,14 @@ pub(crate) mod tests {
     fn exr_round_trip_is_linear_and_exact() {
         let dir = scratch_dir("exr");
         let p = dir.join("a.exr");
-        let value = |x: usize, y: usize| {
-            (
-                x as f32 * 0.5 + 0.25,
-                y as f32 * 3.0,
-                10.0 + (x * 7 + y) as f32,
-            )
-        };
+        let value = |x: usize, y: usize| (x as f32 * 0.5 + 0.25, y as f32 * 3.0, 10.0 + (x * 7 + y) as f32);
         exr::prelude::write_rgb_file(&p, 3, 2, value).unwrap();
         let img = load_rgb_image(&p).unwrap();
         assert_eq!((img.width, img.height, img.grey), (3, 2, false));
         for y in 0..2 {
             for x in 0..3 {
                 let (r, g, b) = value(x, y);
-                assert_eq!(
-                    img.get(x as u32, y as u32),
-                    Vec3::new(r, g, b),
-                    "pixel {x},{y}"
-                );
+                assert_eq!(img.get(x as u32, y as u32), Vec3::new(r, g, b), "pixel {x},{y}");
             }
         }
         // raw has no effect on float data.
@@ -387,22 +286,14 @@ pub(crate) mod tests {
     fn hdr_round_trip_within_rgbe_precision() {
         let dir = scratch_dir("hdr");
         let p = dir.join("a.hdr");
-        let px = [
-            image::Rgb([0.5f32, 2.0, 100.0]),
-            image::Rgb([0.0, 0.125, 1.0]),
-        ];
+        let px = [image::Rgb([0.5f32, 2.0, 100.0]), image::Rgb([0.0, 0.125, 1.0])];
         let f = std::fs::File::create(&p).unwrap();
-        image::codecs::hdr::HdrEncoder::new(f)
-            .encode(&px, 2, 1)
-            .unwrap();
+        image::codecs::hdr::HdrEncoder::new(f).encode(&px, 2, 1).unwrap();
         let img = load_rgb_image(&p).unwrap();
         for (a, b) in img.data.iter().zip(px) {
             let b = Vec3::from_array(b.0);
             // RGBE shares one exponent: error relative to the largest channel.
-            assert!(
-                (*a - b).abs().max_element() <= 0.01 * b.max_element(),
-                "{a:?} vs {b:?}"
-            );
+            assert!((*a - b).abs().max_element() <= 0.01 * b.max_element(), "{a:?} vs {b:?}");
         }
     }
 
@@ -428,12 +319,7 @@ pub(crate) mod tests {
 
     #[test]
     fn pad_replicates_last_row_and_column() {
-        let mut img = RgbImage {
-            width: 1,
-            height: 2,
-            data: vec![Vec3::splat(1.0), Vec3::splat(2.0)],
-            grey: true,
-        };
+        let mut img = RgbImage { width: 1, height: 2, data: vec![Vec3::splat(1.0), Vec3::splat(2.0)], grey: true };
         img.pad_to(2, 3);
         assert_eq!((img.width, img.height), (2, 3));
         let v: Vec<f32> = img.data.iter().map(|p| p.x).collect();

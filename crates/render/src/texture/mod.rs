@@ -41,12 +41,11 @@ impl Texture {
     pub fn from_props(props: &Properties) -> Result<Texture> {
         match props.plugin.as_str() {
             "bitmap" => Ok(Texture::Bitmap(Arc::new(BitmapTexture::from_props(props)?))),
-            "checkerboard" => Ok(Texture::Checkerboard(Arc::new(Checkerboard::from_props(
-                props,
-            )?))),
-            other => Err(props.plugin_error(format!(
-                "unsupported texture type \"{other}\" (supported: bitmap, checkerboard)"
-            ))),
+            "checkerboard" => Ok(Texture::Checkerboard(Arc::new(Checkerboard::from_props(props)?))),
+            other => {
+                Err(props
+                    .plugin_error(format!("unsupported texture type \"{other}\" (supported: bitmap, checkerboard)")))
+            }
         }
     }
 
@@ -93,18 +92,12 @@ pub struct UvTransform {
 
 impl UvTransform {
     /// The identity.
-    pub const IDENTITY: UvTransform = UvTransform {
-        m: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
-    };
+    pub const IDENTITY: UvTransform = UvTransform { m: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0] };
 
     /// From a 4×4 transform as the XML gives it: the upper-left 2×2 block and the first two
     /// entries of the translation column (Mitsuba's `Transform4f → Transform3f` extraction).
     pub fn from_mat4(m: &Mat4) -> UvTransform {
-        UvTransform {
-            m: [
-                m.x_axis.x, m.y_axis.x, m.w_axis.x, m.x_axis.y, m.y_axis.y, m.w_axis.y,
-            ],
-        }
+        UvTransform { m: [m.x_axis.x, m.y_axis.x, m.w_axis.x, m.x_axis.y, m.y_axis.y, m.w_axis.y] }
     }
 
     /// Apply to `uv`.
@@ -114,10 +107,7 @@ impl UvTransform {
             return uv;
         }
         let m = &self.m;
-        Vec2::new(
-            m[0] * uv.x + m[1] * uv.y + m[2],
-            m[3] * uv.x + m[4] * uv.y + m[5],
-        )
+        Vec2::new(m[0] * uv.x + m[1] * uv.y + m[2], m[3] * uv.x + m[4] * uv.y + m[5])
     }
 }
 
@@ -147,13 +137,7 @@ mod tests {
         let t = UvTransform::from_mat4(&m);
         // (u, v) → scale (2u, 3v) → rotate 90° (−3v, 2u) → translate (−3v + 0.25, 2u − 1).
         let p = t.apply(Vec2::new(0.5, 0.25));
-        assert!(
-            (p - Vec2::new(-0.75 + 0.25, 1.0 - 1.0)).length() < 1e-6,
-            "{p:?}"
-        );
-        assert_eq!(
-            UvTransform::from_mat4(&Mat4::IDENTITY),
-            UvTransform::IDENTITY
-        );
+        assert!((p - Vec2::new(-0.75 + 0.25, 1.0 - 1.0)).length() < 1e-6, "{p:?}");
+        assert_eq!(UvTransform::from_mat4(&Mat4::IDENTITY), UvTransform::IDENTITY);
     }
 }
