@@ -115,7 +115,7 @@ impl EnvMap {
                 grid.push((lum[y * w + j % w] - offset).max(0.0) * s);
             }
         }
-        let distr = Bilinear2D::new(w + 1, h, &grid).filter(|d| d.integral() > 0.0);
+        let distr = Bilinear2D::new(w + 1, h, &grid).filter(|d| d.integral() > 0.0 && scale != 0.0);
 
         let integral = integrate_bilinear(&pixels, w, h) * scale;
         EnvMap {
