@@ -178,8 +178,11 @@ impl TileBuffer {
         let bw = self.w + 2 * self.margin;
         if let Filter::Box = filter {
             // The sample lies in its own pixel: no neighbours.
-            let ix = (pos.x.floor() as i64 - self.x0 as i64 + self.margin as i64) as usize;
-            let iy = (pos.y.floor() as i64 - self.y0 as i64 + self.margin as i64) as usize;
+            // x + u can round up to x + 1 in f32 when u is just below 1: clamp to the tile.
+            let ix =
+                (pos.x.floor() as i64 - self.x0 as i64).clamp(0, self.w as i64 - 1) as usize + self.margin as usize;
+            let iy =
+                (pos.y.floor() as i64 - self.y0 as i64).clamp(0, self.h as i64 - 1) as usize + self.margin as usize;
             let d = &mut self.data[iy * bw as usize + ix];
             accumulate(d, 1.0, value);
             return;
@@ -438,6 +441,19 @@ mod tests {
         let img = film.develop();
         assert_eq!(img.data[2 * 4 + 1], Rgb::new(2.0, 2.0, 2.0));
         assert_eq!(img.data[0], Rgb::ZERO);
+    }
+
+    #[test]
+    fn box_filter_keeps_rounded_up_positions_in_their_pixel() {
+        let spec = FilmSpec { width: 256, height: 1, filter: Filter::Box };
+        let mut film = Film::new(&spec);
+        let mut tile = TileBuffer::new(240, 0, 16, 1, &spec.filter);
+        // 255 + (1 − 2⁻²⁴) rounds to 256.0 in f32.
+        let pos = Vec2::new(255.0 + (1.0 - 1.0 / 16_777_216.0), 0.5);
+        assert_eq!(pos.x, 256.0);
+        tile.add(&spec.filter, pos, Rgb::ONE);
+        film.merge(&tile);
+        assert_eq!(film.develop().data[255], Rgb::ONE);
     }
 
     #[test]

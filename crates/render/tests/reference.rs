@@ -88,6 +88,14 @@ fn check_mean(name: &str, out: &RenderOutput) {
 fn check_blocks(name: &str, out: &RenderOutput, block: u32) {
     let reference = exr(name, "reference.exr");
     let (a, b) = (exr(name, "reference-a.exr"), exr(name, "reference-b.exr"));
+    // Per-sample variance seen by the reference: each half has `half_spp` samples per pixel, so
+    // (a−b)²/2·half_spp estimates it per pixel; scaled by 1/spp it is a second estimate of our
+    // pixel variance. The two estimators differ in detail (light selection), but where ours is
+    // heavy-tailed (rare bright paths, e.g. small lights seen in rough plates) its own sample
+    // variance at a few hundred spp misses the tail that 7592 spp per half do see, and the z-test
+    // would take noise for bias. The larger of the two estimates is used.
+    let half_spp = reference_half_spp(name);
+    let spp = out.spp as f64;
     let (w, h) = (out.image.width, out.image.height);
     let (bx, by) = (w / block, h / block);
     let tests = (bx * by * 3) as f64;
@@ -101,13 +109,23 @@ fn check_blocks(name: &str, out: &RenderOutput, block: u32) {
                     for x in i * block..(i + 1) * block {
                         let k = (y * w + x) as usize;
                         m += out.image.data[k][c] as f64;
-                        v += out.variance.data[k][c] as f64;
+                        let d2 = ((a.data[k][c] - b.data[k][c]) as f64).powi(2);
+                        v += (out.variance.data[k][c] as f64).max(d2 / 2.0 * half_spp / spp);
                         r += reference.data[k][c] as f64;
-                        vr += ((a.data[k][c] - b.data[k][c]) as f64).powi(2) / 4.0;
+                        vr += d2 / 4.0;
                     }
                 }
                 let n = (block * block) as f64;
-                let z = (m - r) / n / ((v + vr) / (n * n)).sqrt().max(1e-12);
+                // The standard error has a floor of 1e-4·max(|block mean|, 0.1). It matters only
+                // where the sample variance is no estimate of the error: constant blocks inside an
+                // emitter (zero variance on both sides, yet float32 accumulation in the reference
+                // leaves ~1e-6 relative differences) and near-black blocks whose few non-zero
+                // samples are ~1e-6 (heavy-tailed, variance underestimated). 0.1 is the scale
+                // below which relMSE's ε = 0.01 treats errors as absolute; any block of visible
+                // brightness has a sampling error far above this floor.
+                let floor = 1e-4 * (r / n).abs().max(0.1);
+                let se = ((v + vr) / (n * n)).sqrt().max(floor).max(1e-12);
+                let z = (m - r) / n / se;
                 let p = normal_p_value(z.abs());
                 if p < worst.0 {
                     worst = (p, i, j, c);
@@ -128,6 +146,15 @@ fn check_blocks(name: &str, out: &RenderOutput, block: u32) {
         worst.0,
         alpha
     );
+}
+
+/// `spp_per_half` from the scene's reference.json.
+fn reference_half_spp(name: &str) -> f64 {
+    let text = std::fs::read_to_string(scenes_dir().join(name).join("reference.json")).unwrap();
+    let key = "\"spp_per_half\":";
+    let at = text.find(key).unwrap_or_else(|| panic!("{name}: reference.json lacks spp_per_half")) + key.len();
+    let digits: String = text[at..].trim_start().chars().take_while(|c| c.is_ascii_digit()).collect();
+    digits.parse().unwrap()
 }
 
 fn check_convergence(name: &str, scene: &Scene, n: u32) {

@@ -144,7 +144,7 @@ impl Microfacet {
     pub fn pdf(&self, wi: Vec3, m: Vec3) -> f32 {
         let d = self.eval(m);
         if self.sample_visible {
-            d * self.smith_g1(wi, m) * wi.dot(m).abs() / wi.z
+            d * self.smith_g1_exact(wi, m) * wi.dot(m).abs() / wi.z
         } else {
             d * m.z
         }
@@ -159,6 +159,37 @@ impl Microfacet {
     /// Smith's masking for one direction (0 when `v` sees the back of the microfacet).
     #[inline]
     pub fn smith_g1(&self, v: Vec3, m: Vec3) -> f32 {
+        self.g1(v, m, false)
+    }
+
+    /// The exact Smith term, for the density of visible-normal sampling. For Beckmann, Mitsuba's
+    /// BSDF value uses a rational fit of G1 (≤ 0.35 % error; kept in `smith_g1` so images match
+    /// Mitsuba's), but its visible-normal sampler draws from the exact distribution
+    /// D(m)·G1(wi, m)·(wi·m)/cos θi, so the pdf must use the exact G1 to be the sampler's density.
+    #[inline]
+    pub fn smith_g1_exact(&self, v: Vec3, m: Vec3) -> f32 {
+        self.g1(v, m, true)
+    }
+
+    /// smith_g1(wi) / smith_g1_exact(wi): the factor by which a visible-normal sample's weight
+    /// differs from the cancellation G1(wi)/G1(wi) = 1 (exactly 1 for GGX).
+    #[inline]
+    pub fn visible_weight_correction(&self, wi: Vec3, m: Vec3) -> f32 {
+        match self.kind {
+            MicrofacetType::Ggx => 1.0,
+            MicrofacetType::Beckmann => {
+                let e = self.smith_g1_exact(wi, m);
+                if e > 0.0 {
+                    self.smith_g1(wi, m) / e
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn g1(&self, v: Vec3, m: Vec3, exact: bool) -> f32 {
         if v.dot(m) * v.z <= 0.0 {
             return 0.0;
         }
@@ -169,15 +200,20 @@ impl Microfacet {
         let tan_theta_alpha_2 = xy_alpha_2 / sqr(v.z);
         match self.kind {
             MicrofacetType::Beckmann => {
-                // The exact Smith term, 2 / (1 + erf(a) + e^(−a²)/(a√π)). Mitsuba uses a
-                // rational fit (≤ 0.35 % error) that its exact visible-normal sampler does not
-                // share, so its pdf is not the sampler's density; the exact term keeps them equal.
                 let a = 1.0 / tan_theta_alpha_2.sqrt();
-                if a >= 8.0 {
+                if exact {
+                    // 2 / (1 + erf(a) + e^(−a²)/(a√π))
+                    if a >= 8.0 {
+                        1.0
+                    } else {
+                        (2.0 / (1.0 + erf(a) + (-a * a).exp() / (a * std::f32::consts::PI.sqrt()))).min(1.0)
+                    }
+                } else if a >= 1.6 {
                     1.0
                 } else {
-                    let g = 2.0 / (1.0 + erf(a) + (-a * a).exp() / (a * std::f32::consts::PI.sqrt()));
-                    g.min(1.0)
+                    // Mitsuba's rational fit.
+                    let a2 = a * a;
+                    (3.535 * a + 2.181 * a2) / (1.0 + 2.276 * a + 2.577 * a2)
                 }
             }
             MicrofacetType::Ggx => 2.0 / (1.0 + (1.0 + tan_theta_alpha_2).sqrt()),
@@ -224,7 +260,7 @@ impl Microfacet {
             let sx = (cos_phi * slope.x - sin_phi * slope.y) * au;
             let sy = (sin_phi * slope.x + cos_phi * slope.y) * av;
             let m = Vec3::new(-sx, -sy, 1.0).normalize();
-            let pdf = self.eval(m) * self.smith_g1(wi, m) * wi.dot(m).abs() / wi.z;
+            let pdf = self.eval(m) * self.smith_g1_exact(wi, m) * wi.dot(m).abs() / wi.z;
             (m, pdf)
         }
     }
@@ -516,7 +552,7 @@ mod tests {
                         let dw = dz * 2.0 * std::f64::consts::PI / nphi as f64;
                         proj += d.eval(m) as f64 * z * dw;
                         vis += d.pdf(wi, m) as f64 * dw;
-                        g1w += (d.eval(m) * d.smith_g1(wi, m) * wi.dot(m).max(0.0)) as f64 * dw;
+                        g1w += (d.eval(m) * d.smith_g1_exact(wi, m) * wi.dot(m).max(0.0)) as f64 * dw;
                     }
                 }
                 assert!((proj - 1.0).abs() < 5e-3, "{d:?}: ∫D cos = {proj}");

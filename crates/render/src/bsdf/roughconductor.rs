@@ -67,7 +67,11 @@ impl RoughConductor {
         if pdf_m.is_nan() || pdf_m <= 0.0 || wo.z <= 0.0 || dot_i <= 0.0 || dot_o <= 0.0 {
             return None;
         }
-        let g = if d.sample_visible { d.smith_g1(wo, m) } else { d.g(wi, wo, m) * dot_i / (wi.z * m.z) };
+        let g = if d.sample_visible {
+            d.smith_g1(wo, m) * d.visible_weight_correction(wi, m)
+        } else {
+            d.g(wi, wo, m) * dot_i / (wi.z * m.z)
+        };
         let pdf = pdf_m / (4.0 * dot_o);
         let weight = self.ior.fresnel(uv, dot_i) * self.spec(uv) * g;
         Some(BsdfSample { wo, pdf, eta: 1.0, lobe: flags::GLOSSY_REFLECTION, weight })
@@ -81,7 +85,7 @@ impl RoughConductor {
     #[inline]
     fn lobe_pdf(d: &Microfacet, wi: Vec3, wo: Vec3, h: Vec3, dd: f32) -> f32 {
         if d.sample_visible {
-            dd * d.smith_g1(wi, h) / (4.0 * wi.z)
+            dd * d.smith_g1_exact(wi, h) / (4.0 * wi.z)
         } else {
             d.pdf(wi, h) / (4.0 * wo.dot(h))
         }

@@ -107,7 +107,7 @@ impl RoughDielectric {
             return None;
         }
         if d.sample_visible {
-            weight *= d.smith_g1(wo, m);
+            weight *= d.smith_g1(wo, m) * d.visible_weight_correction(wi * sign, m);
         } else {
             // eval / pdf: G |wi·m| / (|cos θi| cos θm) · D(m) / D_sample(m).
             let ratio = d.eval(m) / sd.eval(m);

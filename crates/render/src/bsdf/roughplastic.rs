@@ -224,7 +224,7 @@ impl RoughPlastic {
     fn pdf_h(&self, wi: Vec3, wo: Vec3, h: Vec3, d: f32) -> f32 {
         let prob_specular = self.prob_specular(self.transmittance(wi.z));
         let spec = if self.distr.sample_visible {
-            d * self.distr.smith_g1(wi, h) / (4.0 * wi.z)
+            d * self.distr.smith_g1_exact(wi, h) / (4.0 * wi.z)
         } else {
             self.distr.pdf(wi, h) / (4.0 * wo.dot(h))
         };
