@@ -399,6 +399,76 @@ impl EmState {
     }
 }
 
+/// The complete dynamic state of an [`EmState`] (everything but its configuration), as plain
+/// data for persistence.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct EmRaw {
+    pub mixture: Gmm,
+    pub log_weight: [f32; MAX_COMPONENTS],
+    pub s0: [f32; MAX_COMPONENTS],
+    pub s1x: [f32; MAX_COMPONENTS],
+    pub s1y: [f32; MAX_COMPONENTS],
+    pub s2xx: [f32; MAX_COMPONENTS],
+    pub s2xy: [f32; MAX_COMPONENTS],
+    pub s2yy: [f32; MAX_COMPONENTS],
+    pub mean_weight: f32,
+    pub k: u64,
+    pub n_cap: u64,
+    pub rng: u64,
+}
+
+impl EmState {
+    /// The dynamic state, for persistence.
+    pub(crate) fn to_raw(&self) -> EmRaw {
+        EmRaw {
+            mixture: self.mixture,
+            log_weight: self.log_weight,
+            s0: self.s0,
+            s1x: self.s1x,
+            s1y: self.s1y,
+            s2xx: self.s2xx,
+            s2xy: self.s2xy,
+            s2yy: self.s2yy,
+            mean_weight: self.mean_weight,
+            k: self.k,
+            n_cap: self.n_cap,
+            rng: self.rng.state(),
+        }
+    }
+
+    /// A state from its parts: `config` is clamped as by [`EmState::new`] and must then be
+    /// unchanged (it is the `config()` of a live state). `None` if the configuration or the
+    /// mixture's component count do not match, or a statistic is not finite.
+    pub(crate) fn from_raw(config: EmConfig, raw: EmRaw) -> Option<Self> {
+        let mut s = EmState::new(config.clone(), 0);
+        let finite = |a: &[f32; MAX_COMPONENTS]| a.iter().all(|v| v.is_finite());
+        let stats_ok = finite(&raw.s0)
+            && finite(&raw.s1x)
+            && finite(&raw.s1y)
+            && finite(&raw.s2xx)
+            && finite(&raw.s2xy)
+            && finite(&raw.s2yy)
+            && raw.log_weight[..raw.mixture.len()].iter().all(|v| !v.is_nan())
+            && raw.mean_weight.is_finite();
+        if s.config != config || raw.mixture.len() != config.components || !stats_ok {
+            return None;
+        }
+        s.mixture = raw.mixture;
+        s.log_weight = raw.log_weight;
+        s.s0 = raw.s0;
+        s.s1x = raw.s1x;
+        s.s1y = raw.s1y;
+        s.s2xx = raw.s2xx;
+        s.s2xy = raw.s2xy;
+        s.s2yy = raw.s2yy;
+        s.mean_weight = raw.mean_weight;
+        s.k = raw.k;
+        s.n_cap = raw.n_cap;
+        s.rng = SplitMix64::new(raw.rng);
+        Some(s)
+    }
+}
+
 #[inline]
 fn is_valid(s: &Sample) -> bool {
     s.point[0].is_finite() && s.point[1].is_finite() && s.weight >= 0.0 && s.weight.is_finite()

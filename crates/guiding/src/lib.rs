@@ -10,19 +10,26 @@
 //!   distribution and on-line updates that continue the same sufficient statistics.
 //! * [`product`](mod@product): the closed-form product of two mixtures (log-space weights) and its mass.
 //! * [`reduce`](mod@reduce): moment-preserving reduction of a mixture under Runnalls' KL bound.
+//! * [`cache`]: Vorba's spatial cache, the [`GuidingField`]: lazily created records with
+//!   validity radii, progressive refresh, lock-free lookups.
+//! * [`persist`]: saving and loading a trained field (versioned, checksummed binary format).
 
 // Structure-of-arrays code indexes several arrays in lockstep.
 #![allow(clippy::needless_range_loop)]
 
+pub mod cache;
 pub mod chart;
 pub mod em;
 pub mod gmm;
+pub mod persist;
 pub mod product;
 pub mod reduce;
 mod rng;
 
+pub use cache::{Bounds, FieldConfig, FieldError, Frame, GuidingField, Particle, Record, RecordRef};
 pub use chart::{Chart, ConcentricSquare, Dir, Domain, LambertDisk, Point};
 pub use em::{EmConfig, EmState, FitInfo, Sample};
 pub use gmm::{Component, Gmm, Mixture, MAX_COMPONENTS};
+pub use persist::PersistError;
 pub use product::{product, product_into, Product, ProductGmm, PRODUCT_CAPACITY};
 pub use reduce::{reduce, ReduceInfo};
