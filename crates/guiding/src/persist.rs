@@ -358,6 +358,11 @@ fn get_record(r: &mut Reader, field: &GuidingField) -> Result<Record, PersistErr
         created_pass: r.u32()?,
         updates: r.u32()?,
     };
+    // Counters far beyond any real training (2^53 particles, 2^31 passes) are corrupt; the
+    // bound also keeps later increments from overflowing.
+    if stats.particles > 1 << 53 || stats.updates > 1 << 31 || stats.created_pass > 1 << 31 {
+        return Err(corrupt("record counters out of range"));
+    }
     if !(stats.weight_sum >= 0.0)
         || !stats.weight_sum.is_finite()
         || !(stats.weighted_distance >= 0.0)
@@ -405,6 +410,9 @@ fn get_record(r: &mut Reader, field: &GuidingField) -> Result<Record, PersistErr
     let k = r.u64()?;
     let n_cap = r.u64()?;
     let rng = r.u64()?;
+    if k > 1 << 53 {
+        return Err(corrupt("an EM sample count is out of range"));
+    }
     let raw = EmRaw { mixture, log_weight, s0, s1x, s1y, s2xx, s2xy, s2yy, mean_weight, k, n_cap, rng };
     let em = EmState::from_raw(field.config().em.clone(), raw)
         .ok_or_else(|| corrupt("an EM state does not match the configuration"))?;
@@ -515,6 +523,9 @@ impl GuidingField {
         let config = get_config(&mut p)?;
         let bounds = Bounds { min: p.f32s()?, max: p.f32s()? };
         let pass = p.u32()?;
+        if pass > 1 << 31 {
+            return Err(corrupt("pass count out of range"));
+        }
         let count = p.u64()?;
         // The count must match the bytes present before anything is allocated from it.
         if count.checked_mul(RECORD_BYTES as u64) != Some(p.remaining() as u64) {

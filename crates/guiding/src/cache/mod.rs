@@ -517,6 +517,13 @@ impl GuidingField {
         self.pending.iter().map(|s| lock(s).len()).sum()
     }
 
+    /// Starts a pass: discards the particles added since the last [`GuidingField::end_pass`]
+    /// (an aborted pass). Optional: a pass is simply the particles added between two
+    /// `end_pass` calls.
+    pub fn begin_pass(&mut self) {
+        lock(&self.staged).clear();
+    }
+
     /// Adds particles to the pass under way (thread-safe; the order of calls does not matter,
     /// the particles are sorted at [`GuidingField::end_pass`]).
     pub fn add_particles(&self, particles: &[Particle]) {
@@ -533,7 +540,9 @@ impl GuidingField {
 
     /// [`GuidingField::lookup`] during training: on a miss the point is queued for creation at
     /// the next [`GuidingField::flush`] (or [`GuidingField::end_pass`]) and `None` is returned.
-    /// Thread-safe; non-finite points or normals are ignored.
+    /// Thread-safe (a miss takes one of 16 shard locks); a queued point costs 24 bytes until the
+    /// flush, so rendering should use [`GuidingField::lookup`]. Non-finite points or normals
+    /// are ignored.
     pub fn query_or_create(&self, p: Vec3, n: Vec3) -> Option<RecordRef<'_>> {
         if let Some(r) = self.lookup(p, n) {
             return Some(r);
@@ -783,7 +792,7 @@ impl GuidingField {
         let n = particles.len();
         self.particles = ParticleTree::build(particles);
         let refreshed = self.refresh();
-        self.pass += 1;
+        self.pass = self.pass.saturating_add(1);
         PassReport { flush, particles: n, rejected_particles: total - n, refreshed, records: self.records.len() }
     }
 
@@ -812,11 +821,11 @@ impl GuidingField {
                 if gth.count > 0 {
                     rec.em.update(&gth.samples);
                     let s = &mut rec.stats;
-                    s.particles += gth.count as u64;
+                    s.particles = s.particles.saturating_add(gth.count as u64);
                     s.weight_sum += gth.weight_sum;
                     s.weighted_distance += gth.weighted_distance;
                     s.undersampled = s.undersampled && s.particles < limit;
-                    s.updates += 1;
+                    s.updates = s.updates.saturating_add(1);
                     rec.reduced = reduce(rec.em.mixture(), rc, rt).0;
                 }
                 rec.stats.search_radius = gth.search_radius;

@@ -534,6 +534,10 @@ fn lookups_from_many_threads_equal_single_threaded() {
 fn flush_covers_every_queried_point() {
     let scene = Scene::new();
     let mut field = GuidingField::new(Scene::config(), Scene::bounds()).unwrap();
+    // An aborted pass leaves nothing.
+    field.add_particles(&scene.particles(9, 100));
+    field.begin_pass();
+    assert_eq!(field.end_pass().particles, 0);
     // Queries before any particle: dropped.
     field.query_or_create([0.5, 0.5, 0.0], [0.0, 0.0, 1.0]);
     let r = field.flush();
@@ -561,6 +565,18 @@ fn flush_covers_every_queried_point() {
     assert_eq!(field.pending_queries(), 0);
     // Far fewer records than queries: creation reuses coverage.
     assert!(r.created < 600, "{r:?}");
+    // One round defers nothing: every uncovered point is selected at once, so more records
+    // are made for the same coverage.
+    let mut one = GuidingField::new(FieldConfig { max_rounds: 1, ..Scene::config() }, Scene::bounds()).unwrap();
+    one.add_particles(&scene.particles(1, 20_000));
+    one.end_pass();
+    for &(p, n) in &qs {
+        one.query_or_create(p, n);
+    }
+    let r1 = one.flush();
+    assert_eq!(r1.rounds, 1);
+    assert!(r1.created > r.created, "{r1:?} vs {r:?}");
+    assert!(qs.iter().all(|&(p, n)| one.lookup(p, n).is_some()));
     // A point without particles on its hemisphere gets no record.
     field.query_or_create([0.5, 0.5, 0.0], [0.0, 0.0, -1.0]);
     let r = field.flush();
@@ -681,6 +697,13 @@ fn records_expose_a_reduced_mixture() {
         let (a, b) = (mean(r.mixture()), mean(red));
         assert!((a[0] - b[0]).abs() < 1e-4 && (a[1] - b[1]).abs() < 1e-4);
     }
+}
+
+#[test]
+fn the_field_is_shareable_between_threads() {
+    fn sync_send<T: Sync + Send>() {}
+    sync_send::<GuidingField>();
+    sync_send::<Record>();
 }
 
 #[test]

@@ -198,6 +198,13 @@ fn inconsistent_contents_are_refused_even_with_valid_checksums() {
     let mut d = bytes.clone();
     set(&mut d, mix_at + 1 + 16 * 28 + 16 * 4, &f32::INFINITY.to_le_bytes());
     expect_corrupt(d, "EM state");
+    // An EM sample count beyond any training (it would overflow when training continues).
+    let mut d = bytes.clone();
+    set(&mut d, mix_at + 1 + 16 * 28 + 16 * 4 + 6 * 16 * 4 + 4, &u64::MAX.to_le_bytes());
+    expect_corrupt(d, "sample count");
+    let mut d = bytes.clone();
+    set(&mut d, records_at + 28, &u64::MAX.to_le_bytes());
+    expect_corrupt(d, "counters");
     // A flag that is not 0 or 1.
     let mut d = bytes.clone();
     d[records_at + 28 + 32] = 2;
