@@ -725,7 +725,7 @@ impl GuidingField {
             for (mut rec, r_alpha, gth) in fitted {
                 let idx = self.records.len() as u32;
                 let (p, n) = (rec.position, rec.frame.normal);
-                let (r_near, list) = { self.neighbours(&self.records, &grid, p, n, u32::MAX) };
+                let (r_near, list) = self.neighbours(&self.records, &grid, p, n, u32::MAX);
                 let radius = rule.radius(&RadiusInputs {
                     search_radius: gth.search_radius,
                     found: gth.count,
