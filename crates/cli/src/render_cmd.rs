@@ -21,10 +21,10 @@ pub struct RenderArgs {
     #[arg(long)]
     integrator: Option<String>,
     /// Samples per pixel (default: the scene's sampler sample_count).
-    #[arg(long, conflicts_with = "time")]
-    spp: Option<u32>,
+    #[arg(long, conflicts_with = "time", allow_negative_numbers = true)]
+    spp: Option<i64>,
     /// Wall-clock budget in seconds, training included: whole passes are rendered until it is spent.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     time: Option<f64>,
     /// Random seed.
     #[arg(long, default_value_t = 0)]
@@ -91,7 +91,7 @@ fn default_output(scene: &Path) -> PathBuf {
 pub fn run(a: RenderArgs) -> render::Result<()> {
     let t0 = Instant::now();
     if let Some(spp) = a.spp {
-        if spp == 0 || spp > MAX_SPP {
+        if spp < 1 || spp > MAX_SPP as i64 {
             return Err(Error::msg(format!("--spp must be between 1 and {MAX_SPP}, got {spp}")));
         }
     }
@@ -140,8 +140,12 @@ pub fn run(a: RenderArgs) -> render::Result<()> {
     })?;
     let load_seconds = t0.elapsed().as_secs_f64();
 
-    let settings =
-        RenderSettings { spp: a.spp.unwrap_or(scene.spp.max(1)), time_budget: a.time, seed: a.seed, spp_per_pass: 0 };
+    let settings = RenderSettings {
+        spp: a.spp.map_or(scene.spp.max(1), |s| s as u32),
+        time_budget: a.time,
+        seed: a.seed,
+        spp_per_pass: 0,
+    };
     let bar = if !a.quiet && std::io::stderr().is_terminal() {
         let pb = indicatif::ProgressBar::new(1000);
         pb.set_style(

@@ -43,6 +43,14 @@ const SMALL_SCENE: &str = r#"<scene version="3.0.0">
     <emitter type="constant"><rgb name="radiance" value="1, 1, 1"/></emitter>
 </scene>"#;
 
+/// The small scene with its sphere replaced by an OBJ mesh.
+fn with_obj(file: &str) -> String {
+    SMALL_SCENE.replace(
+        "<shape type=\"sphere\"><float name=\"radius\" value=\"1\"/>",
+        &format!("<shape type=\"obj\"><string name=\"filename\" value=\"{file}\"/>"),
+    )
+}
+
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
@@ -137,7 +145,7 @@ fn bad_input_gives_one_line_errors() {
     let truncated = write(&d, "trunc.xml", &SMALL_SCENE[..SMALL_SCENE.len() / 2]);
     assert_one_line_error(&run(&["render", truncated.to_str().unwrap()]), "trunc.xml");
     let unknown = write(&d, "unknown.xml", &SMALL_SCENE.replace("type=\"diffuse\"", "type=\"velvet\""));
-    assert_one_line_error(&run(&["render", unknown.to_str().unwrap()]), "unknown.xml:8");
+    assert_one_line_error(&run(&["render", unknown.to_str().unwrap()]), "unknown.xml:9");
     let badparam = write(
         &d,
         "param.xml",
@@ -147,14 +155,7 @@ fn bad_input_gives_one_line_errors() {
         ),
     );
     assert_one_line_error(&run(&["render", badparam.to_str().unwrap()]), "shininess");
-    let nomesh = write(
-        &d,
-        "nomesh.xml",
-        &SMALL_SCENE.replace(
-            "<shape type=\"sphere\">",
-            "<shape type=\"obj\"><string name=\"filename\" value=\"nowhere.obj\"/>",
-        ),
-    );
+    let nomesh = write(&d, "nomesh.xml", &with_obj("nowhere.obj"));
     assert_one_line_error(&run(&["render", nomesh.to_str().unwrap()]), "nowhere.obj");
     let zero = write(&d, "zero.xml", &SMALL_SCENE.replace("value=\"32\"", "value=\"0\""));
     assert_one_line_error(&run(&["render", zero.to_str().unwrap()]), "width");
@@ -164,7 +165,8 @@ fn bad_input_gives_one_line_errors() {
     assert_one_line_error(&run(&["render", s, "--resolution", "0x0"]), "resolution");
     assert_one_line_error(&run(&["render", s, "--integrator", "magic"]), "magic");
     assert_one_line_error(&run(&["render", s, "--opt", "bogus=1"]), "bogus");
-    assert_one_line_error(&run(&["compare", "a.exr", "b.exr"]), "a.exr");
+    let cmp = bin().args(["compare", "a.exr", "b.exr"]).current_dir(&d).output().unwrap();
+    assert_one_line_error(&cmp, "a.exr");
     // No output is left looking finished after a failure.
     assert!(!d.join("unknown.exr").exists() && !d.join("zero.exr").exists());
 }
@@ -174,10 +176,7 @@ fn bad_meshes_are_refused() {
     let d = tmpdir("mesh");
     let mesh = |name: &str, text: &str| {
         write(&d, name, text);
-        let xml = SMALL_SCENE.replace(
-            "<shape type=\"sphere\">",
-            &format!("<shape type=\"obj\"><string name=\"filename\" value=\"{name}\"/>"),
-        );
+        let xml = with_obj(name);
         let scene = write(&d, &format!("{name}.xml"), &xml);
         bin().args(["render", scene.to_str().unwrap(), "--quiet", "--spp", "1"]).current_dir(&d).output().unwrap()
     };
