@@ -504,7 +504,7 @@ impl<'t> Builder<'t> {
         });
 
         let Builder { shapes, bsdfs, mut emitters, environment, .. } = self;
-        let accel = Accel::new(&shapes).map_err(|e| e.with_file(&main))?;
+        let accel = Accel::with_options(&shapes, false).map_err(|e| e.with_file(&main))?;
         let mut bbox = Aabb::EMPTY;
         for s in &shapes {
             bbox.union(&s.bbox());
