@@ -45,21 +45,8 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def default_scenes_dir() -> Path:
-    """../shared/scenes beside the repository root; from a git worktree, beside the main checkout."""
-    first = (REPO / ".." / "shared" / "scenes").resolve()
-    if first.is_dir():
-        return first
-    try:
-        common = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--git-common-dir"],
-                                capture_output=True, text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        common = ""
-    if common:
-        main_root = (REPO / common).resolve().parent
-        other = (main_root / ".." / "shared" / "scenes").resolve()
-        if other.is_dir():
-            return other
-    return first
+    """The repository's own scenes/ (copies of the shared scenes with their references)."""
+    return REPO / "scenes"
 
 
 DEFAULT_PATHGUIDE = REPO / "target" / "release" / "pathguide"
@@ -358,8 +345,7 @@ def main(argv=None):
         description="Paths per second of pathguide's path integrator vs Mitsuba 3 "
                     "(same scenes, resolution, spp, max_depth and threads).")
     p.add_argument("--scenes", type=Path, default=None,
-                   help="folder holding <name>/scene.xml (default: ../shared/scenes beside the "
-                        "repository root)")
+                   help="folder holding <name>/scene.xml (default: the repository scenes/ folder)")
     p.add_argument("--scene", action="append", dest="scene_names", metavar="NAME",
                    help="scene to run (repeatable; default: cbox and veach-mis)")
     p.add_argument("--spp", type=int, default=64, help="samples per pixel (default: 64)")
