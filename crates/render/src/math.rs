@@ -90,6 +90,35 @@ pub fn safe_sqrt(x: f32) -> f32 {
     x.max(0.0).sqrt()
 }
 
+/// atan2(y, x) in (−π, π] without a libm call: octant reduction to [0, tan(π/8)] and the Cephes
+/// `atanf` polynomial (≈ 2 ulp). Used for surface parametrisations on hot paths.
+#[inline]
+pub fn fast_atan2(y: f32, x: f32) -> f32 {
+    let (ax, ay) = (x.abs(), y.abs());
+    if ax == 0.0 && ay == 0.0 {
+        // atan2(±0, +0) = ±0, atan2(±0, −0) = ±π, as libm.
+        return if x.is_sign_negative() { PI.copysign(y) } else { y };
+    }
+    if !(ax.is_finite() && ay.is_finite()) {
+        return y.atan2(x);
+    }
+    // a = atan(min/max) in [0, π/4].
+    let (num, den, swap) = if ay > ax { (ax, ay, true) } else { (ay, ax, false) };
+    let t = num / den;
+    const TAN_PI_8: f32 = 0.414_213_57;
+    let (z, offset) = if t > TAN_PI_8 { ((t - 1.0) / (t + 1.0), std::f32::consts::FRAC_PI_4) } else { (t, 0.0) };
+    let z2 = z * z;
+    let poly = (((8.053_744_5e-2 * z2 - 1.387_768_6e-1) * z2 + 1.997_771_1e-1) * z2 - 3.333_295e-1) * z2 * z + z;
+    let mut a = offset + poly;
+    if swap {
+        a = std::f32::consts::FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    a.copysign(y)
+}
+
 /// Transform a point by an affine matrix.
 #[inline]
 pub fn transform_point(m: &Mat4, p: Vec3) -> Vec3 {
@@ -151,6 +180,24 @@ impl Aabb {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_atan2_matches_libm() {
+        let mut worst = 0.0f32;
+        let n = 2000;
+        for i in 0..n {
+            let phi = -PI + 2.0 * PI * (i as f32 + 0.37) / n as f32;
+            for r in [1e-3f32, 1.0, 7.5e3] {
+                let (y, x) = (r * phi.sin(), r * phi.cos());
+                worst = worst.max((fast_atan2(y, x) - y.atan2(x)).abs());
+            }
+        }
+        assert!(worst < 1e-6, "max abs error {worst}");
+        for (y, x) in [(0.0f32, 1.0f32), (0.0, -1.0), (-0.0, -1.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 0.0), (-0.0, -0.0)] {
+            assert!((fast_atan2(y, x) - y.atan2(x)).abs() < 1e-6, "({y}, {x})");
+            assert_eq!(fast_atan2(y, x).is_sign_negative(), y.atan2(x).is_sign_negative(), "({y}, {x})");
+        }
+    }
 
     #[test]
     fn frame_is_orthonormal_and_round_trips() {

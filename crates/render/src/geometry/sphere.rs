@@ -44,8 +44,8 @@ pub(crate) fn bbox(center: Vec3, radius: f32) -> Aabb {
 /// Mitsuba's sphere uv of the unit direction `n` from the centre.
 #[inline]
 fn sphere_uv(n: Vec3) -> Vec2 {
-    let theta = (n.x * n.x + n.y * n.y).sqrt().atan2(n.z);
-    let mut phi = n.y.atan2(n.x);
+    let theta = crate::math::fast_atan2((n.x * n.x + n.y * n.y).sqrt(), n.z);
+    let mut phi = crate::math::fast_atan2(n.y, n.x);
     if phi < 0.0 {
         phi += 2.0 * PI;
     }
