@@ -2,10 +2,51 @@
 //!
 //! Run with `cargo bench -p guiding -- --warm-up-time 1 --measurement-time 3` (short times: the
 //! machine's 2 cores are shared). See docs/GUIDING_PERFORMANCE.md for the numbers.
+//!
+//! The times are the benchmark thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), not wall-clock
+//! time, so that other jobs on the shared cores do not count; `GUIDING_BENCH_WALL=1` switches to
+//! wall-clock time (criterion's default).
 
-use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{criterion_group, BatchSize, Criterion};
 use guiding::{product_into, reduce, Component, EmConfig, EmState, Gmm, LambertDisk, ProductGmm, Sample};
 use std::hint::black_box;
+
+/// CPU time of the calling thread, in nanoseconds.
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant Linux supports.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Criterion measurement of the thread's CPU time (values in nanoseconds, shown like durations).
+struct ThreadCpuTime(WallTime);
+
+impl Measurement for ThreadCpuTime {
+    type Intermediate = u64;
+    type Value = u64;
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+    fn end(&self, start: u64) -> u64 {
+        thread_cpu_ns().saturating_sub(start)
+    }
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+    fn zero(&self) -> u64 {
+        0
+    }
+    fn to_f64(&self, v: &u64) -> f64 {
+        *v as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        // Durations in nanoseconds are what the wall-clock formatter expects.
+        self.0.formatter()
+    }
+}
 
 /// SplitMix64 uniforms for deterministic inputs.
 struct Rng(u64);
@@ -30,8 +71,8 @@ fn random_mixture(k: usize, seed: u64) -> Gmm {
     let cs: Vec<Component> = (0..k)
         .map(|_| {
             let r = 1.2 * rng.f32().sqrt();
-            let phi = 6.283_185 * rng.f32();
-            let (s1, s2, a) = (0.05 + 0.3 * rng.f32(), 0.05 + 0.2 * rng.f32(), 3.14 * rng.f32());
+            let phi = std::f32::consts::TAU * rng.f32();
+            let (s1, s2, a) = (0.05 + 0.3 * rng.f32(), 0.05 + 0.2 * rng.f32(), std::f32::consts::PI * rng.f32());
             let (s, c) = a.sin_cos();
             let (v1, v2) = (s1 * s1, s2 * s2);
             let cov = [c * c * v1 + s * s * v2, c * s * (v1 - v2), s * s * v1 + c * c * v2];
@@ -47,7 +88,7 @@ fn points(n: usize) -> Vec<[f32; 2]> {
     (0..n).map(|_| [2.8 * rng.f32() - 1.4, 2.8 * rng.f32() - 1.4]).collect()
 }
 
-fn mixtures(c: &mut Criterion) {
+fn mixtures<M: Measurement + 'static>(c: &mut Criterion<M>) {
     let pts = points(256);
     for k in [8, 16] {
         let g = random_mixture(k, k as u64);
@@ -70,7 +111,7 @@ fn mixtures(c: &mut Criterion) {
     });
 }
 
-fn em(c: &mut Criterion) {
+fn em<M: Measurement + 'static>(c: &mut Criterion<M>) {
     // A state that has absorbed a batch fit, then one on-line sample per iteration.
     let truth = random_mixture(8, 3);
     let mut rng = Rng(11);
@@ -88,7 +129,7 @@ fn em(c: &mut Criterion) {
     });
 }
 
-fn products(c: &mut Criterion) {
+fn products<M: Measurement + 'static>(c: &mut Criterion<M>) {
     let mut rng = Rng(17);
     for k in [4, 8] {
         let (l, _) = reduce(&random_mixture(16, 100 + k as u64), k, 0.0);
@@ -113,12 +154,29 @@ fn products(c: &mut Criterion) {
     }
 }
 
-fn reduction(c: &mut Criterion) {
+fn reduction<M: Measurement + 'static>(c: &mut Criterion<M>) {
     let g = random_mixture(16, 42);
     c.bench_function("reduce/16to8", |b| {
         b.iter_batched(|| g, |g| reduce(black_box(&g), 8, 0.0), BatchSize::SmallInput)
     });
 }
 
-criterion_group!(benches, mixtures, em, products, reduction);
-criterion_main!(benches);
+fn cpu_time() -> Criterion<ThreadCpuTime> {
+    Criterion::default().with_measurement(ThreadCpuTime(WallTime))
+}
+
+criterion_group! {
+    name = cpu_benches;
+    config = cpu_time();
+    targets = mixtures, em, products, reduction
+}
+criterion_group!(wall_benches, mixtures, em, products, reduction);
+
+fn main() {
+    if std::env::var_os("GUIDING_BENCH_WALL").is_some() {
+        wall_benches();
+    } else {
+        cpu_benches();
+    }
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -28,6 +28,89 @@ pub type Gmm = Mixture<MAX_COMPONENTS>;
 /// ln(2π).
 pub(crate) const LN_2PI: f32 = 1.837_877_1;
 
+/// e^x in f32 without a library call, written so that loops over arrays of it vectorise.
+///
+/// Range reduction x = n·ln 2 + r with n = round(x/ln 2) (by the 1.5·2²³ rounding trick) and
+/// |r| ≤ ln 2/2 (ln 2 split in a high part exact in f32 and a low part), then the Taylor
+/// polynomial of e^r to degree 7, whose truncation error is below r⁸/8! ≤ 5.2e−9 relative,
+/// then the scale 2ⁿ built in the exponent bits. With the rounding of the f32 arithmetic the
+/// relative error stays below 4e−7 (a few ulp; tested against f64 over the whole normal range).
+/// Results below e⁻⁸⁷ ≈ 1.6e−38 (just above the smallest normal f32) are flushed to 0, so no
+/// step ever produces a subnormal (which costs a microcode assist per operation on x86);
+/// results beyond f32::MAX (x > 88.72) are +∞; NaN gives NaN.
+#[inline(always)]
+pub(crate) fn fast_exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 = LN2_HI + LN2_LO, with LN2_HI = 0.693359375 (9 significant bits: n·LN2_HI is exact).
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    const ROUND: f32 = 12_582_912.0; // 1.5·2²³
+                                     // Plain selects (not `clamp`, whose NaN handling keeps loops scalar).
+    let xc = if x < -87.0 { -87.0 } else { x };
+    let xc = if xc > 88.722_84 { 88.722_84 } else { xc };
+    let t = xc * LOG2E + ROUND;
+    let n = t - ROUND;
+    let r = (xc - n * LN2_HI) - n * LN2_LO;
+    // Taylor polynomial of e^r to degree 7 (Horner).
+    let mut p = 1.0 / 5040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    // 2ⁿ for n ∈ [−126, 128] as 2^⌊n/2⌋·2^⌈n/2⌉, both factors normal.
+    // The integer n sits in the low mantissa bits of t (no float-to-int conversion, which
+    // would not vectorise).
+    let ni = t.to_bits() as i32 - ROUND.to_bits() as i32;
+    let h = ni >> 1;
+    let s1 = f32::from_bits(((h + 127) as u32) << 23);
+    let s2 = f32::from_bits(((ni - h + 127) as u32) << 23);
+    let y = p * s1 * s2;
+    let y = if x < -87.0 { 0.0 } else { y };
+    if x > 88.722_84 {
+        f32::INFINITY
+    } else {
+        y
+    }
+}
+
+/// Natural logarithm in f32 without a library call, vectorisable.
+///
+/// x = m·2ᵉ with m ∈ [√½, √2), then ln m = 2 atanh s with s = (m − 1)/(m + 1), |s| ≤ 0.1716,
+/// by the series 2(s + s³/3 + … + s⁹/9), whose truncation error is below
+/// 2·s¹¹/(11(1 − s²)) ≤ 1.1e−9. The error stays below 2e−7 + 6e−8·|ln x| (a few units of
+/// f32 rounding of the result; tested against f64 over the whole normal range). For x ≤ 0, subnormal x, +∞ or NaN the result is NaN, so callers can
+/// tell a failure by `is_finite`.
+#[inline(always)]
+pub(crate) fn fast_ln(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    const SQRT2: u32 = 0x3fb5_04f3; // bits of √2 (rounded)
+    let bits = x.to_bits();
+    // Mantissa in [1, 2) and unbiased exponent; mantissas ≥ √2 are halved (exponent + 1).
+    let m_bits = (bits & 0x007f_ffff) | 0x3f80_0000;
+    let big = m_bits >= SQRT2;
+    let m = f32::from_bits(if big { m_bits - 0x0080_0000 } else { m_bits });
+    let e = ((bits >> 23) & 0xff) as i32 - 127 + big as i32;
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let mut p = 1.0 / 9.0;
+    p = p * s2 + 1.0 / 7.0;
+    p = p * s2 + 1.0 / 5.0;
+    p = p * s2 + 1.0 / 3.0;
+    p = p * s2 + 1.0;
+    // e·ln 2 in two parts (the high part times e is exact) so that large |e| loses nothing.
+    let ef = e as f32;
+    let y = ef * LN2_HI + (2.0 * s * p + ef * LN2_LO);
+    if (f32::MIN_POSITIVE..=f32::MAX).contains(&x) {
+        y
+    } else {
+        f32::NAN
+    }
+}
+
 /// One component in covariance form, for building and inspecting mixtures.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Component {
@@ -41,18 +124,21 @@ pub struct Component {
 
 /// A 2D Gaussian mixture of at most `N` components, stored as structure of arrays.
 ///
-/// Unused slots hold weight 0, mean 0, precision 0 and log normaliser 0, so a loop over all `N`
-/// lanes evaluates to the same density as a loop over the first [`Mixture::len`] ones.
+/// Unused slots hold weight 0 (log weight −∞), mean 0, precision 0 and log normaliser 0, so a
+/// loop over all `N` lanes evaluates to the same density as a loop over the first
+/// [`Mixture::len`] ones. The log weights are kept beside the weights so that a component's
+/// whole term is one exponential (no subnormal products of small weights and small densities).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Mixture<const N: usize> {
-    len: usize,
-    weight: [f32; N],
-    mean_x: [f32; N],
-    mean_y: [f32; N],
-    prec_xx: [f32; N],
-    prec_xy: [f32; N],
-    prec_yy: [f32; N],
-    log_norm: [f32; N],
+    pub(crate) len: usize,
+    pub(crate) weight: [f32; N],
+    pub(crate) log_weight: [f32; N],
+    pub(crate) mean_x: [f32; N],
+    pub(crate) mean_y: [f32; N],
+    pub(crate) prec_xx: [f32; N],
+    pub(crate) prec_xy: [f32; N],
+    pub(crate) prec_yy: [f32; N],
+    pub(crate) log_norm: [f32; N],
 }
 
 impl<const N: usize> Default for Mixture<N> {
@@ -87,6 +173,7 @@ impl<const N: usize> Mixture<N> {
         Mixture {
             len: 0,
             weight: [0.0; N],
+            log_weight: [f32::NEG_INFINITY; N],
             mean_x: [0.0; N],
             mean_y: [0.0; N],
             prec_xx: [0.0; N],
@@ -119,6 +206,7 @@ impl<const N: usize> Mixture<N> {
     pub(crate) fn clear(&mut self) {
         let n = self.len;
         self.weight[..n].fill(0.0);
+        self.log_weight[..n].fill(f32::NEG_INFINITY);
         self.mean_x[..n].fill(0.0);
         self.mean_y[..n].fill(0.0);
         self.prec_xx[..n].fill(0.0);
@@ -148,6 +236,7 @@ impl<const N: usize> Mixture<N> {
     pub(crate) fn push_raw(&mut self, weight: f32, mean: Point, prec: [f32; 3], log_norm: f32) {
         let i = self.len;
         self.weight[i] = weight;
+        self.log_weight[i] = weight.ln();
         self.mean_x[i] = mean[0];
         self.mean_y[i] = mean[1];
         self.prec_xx[i] = prec[0];
@@ -162,6 +251,7 @@ impl<const N: usize> Mixture<N> {
     pub(crate) fn set_covariance(&mut self, i: usize, weight: f32, mean: Point, cov: [f32; 3]) -> bool {
         let Some((prec, det_cov)) = spd_inverse(cov) else { return false };
         self.weight[i] = weight;
+        self.log_weight[i] = weight.ln();
         self.mean_x[i] = mean[0];
         self.mean_y[i] = mean[1];
         self.prec_xx[i] = prec[0];
@@ -175,6 +265,7 @@ impl<const N: usize> Mixture<N> {
     #[inline]
     pub(crate) fn set_weight(&mut self, i: usize, w: f32) {
         self.weight[i] = w;
+        self.log_weight[i] = w.ln();
     }
 
     /// Scales the weights to sum to one; `false` if their sum is not positive and finite.
@@ -184,8 +275,9 @@ impl<const N: usize> Mixture<N> {
             return false;
         }
         let inv = 1.0 / total;
-        for w in &mut self.weight[..self.len] {
+        for (w, lw) in self.weight[..self.len].iter_mut().zip(&mut self.log_weight[..self.len]) {
             *w *= inv;
+            *lw = w.ln();
         }
         true
     }
@@ -256,15 +348,39 @@ impl<const N: usize> Mixture<N> {
     }
 
     /// The untruncated mixture density over the plane at `p` (0 for a non-finite point).
+    ///
+    /// Evaluated eight lanes at a time, each component's term ln λ + ln N(p) by one `fast_exp`
+    /// (relative error below 4e−7, the accuracy of the f32 library exponential to a few ulp;
+    /// terms below e⁻⁸⁷ are dropped). Lanes past `len` have log weight −∞, so whole groups of
+    /// eight can be summed.
     #[inline]
     pub fn pdf(&self, p: Point) -> f32 {
         if !p[0].is_finite() || !p[1].is_finite() {
             return 0.0;
         }
-        let mut sum = 0.0;
-        for i in 0..self.len {
-            sum += self.weight[i] * self.component_log_pdf(i, p).exp();
+        let (x, y) = (p[0], p[1]);
+        let mut acc = [0f32; 8];
+        let groups = self.len.div_ceil(8);
+        if groups * 8 <= N {
+            for g in 0..groups {
+                let r = g * 8..g * 8 + 8;
+                let lane = |a: &[f32; N]| -> [f32; 8] { a[r.clone()].try_into().unwrap_or([0.0; 8]) };
+                let (mx, my, lw, ln) =
+                    (lane(&self.mean_x), lane(&self.mean_y), lane(&self.log_weight), lane(&self.log_norm));
+                let (pxx, pxy, pyy) = (lane(&self.prec_xx), lane(&self.prec_xy), lane(&self.prec_yy));
+                for l in 0..8 {
+                    let dx = x - mx[l];
+                    let dy = y - my[l];
+                    let q = pxx[l] * dx * dx + 2.0 * pxy[l] * dx * dy + pyy[l] * dy * dy;
+                    acc[l] += fast_exp((lw[l] + ln[l]) - 0.5 * q);
+                }
+            }
+        } else {
+            for i in 0..self.len {
+                acc[i & 7] += fast_exp(self.log_weight[i] + self.component_log_pdf(i, p));
+            }
         }
+        let sum = (acc[0] + acc[4]) + (acc[1] + acc[5]) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
         if sum.is_finite() {
             sum
         } else {
@@ -281,7 +397,7 @@ impl<const N: usize> Mixture<N> {
         let mut terms = [0f32; N];
         let mut max = f32::NEG_INFINITY;
         for (i, t) in terms.iter_mut().enumerate().take(self.len) {
-            *t = self.weight[i].ln() + self.component_log_pdf(i, p);
+            *t = self.log_weight[i] + self.component_log_pdf(i, p);
             max = max.max(*t);
         }
         if !max.is_finite() {
@@ -451,6 +567,80 @@ pub(crate) mod tests {
                 c.weight as f64 * (-0.5 * q).exp() / (2.0 * std::f64::consts::PI * det.sqrt())
             })
             .sum()
+    }
+
+    #[test]
+    fn fast_exp_has_a_small_relative_error() {
+        // Dense sweep of the whole normal range plus the edges, against f64.
+        let mut worst = 0f64;
+        let n = 2_000_000;
+        for i in 0..=n {
+            let x = -87.0 + (88.7 + 87.0) * i as f32 / n as f32;
+            let want = (x as f64).exp();
+            let got = fast_exp(x) as f64;
+            worst = worst.max((got / want - 1.0).abs());
+        }
+        // Near zero (where r is tiny) and at multiples of ln 2 (where n switches).
+        for k in -125..=127 {
+            for d in [-1e-4f32, -1e-7, 0.0, 1e-7, 1e-4] {
+                let x = k as f32 * std::f32::consts::LN_2 + d;
+                let want = (x as f64).exp();
+                if x >= -87.0 && want < f32::MAX as f64 {
+                    worst = worst.max((fast_exp(x) as f64 / want - 1.0).abs());
+                }
+            }
+        }
+        println!("fast_exp: worst relative error {worst:.3e}");
+        assert!(worst < 4e-7, "relative error {worst}");
+        assert_eq!(fast_exp(0.0), 1.0);
+        assert_eq!(fast_exp(-87.01), 0.0);
+        // Never a subnormal result: either zero or at least the smallest normal f32.
+        for i in 0..10_000 {
+            let y = fast_exp(-90.0 + 4.0 * i as f32 / 10_000.0);
+            assert!(y == 0.0 || y >= f32::MIN_POSITIVE, "{y:e}");
+        }
+        assert_eq!(fast_exp(-1e30), 0.0);
+        assert_eq!(fast_exp(f32::NEG_INFINITY), 0.0);
+        assert_eq!(fast_exp(89.0), f32::INFINITY);
+        assert!(fast_exp(f32::NAN).is_nan());
+        // Monotone across a reduction boundary (no jump where n changes).
+        let x0 = 10.0 * std::f32::consts::LN_2;
+        let (below, above) = (fast_exp(f32::from_bits(x0.to_bits() - 1)), fast_exp(f32::from_bits(x0.to_bits() + 1)));
+        assert!(below <= fast_exp(x0) && fast_exp(x0) <= above);
+    }
+
+    #[test]
+    fn fast_ln_has_a_small_error() {
+        let mut worst = 0f64;
+        let mut rng = chi2::Uniform::new(12);
+        for _ in 0..2_000_000 {
+            // Log-uniform over [1e−30, 1e30], and a dense sweep near 1 (where ln is small).
+            let x = 10f32.powf(60.0 * rng.next_f32() - 30.0);
+            let y = 0.5 + rng.next_f32();
+            for v in [x, y] {
+                let want = (v as f64).ln();
+                // In units of the allowed error: 2e−7 absolute plus one ulp of the result.
+                worst = worst.max((fast_ln(v) as f64 - want).abs() / (2e-7 + 6e-8 * want.abs()));
+            }
+        }
+        for x in [
+            1.0f32,
+            std::f32::consts::SQRT_2,
+            1.414_213_4,
+            std::f32::consts::FRAC_1_SQRT_2,
+            f32::from_bits(std::f32::consts::FRAC_1_SQRT_2.to_bits() - 1),
+            f32::MIN_POSITIVE,
+            f32::MAX,
+        ] {
+            let want = (x as f64).ln();
+            worst = worst.max((fast_ln(x) as f64 - want).abs() / (2e-7 + 6e-8 * want.abs()));
+        }
+        println!("fast_ln: worst error {worst:.3} of the bound");
+        assert!(worst < 1.0, "error {worst} of the bound");
+        assert_eq!(fast_ln(1.0), 0.0);
+        for bad in [0.0, -1.0, f32::INFINITY, f32::NAN, 1e-40] {
+            assert!(fast_ln(bad).is_nan(), "{bad}");
+        }
     }
 
     #[test]

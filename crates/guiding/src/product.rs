@@ -15,7 +15,7 @@
 //! crate); the product mixture is sampled and evaluated like any other mixture, with samples
 //! outside the chart's domain failing.
 
-use crate::gmm::{spd_inverse, Mixture, LN_2PI};
+use crate::gmm::{fast_exp, fast_ln, spd_inverse, Mixture, LN_2PI};
 
 /// Capacity of a product mixture: the product of two 8-component factors.
 pub const PRODUCT_CAPACITY: usize = 64;
@@ -50,8 +50,195 @@ pub fn product<const A: usize, const B: usize>(a: &Mixture<A>, b: &Mixture<B>) -
 
 /// The product of `a` and `b` written into `out` (which is cleared first), returning
 /// ln ∫ a·b. `None` (and `out` empty) if either factor is empty, `a.len()·b.len()` exceeds `C`,
-/// or no pair gives a valid component. Pairs whose product is numerically invalid are dropped.
+/// or no pair gives a valid component. Pairs whose product is numerically invalid are dropped;
+/// pairs whose weight is below e⁻⁶⁹ ≈ 1e−30 of the largest get weight exactly 0.
+///
+/// Per factor component the covariance, the information vector Λμ and ln λ + ln normaliser are
+/// computed once; the pairs are then formed four lanes at a time (a row of the first factor
+/// against blocks of four components of the second), with one `fast_ln` per pair for the
+/// product's log normaliser and one `fast_exp` per pair for its weight. Factors of more than
+/// 16 components take a plain per-pair path.
 pub fn product_into<const A: usize, const B: usize, const C: usize>(
+    a: &Mixture<A>,
+    b: &Mixture<B>,
+    out: &mut Mixture<C>,
+) -> Option<f32> {
+    out.clear();
+    let (ka, kb) = (a.len(), b.len());
+    if ka == 0 || kb == 0 || ka * kb > C {
+        return None;
+    }
+    let n = ka * kb;
+    if ka > LANES || kb > LANES || !C.is_multiple_of(4) {
+        return product_into_reference(a, b, out);
+    }
+    let (mut fa, mut fb) = (Factor::EMPTY, Factor::EMPTY);
+    fa.fill(a)?;
+    fb.fill(b)?;
+    // Pass 1: pair (i, j) → lane i·kb + j. Log weights without −ln_norm_c and det Λc go to
+    // scratch lanes; means and precisions straight to the output. A row is computed over kb
+    // rounded up to four lanes (the loop the compiler vectorises); the extra lanes spill into
+    // the next row, which overwrites them, and past the last row they are reset below.
+    let mut log_w = [0f32; C];
+    let mut det_c = [1f32; C];
+    let kb4 = (kb.div_ceil(4) * 4).min(LANES);
+    for i in 0..ka {
+        let row = i * kb;
+        let len = ((row + kb4).min(C) - row).min(LANES);
+        let (pxx, pxy, pyy) = (fa.pxx[i], fa.pxy[i], fa.pyy[i]);
+        let (ex, ey) = (fa.ex[i], fa.ey[i]);
+        let (cxx, cxy, cyy) = (fa.cxx[i], fa.cxy[i], fa.cyy[i]);
+        let (mx, my, la) = (fa.mx[i], fa.my[i], fa.l[i]);
+        let (o_mx, o_my) = (&mut out.mean_x[row..row + len], &mut out.mean_y[row..row + len]);
+        let o_xx = &mut out.prec_xx[row..row + len];
+        let o_xy = &mut out.prec_xy[row..row + len];
+        let o_yy = &mut out.prec_yy[row..row + len];
+        let (o_dc, o_lw) = (&mut det_c[row..row + len], &mut log_w[row..row + len]);
+        for j in 0..len {
+            // Precision form of the product component: Λc = Λa + Λb, ηc = ηa + ηb, c = Λc⁻¹ηc.
+            let (qxx, qxy, qyy) = (pxx + fb.pxx[j], pxy + fb.pxy[j], pyy + fb.pyy[j]);
+            let dc = qxx * qyy - qxy * qxy;
+            let (tx, ty) = (ex + fb.ex[j], ey + fb.ey[j]);
+            let inv_dc = 1.0 / dc;
+            o_mx[j] = (qyy * tx - qxy * ty) * inv_dc;
+            o_my[j] = (qxx * ty - qxy * tx) * inv_dc;
+            o_xx[j] = qxx;
+            o_xy[j] = qxy;
+            o_yy[j] = qyy;
+            o_dc[j] = dc;
+            // ln z = ln N(a | b, A + B): the quadratic form uses (A + B)⁻¹ directly (no
+            // cancellation between large precisions); the normaliser follows from the stored
+            // ones, since det(A + B) = det A · det(Λa + Λb) · det B:
+            // −ln 2π − ½ ln det(A + B) = ln_norm_a + ln_norm_b − ln_norm_c.
+            let (sxx, sxy, syy) = (cxx + fb.cxx[j], cxy + fb.cxy[j], cyy + fb.cyy[j]);
+            let ds = sxx * syy - sxy * sxy;
+            // A non-positive det(A + B) gives q = ±∞ or NaN: the pair is dropped below. (A cheap
+            // select, not a branch around the division, keeps the loop vectorised.)
+            let ds = if ds > 0.0 { ds } else { 0.0 };
+            let (dx, dy) = (mx - fb.mx[j], my - fb.my[j]);
+            let q = (syy * dx * dx - 2.0 * sxy * dx * dy + sxx * dy * dy) / ds;
+            o_lw[j] = la + fb.l[j] - 0.5 * q;
+        }
+    }
+    // Lanes past n written by the last row go back to zero (and benign scratch values).
+    for k in n..(n + 3).min(C) {
+        out.mean_x[k] = 0.0;
+        out.mean_y[k] = 0.0;
+        out.prec_xx[k] = 0.0;
+        out.prec_xy[k] = 0.0;
+        out.prec_yy[k] = 0.0;
+        det_c[k] = 1.0;
+        log_w[k] = 0.0;
+    }
+    // Pass 2: log normalisers and complete log weights over n rounded up to four lanes.
+    let n4 = (n.div_ceil(4) * 4).min(C); // a multiple of 4 since C is
+    for k in 0..n4 {
+        let ln_c = 0.5 * fast_ln(det_c[k]) - LN_2PI;
+        out.log_norm[k] = ln_c;
+        log_w[k] -= ln_c;
+    }
+    // Maximum and validity, four accumulators: 0·p is 0 for a finite p and NaN otherwise,
+    // so `bad` stays 0 exactly when every valid lane's values are finite.
+    let mut maxv = [f32::NEG_INFINITY; 4];
+    let mut bad = [0f32; 4];
+    for g in 0..n4 / 4 {
+        for l in 0..4 {
+            let k = g * 4 + l;
+            let lw = log_w[k];
+            let probe = lw + out.log_norm[k] + out.mean_x[k] + out.mean_y[k];
+            let inside = k < n;
+            bad[l] += if inside { probe * 0.0 } else { 0.0 };
+            maxv[l] = if inside && lw > maxv[l] { lw } else { maxv[l] };
+        }
+    }
+    for k in n..n4 {
+        out.log_norm[k] = 0.0;
+    }
+    let max = maxv[0].max(maxv[1]).max(maxv[2].max(maxv[3]));
+    out.len = n;
+    if bad.iter().any(|&b| b != 0.0) {
+        // Rare (numerically degenerate pairs): compact the valid lanes, zero the rest.
+        let mut m = 0;
+        let mut max_ok = f32::NEG_INFINITY;
+        for k in 0..n {
+            let ok = log_w[k].is_finite()
+                && out.log_norm[k].is_finite()
+                && out.mean_x[k].is_finite()
+                && out.mean_y[k].is_finite();
+            if ok {
+                log_w[m] = log_w[k];
+                max_ok = max_ok.max(log_w[k]);
+                out.mean_x[m] = out.mean_x[k];
+                out.mean_y[m] = out.mean_y[k];
+                out.prec_xx[m] = out.prec_xx[k];
+                out.prec_xy[m] = out.prec_xy[k];
+                out.prec_yy[m] = out.prec_yy[k];
+                out.log_norm[m] = out.log_norm[k];
+                m += 1;
+            }
+        }
+        for k in m..n {
+            out.mean_x[k] = 0.0;
+            out.mean_y[k] = 0.0;
+            out.prec_xx[k] = 0.0;
+            out.prec_xy[k] = 0.0;
+            out.prec_yy[k] = 0.0;
+            out.log_norm[k] = 0.0;
+        }
+        out.len = m;
+        return finish(out, &mut log_w, max_ok);
+    }
+    finish(out, &mut log_w, max)
+}
+
+/// Pass 3 of [`product_into`]: weights from the log weights in `log_w` (lanes `0..out.len`) and
+/// their maximum `max`; returns ln of the unnormalised mass, or `None` (and `out` cleared).
+///
+/// Weights below e⁻⁶⁹ ≈ 1e−30 of the largest are set to exactly zero (log weight −∞) in both the
+/// weights that sampling uses and the log weights that the pdf uses, so the two describe the
+/// same mixture and no subnormal number is ever formed.
+#[inline(always)]
+fn finish<const C: usize>(out: &mut Mixture<C>, log_w: &mut [f32; C], max: f32) -> Option<f32> {
+    const NEGLIGIBLE: f32 = -69.0;
+    let n = out.len;
+    if n == 0 || !max.is_finite() {
+        out.clear();
+        return None;
+    }
+    let n4 = (n.div_ceil(4) * 4).min(C);
+    for k in 0..n4 {
+        let rel = log_w[k] - max;
+        let keep = k < n && rel >= NEGLIGIBLE;
+        let rel = if keep { rel } else { f32::NEG_INFINITY };
+        out.weight[k] = fast_exp(rel);
+        log_w[k] = rel;
+    }
+    let mut sumv = [0f32; 4];
+    for g in 0..n4 / 4 {
+        for l in 0..4 {
+            sumv[l] += out.weight[g * 4 + l];
+        }
+    }
+    for k in n4 / 4 * 4..n {
+        sumv[0] += out.weight[k];
+    }
+    // sum ≥ 1 (the largest lane contributes e⁰ = 1).
+    let sum = (sumv[0] + sumv[1]) + (sumv[2] + sumv[3]);
+    let inv = 1.0 / sum;
+    let ln_sum = fast_ln(sum);
+    for k in 0..n4 {
+        out.weight[k] *= inv;
+        out.log_weight[k] = log_w[k] - ln_sum;
+    }
+    Some(max + ln_sum)
+}
+
+/// Lanes of a [`Factor`]: factors of up to this many components take the blocked path.
+const LANES: usize = 16;
+
+/// The straightforward per-pair product (library `ln`/`exp`, one pair at a time): the path for
+/// factors too large for the blocked one, and the reference the tests compare it with.
+fn product_into_reference<const A: usize, const B: usize, const C: usize>(
     a: &Mixture<A>,
     b: &Mixture<B>,
     out: &mut Mixture<C>,
@@ -118,6 +305,66 @@ pub fn product_into<const A: usize, const B: usize, const C: usize>(
     }
     out.normalize();
     Some(max + sum.ln())
+}
+
+/// Per-component quantities of a factor, structure of arrays of [`LANES`] lanes. Lanes past the
+/// factor's length are benign (identity precision and covariance, log weight −∞), so blocks of
+/// four lanes never divide by zero.
+struct Factor {
+    pxx: [f32; LANES],
+    pxy: [f32; LANES],
+    pyy: [f32; LANES],
+    ex: [f32; LANES],
+    ey: [f32; LANES],
+    cxx: [f32; LANES],
+    cxy: [f32; LANES],
+    cyy: [f32; LANES],
+    mx: [f32; LANES],
+    my: [f32; LANES],
+    /// ln λ + ln normaliser.
+    l: [f32; LANES],
+}
+
+impl Factor {
+    /// No component: every lane benign.
+    const EMPTY: Factor = Factor {
+        pxx: [1.0; LANES],
+        pxy: [0.0; LANES],
+        pyy: [1.0; LANES],
+        ex: [0.0; LANES],
+        ey: [0.0; LANES],
+        cxx: [1.0; LANES],
+        cxy: [0.0; LANES],
+        cyy: [1.0; LANES],
+        mx: [0.0; LANES],
+        my: [0.0; LANES],
+        l: [f32::NEG_INFINITY; LANES],
+    };
+
+    /// Writes the components of `m` (at most [`LANES`]) into the first lanes of an
+    /// [`Factor::EMPTY`]; `None` if a precision cannot be inverted.
+    #[inline]
+    fn fill<const N: usize>(&mut self, m: &Mixture<N>) -> Option<()> {
+        let f = self;
+        for i in 0..m.len().min(LANES) {
+            let (pxx, pxy, pyy) = (m.prec_xx[i], m.prec_xy[i], m.prec_yy[i]);
+            let (c, _) = spd_inverse([pxx, pxy, pyy])?;
+            let (mx, my) = (m.mean_x[i], m.mean_y[i]);
+            f.pxx[i] = pxx;
+            f.pxy[i] = pxy;
+            f.pyy[i] = pyy;
+            f.cxx[i] = c[0];
+            f.cxy[i] = c[1];
+            f.cyy[i] = c[2];
+            f.mx[i] = mx;
+            f.my[i] = my;
+            f.ex[i] = pxx * mx + pxy * my;
+            f.ey[i] = pxy * mx + pyy * my;
+            // ln 0 = −∞ for a zero weight: its pairs are dropped as invalid.
+            f.l[i] = m.log_weight[i] + m.log_norm[i];
+        }
+        Some(())
+    }
 }
 
 #[cfg(test)]
@@ -203,6 +450,73 @@ mod tests {
         assert_eq!(p2.mixture.len(), 2);
         assert!(p2.mixture.weight(0) < 1e-30 && (p2.mixture.weight(1) - 1.0).abs() < 1e-6);
         assert!(p2.log_mass.is_finite());
+    }
+
+    /// A mixture of `k` random anisotropic components over the Lambert disk.
+    fn random_mixture(k: usize, seed: u64) -> Gmm {
+        let mut rng = chi2::Uniform::new(seed);
+        let cs: Vec<Component> = (0..k)
+            .map(|_| {
+                let r = 1.2 * rng.next_f32().sqrt();
+                let phi = std::f32::consts::TAU * rng.next_f32();
+                let (s1, s2, a) = (0.02 + 0.3 * rng.next_f32(), 0.02 + 0.2 * rng.next_f32(), 3.0 * rng.next_f32());
+                comp(0.05 + rng.next_f32(), [r * phi.cos(), r * phi.sin()], cov_rot(s1, s2, a))
+            })
+            .collect();
+        Gmm::from_components(&cs).unwrap()
+    }
+
+    /// Unused lanes must stay zero (log weight −∞) for the lane-parallel pdf.
+    fn assert_clean_tail<const C: usize>(m: &Mixture<C>) {
+        for k in m.len()..C {
+            assert_eq!(
+                (m.weight[k], m.mean_x[k], m.mean_y[k], m.prec_xx[k], m.prec_xy[k], m.prec_yy[k], m.log_norm[k]),
+                (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                "lane {k}"
+            );
+            assert_eq!(m.log_weight[k], f32::NEG_INFINITY, "lane {k}");
+        }
+    }
+
+    #[test]
+    fn blocked_product_matches_the_reference_product() {
+        // All shapes up to 8×8, including rows that are not a multiple of four lanes, into the
+        // 64-lane product and into a 16-lane mixture where the last row's spill reaches the end.
+        for ka in 1..=8 {
+            for kb in 1..=8 {
+                let a = random_mixture(ka, 10 * ka as u64 + kb as u64);
+                let b = random_mixture(kb, 1000 + 10 * ka as u64 + kb as u64);
+                let mut fast = ProductGmm::new();
+                let mut slow = ProductGmm::new();
+                // Dirty the outputs first: product_into must clear them.
+                product_into(&random_mixture(8, 5), &random_mixture(8, 6), &mut fast);
+                let lf = product_into(&a, &b, &mut fast).unwrap();
+                let ls = product_into_reference(&a, &b, &mut slow).unwrap();
+                assert_eq!(fast.len(), slow.len());
+                assert!((lf - ls).abs() < 2e-5 * (1.0 + ls.abs()), "{ka}×{kb}: {lf} vs {ls}");
+                for k in 0..fast.len() {
+                    let (f, s) = (fast.component(k), slow.component(k));
+                    assert!((f.weight - s.weight).abs() <= 2e-5 * s.weight + 1e-30, "{ka}×{kb} #{k}");
+                    assert!((fast.log_weight[k] - s.weight.ln()).abs() < 2e-5 || s.weight < 1e-30);
+                    assert_eq!(fast.precision(k), slow.precision(k));
+                    // The same formula, with a reciprocal instead of two divisions.
+                    for d in 0..2 {
+                        let (mf, ms) = (fast.mean(k)[d], slow.mean(k)[d]);
+                        assert!((mf - ms).abs() <= 1e-6 * (1.0 + ms.abs()), "{ka}×{kb} #{k}: {mf} vs {ms}");
+                    }
+                    assert!((fast.log_norm(k) - slow.log_norm(k)).abs() < 1e-5 * (1.0 + slow.log_norm(k).abs()));
+                }
+                assert_clean_tail(&fast);
+                if ka * kb <= 16 {
+                    let mut small = Gmm::new();
+                    product_into(&random_mixture(4, 7), &random_mixture(4, 8), &mut small);
+                    let l16 = product_into(&a, &b, &mut small).unwrap();
+                    assert_eq!(l16, lf);
+                    assert_eq!(small.len(), fast.len());
+                    assert_clean_tail(&small);
+                }
+            }
+        }
     }
 
     #[test]
