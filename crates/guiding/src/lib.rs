@@ -10,10 +10,14 @@
 //!   distribution and on-line updates that continue the same sufficient statistics.
 //! * [`product`](mod@product): the closed-form product of two mixtures (log-space weights) and its mass.
 //! * [`reduce`](mod@reduce): moment-preserving reduction of a mixture under Runnalls' KL bound.
+//! * [`bsdf_table`]: per-material tables of lobe mixtures over the fixed direction and a
+//!   roughness parameter ([`BsdfTable`], Herholz et al. 2016), fitted from BSDF closures, with
+//!   interpolation between roughness rows, a binary file format and a cache ([`TableStore`]).
 
 // Structure-of-arrays code indexes several arrays in lockstep.
 #![allow(clippy::needless_range_loop)]
 
+pub mod bsdf_table;
 pub mod chart;
 pub mod em;
 pub mod gmm;
@@ -21,6 +25,10 @@ pub mod product;
 pub mod reduce;
 mod rng;
 
+pub use bsdf_table::{
+    BinFit, BsdfTable, Lobe, LobeGmm, MixtureLerp, TableConfig, TableError, TableSource, TableStore,
+    MAX_LOBE_COMPONENTS,
+};
 pub use chart::{Chart, ConcentricSquare, Dir, Domain, LambertDisk, Point};
 pub use em::{EmConfig, EmState, FitInfo, Sample};
 pub use gmm::{Component, Gmm, Mixture, MAX_COMPONENTS};
