@@ -9,29 +9,33 @@
 
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{criterion_group, BatchSize, Criterion};
-use guiding::{product_into, reduce, Component, EmConfig, EmState, Gmm, LambertDisk, ProductGmm, Sample};
+use guiding::{
+    product_into, reduce, BsdfTable, Component, Dir, EmConfig, EmState, Gmm, LambertDisk, ProductGmm, Sample,
+    TableConfig,
+};
 use std::hint::black_box;
 
-/// CPU time of the calling thread, in nanoseconds.
-fn thread_cpu_ns() -> u64 {
+/// CPU time of the calling thread (or of the whole process), in nanoseconds.
+fn cpu_ns(clock: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant Linux supports.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+    // SAFETY: `ts` is a valid, writable timespec; the clock ids used are constants Linux supports.
+    let rc = unsafe { libc::clock_gettime(clock, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime failed");
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// Criterion measurement of the thread's CPU time (values in nanoseconds, shown like durations).
-struct ThreadCpuTime(WallTime);
+/// Criterion measurement of CPU time (values in nanoseconds, shown like durations): of the
+/// benchmark thread, or of the whole process (for the parallel table fit).
+struct CpuTime(WallTime, libc::clockid_t);
 
-impl Measurement for ThreadCpuTime {
+impl Measurement for CpuTime {
     type Intermediate = u64;
     type Value = u64;
     fn start(&self) -> u64 {
-        thread_cpu_ns()
+        cpu_ns(self.1)
     }
     fn end(&self, start: u64) -> u64 {
-        thread_cpu_ns().saturating_sub(start)
+        cpu_ns(self.1).saturating_sub(start)
     }
     fn add(&self, a: &u64, b: &u64) -> u64 {
         a + b
@@ -161,22 +165,103 @@ fn reduction<M: Measurement + 'static>(c: &mut Criterion<M>) {
     });
 }
 
-fn cpu_time() -> Criterion<ThreadCpuTime> {
-    Criterion::default().with_measurement(ThreadCpuTime(WallTime))
+/// The Phong-like test lobe of the table tests: f·cos = 0.8·vMF_k(wo; mirror(wi)) above the
+/// tangent plane, k = 2/roughness², sampled exactly (weight 0.8).
+fn phong_sample(r: f32, wi: Dir, u: [f32; 3]) -> Option<(Dir, f32)> {
+    let k = 2.0 / (r as f64 * r as f64);
+    let a = [-wi[0] as f64, -wi[1] as f64, wi[2] as f64];
+    let c = (1.0 + (u[0] as f64 + (1.0 - u[0] as f64) * (-2.0 * k).exp()).ln() / k).clamp(-1.0, 1.0);
+    let s = (1.0 - c * c).max(0.0).sqrt();
+    let phi = std::f64::consts::TAU * u[1] as f64;
+    let t = if a[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] };
+    let d = t[0] * a[0] + t[1] * a[1] + t[2] * a[2];
+    let t = [t[0] - d * a[0], t[1] - d * a[1], t[2] - d * a[2]];
+    let l = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+    let t = [t[0] / l, t[1] / l, t[2] / l];
+    let b = [a[1] * t[2] - a[2] * t[1], a[2] * t[0] - a[0] * t[2], a[0] * t[1] - a[1] * t[0]];
+    let (x, y) = (s * phi.cos(), s * phi.sin());
+    let wo = [x * t[0] + y * b[0] + c * a[0], x * t[1] + y * b[1] + c * a[1], x * t[2] + y * b[2] + c * a[2]];
+    (wo[2] > 0.0).then(|| (wo.map(|v| v as f32), 0.8))
+}
+
+fn phong_eval(r: f32, wi: Dir, wo: Dir) -> f32 {
+    let k = 2.0 / (r as f64 * r as f64);
+    let c = -wi[0] as f64 * wo[0] as f64 - wi[1] as f64 * wo[1] as f64 + wi[2] as f64 * wo[2] as f64;
+    let v = 0.8 * k / (std::f64::consts::TAU * (1.0 - (-2.0 * k).exp())) * (k * (c - 1.0)).exp();
+    if wo[2] > 0.0 {
+        v as f32
+    } else {
+        0.0
+    }
+}
+
+/// The table of the benchmarks and of docs/GUIDING_PERFORMANCE.md: 24 θ bins, 4 roughness rows.
+fn bench_table_config() -> TableConfig {
+    TableConfig { theta_bins: 24, roughness: vec![0.1, 0.2, 0.35, 0.5], ..TableConfig::default() }
+}
+
+fn tables<M: Measurement + 'static>(c: &mut Criterion<M>) {
+    let table = BsdfTable::fit(&bench_table_config(), phong_sample, phong_eval).expect("valid configuration");
+    let mut rng = Rng(23);
+    let wis: Vec<Dir> = (0..256)
+        .map(|_| {
+            let (z, phi) = (rng.f32(), std::f32::consts::TAU * rng.f32());
+            let s = (1.0 - z * z).sqrt();
+            [s * phi.cos(), s * phi.sin(), z]
+        })
+        .collect();
+    let mut i = 0;
+    c.bench_function("bsdf_table/lookup_interpolated_rotated", |b| {
+        b.iter(|| {
+            i = (i + 1) & 255;
+            black_box(&table).lookup(black_box(0.27), black_box(wis[i]))
+        })
+    });
+    // The per-vertex pipeline: lobe lookup, product with a reduced 8-component radiance
+    // mixture, one sample.
+    let (radiance, _) = reduce(&random_mixture(16, 77), 8, 0.0);
+    let mut out = ProductGmm::new();
+    c.bench_function("bsdf_table/lookup+product+sample", |b| {
+        b.iter(|| {
+            i = (i + 1) & 255;
+            let lobe = black_box(&table).lookup(0.27, black_box(wis[i]))?;
+            product_into(black_box(&radiance), &lobe.mixture, &mut out)?;
+            out.sample(black_box(rng.u3()))
+        })
+    });
+}
+
+fn table_fit<M: Measurement + 'static>(c: &mut Criterion<M>) {
+    let mut g = c.benchmark_group("bsdf_table_fit");
+    g.sample_size(10);
+    g.bench_function("phong_24x4", |b| {
+        b.iter(|| BsdfTable::fit(black_box(&bench_table_config()), phong_sample, phong_eval))
+    });
+    g.finish();
+}
+
+fn cpu_time(clock: libc::clockid_t) -> Criterion<CpuTime> {
+    Criterion::default().with_measurement(CpuTime(WallTime, clock))
 }
 
 criterion_group! {
     name = cpu_benches;
-    config = cpu_time();
-    targets = mixtures, em, products, reduction
+    config = cpu_time(libc::CLOCK_THREAD_CPUTIME_ID);
+    targets = mixtures, em, products, reduction, tables
 }
-criterion_group!(wall_benches, mixtures, em, products, reduction);
+criterion_group! {
+    name = cpu_fit;
+    config = cpu_time(libc::CLOCK_PROCESS_CPUTIME_ID);
+    targets = table_fit
+}
+criterion_group!(wall_benches, mixtures, em, products, reduction, tables, table_fit);
 
 fn main() {
     if std::env::var_os("GUIDING_BENCH_WALL").is_some() {
         wall_benches();
     } else {
         cpu_benches();
+        cpu_fit();
     }
     Criterion::default().configure_from_args().final_summary();
 }

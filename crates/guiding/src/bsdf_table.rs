@@ -37,11 +37,13 @@
 //! **Fitting** ([`BsdfTable::fit`]), per bin, deterministic given the seed, bins in parallel
 //! (rayon): `fit_samples` BSDF samples form a weighted data set (chart point, importance weight
 //! f·cos/pdf); a batch weighted EM fits `max_components` components from a weighted k-means++
-//! seeding; then, for k = 1, 2, …, the full fit reduced to k components by Runnalls' moment
-//! preserving merges ([`crate::reduce`]) and refined by a few EM iterations is scored by its KL
-//! divergence from the normalised lobe, estimated on `validation_samples` independent BSDF
-//! samples with the `eval` closure; the first k within `kl_tolerance` nats of the full fit is
-//! kept. The paper's non-linear (Levenberg–Marquardt) refinement is replaced by these EM
+//! seeding (unless the single moment-matched Gaussian is already within `kl_tolerance` of the
+//! lobe, which ends the bin); then candidates with k < `max_components` components, the full fit reduced to k by
+//! Runnalls' moment-preserving merges ([`crate::reduce`]) and refined by a few EM iterations,
+//! are scored by their KL divergence from the normalised lobe, estimated on
+//! `validation_samples` independent BSDF samples with the `eval` closure; the smallest k within
+//! `kl_tolerance` nats of the full fit is kept (trying k = 1, 2, 4, … then bisecting, the
+//! divergence decreasing with k). The paper's non-linear (Levenberg–Marquardt) refinement is replaced by these EM
 //! refinement sweeps.
 //!
 //! **Persistence.** [`BsdfTable::to_bytes`] / [`BsdfTable::from_bytes`] write and read a small
@@ -333,6 +335,7 @@ impl MixtureLerp {
         let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
         let s = 1.0 - t;
         let mut m = LobeGmm::new();
+        let mut skipped = false;
         for k in 0..self.len {
             let (a, b) = (&self.a[k], &self.b[k]);
             let w = s * a.weight + t * b.weight;
@@ -341,11 +344,29 @@ impl MixtureLerp {
             }
             let mean = [s * a.mean[0] + t * b.mean[0], s * a.mean[1] + t * b.mean[1]];
             let cov = [s * a.cov[0] + t * b.cov[0], s * a.cov[1] + t * b.cov[1], s * a.cov[2] + t * b.cov[2]];
-            if let Some((prec, _)) = crate::gmm::spd_inverse(cov) {
-                let _ = m.push_precision(w, mean, prec);
+            // Σ⁻¹ and ln(1/(2π√det Σ)) directly, with the vectorisable logarithm (the weights
+            // sum to one by construction: no renormalisation).
+            let det = cov[0] * cov[2] - cov[1] * cov[1];
+            if !(det > 0.0) || !(cov[0] > 0.0) || !det.is_finite() {
+                // Only through rounding of a degenerate input: drop it, renormalise below.
+                skipped = true;
+                continue;
             }
+            let inv = 1.0 / det;
+            let i = m.len;
+            m.weight[i] = w;
+            m.log_weight[i] = fast_ln(w);
+            m.mean_x[i] = mean[0];
+            m.mean_y[i] = mean[1];
+            m.prec_xx[i] = cov[2] * inv;
+            m.prec_xy[i] = -cov[1] * inv;
+            m.prec_yy[i] = cov[0] * inv;
+            m.log_norm[i] = -0.5 * fast_ln(det) - LN_2PI;
+            m.len = i + 1;
         }
-        m.normalize();
+        if skipped {
+            m.normalize();
+        }
         m
     }
 }
@@ -359,6 +380,8 @@ pub struct BsdfTable {
     bins: Vec<BinFit>,
     /// Pairings between row r and row r + 1, same index with `row < rows − 1`.
     lerps: Vec<Option<MixtureLerp>>,
+    /// cos θ at the inner θ bin edges, descending: θ bin of wi = #{edges with cos ≥ wi.z}.
+    cos_edges: Vec<f32>,
 }
 
 /// The direction `wi` at the centre of θ bin `t` and φ bin `p`.
@@ -399,7 +422,8 @@ impl BsdfTable {
         let lerps = (0..nr.saturating_sub(1) * np * nt)
             .map(|idx| MixtureLerp::new(&bins[idx].mixture, &bins[idx + np * nt].mixture))
             .collect();
-        BsdfTable { key, config, bins, lerps }
+        let cos_edges = (1..nt).map(|j| (j as f32 * FRAC_PI_2 / nt as f32).cos()).collect();
+        BsdfTable { key, config, bins, lerps, cos_edges }
     }
 
     /// The table with its key set (the material description it was fitted for).
@@ -446,15 +470,20 @@ impl BsdfTable {
         let c = &self.config;
         let (nt, np) = (c.theta_bins, c.phi_bins);
         let st = (wi[0] * wi[0] + wi[1] * wi[1]).sqrt();
-        let theta = st.atan2(wi[2]);
-        let t = ((theta / FRAC_PI_2 * nt as f32) as usize).min(nt - 1);
-        let phi = if st > 0.0 { wi[1].atan2(wi[0]) } else { 0.0 };
-        let (p, phi_c) = if np == 1 {
-            (0, 0.0)
+        // θ bin by comparing cos θ with the edges (no inverse trigonometry).
+        let z = wi[2] / (st * st + wi[2] * wi[2]).sqrt();
+        let t = self.cos_edges.partition_point(|&c| c >= z).min(nt - 1);
+        // cos φ, sin φ of wi (φ = 0 at the pole).
+        let (cp, sp) = if st > 0.0 { (wi[0] / st, wi[1] / st) } else { (1.0, 0.0) };
+        // The φ bin and the rotation (cos, sin) by φ − φ_c.
+        let (p, rc, rs) = if np == 1 {
+            (0, cp, sp)
         } else {
             let step = TAU / np as f32;
-            let p = ((phi.rem_euclid(TAU) / step).round() as usize) % np;
-            (p, p as f32 * step)
+            let phi = sp.atan2(cp).rem_euclid(TAU);
+            let p = ((phi / step).round() as usize) % np;
+            let (sc, cc) = (p as f32 * step).sin_cos();
+            (p, cp * cc + sp * sc, sp * cc - cp * sc)
         };
         let rows = &c.roughness;
         let r = if roughness.is_finite() { roughness.clamp(rows[0], rows[rows.len() - 1]) } else { rows[0] };
@@ -485,8 +514,7 @@ impl BsdfTable {
         if mixture.is_empty() {
             return None;
         }
-        let angle = phi - phi_c;
-        let mixture = if angle != 0.0 { mixture.rotated(angle) } else { mixture };
+        let mixture = if rs != 0.0 || rc != 1.0 { mixture.rotated_cs(rc, rs) } else { mixture };
         Some(Lobe { mixture, albedo })
     }
 
@@ -657,31 +685,43 @@ struct G {
     c: [f64; 3],
 }
 
-/// The f32 evaluation form of up to 8 components (lanes past `k` have log weight −∞).
-struct Eval8 {
-    k: usize,
-    lw: [f32; 8],
-    ln: [f32; 8],
-    mx: [f32; 8],
-    my: [f32; 8],
-    pxx: [f32; 8],
-    pxy: [f32; 8],
-    pyy: [f32; 8],
+/// The f32 evaluation form of up to `L` components (lanes past `k` have log weight −∞).
+struct Eval<const L: usize> {
+    lw: [f32; L],
+    ln: [f32; L],
+    mx: [f32; L],
+    my: [f32; L],
+    pxx: [f32; L],
+    pxy: [f32; L],
+    pyy: [f32; L],
 }
 
-impl Eval8 {
+/// Sum (or maximum) of the lanes by a balanced tree, which the compiler keeps in registers.
+#[inline(always)]
+fn tree<const L: usize>(v: [f32; L], op: impl Fn(f32, f32) -> f32) -> f32 {
+    let mut v = v;
+    let mut n = L;
+    while n > 1 {
+        n /= 2;
+        for i in 0..n {
+            v[i] = op(v[i], v[i + n]);
+        }
+    }
+    v[0]
+}
+
+impl<const L: usize> Eval<L> {
     fn new(gs: &[G]) -> Self {
-        let mut e = Eval8 {
-            k: gs.len(),
-            lw: [f32::NEG_INFINITY; 8],
-            ln: [0.0; 8],
-            mx: [0.0; 8],
-            my: [0.0; 8],
-            pxx: [1.0; 8],
-            pxy: [0.0; 8],
-            pyy: [1.0; 8],
+        let mut e = Eval {
+            lw: [f32::NEG_INFINITY; L],
+            ln: [0.0; L],
+            mx: [0.0; L],
+            my: [0.0; L],
+            pxx: [1.0; L],
+            pxy: [0.0; L],
+            pyy: [1.0; L],
         };
-        for (h, g) in gs.iter().enumerate().take(8) {
+        for (h, g) in gs.iter().enumerate().take(L) {
             let det = g.c[0] * g.c[2] - g.c[1] * g.c[1];
             e.lw[h] = g.w.ln() as f32;
             e.ln[h] = (-0.5 * det.ln() - LN_2PI as f64) as f32;
@@ -694,17 +734,27 @@ impl Eval8 {
         e
     }
 
-    /// Log terms ln π_h + ln N_h(p) of all 8 lanes and their maximum.
+    /// Log terms ln π_h + ln N_h(p) of all lanes and their maximum.
     #[inline(always)]
-    fn terms(&self, p: Point) -> ([f32; 8], f32) {
-        let mut t = [0f32; 8];
-        for h in 0..8 {
+    fn terms(&self, p: Point) -> ([f32; L], f32) {
+        let mut t = [0f32; L];
+        for h in 0..L {
             let (dx, dy) = (p[0] - self.mx[h], p[1] - self.my[h]);
             let q = self.pxx[h] * dx * dx + 2.0 * self.pxy[h] * dx * dy + self.pyy[h] * dy * dy;
             t[h] = self.lw[h] + self.ln[h] - 0.5 * q;
         }
-        let m = t.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+        let m = tree(t, |a, b| if a > b { a } else { b });
         (t, m)
+    }
+
+    /// The terms e^(t − max) and their sum.
+    #[inline(always)]
+    fn weights(t: &[f32; L], m: f32) -> ([f32; L], f32) {
+        let mut r = [0f32; L];
+        for h in 0..L {
+            r[h] = fast_exp(t[h] - m);
+        }
+        (r, tree(r, |a, b| a + b))
     }
 
     /// ln q(p).
@@ -714,7 +764,7 @@ impl Eval8 {
         if !m.is_finite() {
             return f32::NEG_INFINITY;
         }
-        let s: f32 = t.iter().map(|&v| fast_exp(v - m)).sum();
+        let (_, s) = Self::weights(&t, m);
         m + fast_ln(s)
     }
 }
@@ -724,49 +774,12 @@ impl Eval8 {
 fn em(data: &Data, init: &[G], iters: usize, tol: f64) -> (Vec<G>, f64) {
     let mut gs: Vec<G> = init.to_vec();
     let mut prev = f64::NEG_INFINITY;
-    let inv_total = 1.0 / data.weight_sum;
     let mut ll = f64::NEG_INFINITY;
     for _ in 0..iters {
-        let e = Eval8::new(&gs);
-        let k = e.k;
-        // Sufficient statistics; f32 blocks of 256 samples summed into f64.
-        let mut s = [[0f64; 8]; 6];
-        let mut lsum = 0f64;
-        for (xs, ws) in data.x.chunks(256).zip(data.w.chunks(256)) {
-            let mut b = [[0f32; 8]; 6];
-            let mut lb = 0f32;
-            for (&p, &w) in xs.iter().zip(ws) {
-                let (t, m) = e.terms(p);
-                if !m.is_finite() {
-                    continue;
-                }
-                let mut r = [0f32; 8];
-                let mut sum = 0f32;
-                for h in 0..8 {
-                    r[h] = fast_exp(t[h] - m);
-                    sum += r[h];
-                }
-                let f = w / sum;
-                lb += w * (m + fast_ln(sum));
-                let (xx, xy, yy) = (p[0] * p[0], p[0] * p[1], p[1] * p[1]);
-                for h in 0..8 {
-                    let g = f * r[h];
-                    b[0][h] += g;
-                    b[1][h] += g * p[0];
-                    b[2][h] += g * p[1];
-                    b[3][h] += g * xx;
-                    b[4][h] += g * xy;
-                    b[5][h] += g * yy;
-                }
-            }
-            for (sa, ba) in s.iter_mut().zip(&b) {
-                for h in 0..8 {
-                    sa[h] += ba[h] as f64;
-                }
-            }
-            lsum += lb as f64;
-        }
-        ll = lsum * inv_total;
+        // Four lanes suffice for the small candidates; eight for the full fit.
+        let (s, lsum) = if gs.len() <= 4 { e_step::<4>(data, &gs) } else { e_step::<8>(data, &gs) };
+        ll = lsum / data.weight_sum;
+        let k = gs.len();
         let s0: f64 = s[0][..k].iter().sum();
         if !(s0 > 0.0) {
             break;
@@ -804,6 +817,44 @@ fn em(data: &Data, init: &[G], iters: usize, tol: f64) -> (Vec<G>, f64) {
         prev = ll;
     }
     (gs, ll)
+}
+
+/// One E-step: the weighted sufficient statistics Σ wγ, Σ wγx, Σ wγy, Σ wγx², Σ wγxy, Σ wγy²
+/// per component (f32 blocks of 256 samples summed in f64) and Σ w ln q.
+fn e_step<const L: usize>(data: &Data, gs: &[G]) -> ([[f64; 8]; 6], f64) {
+    let e = Eval::<L>::new(gs);
+    let mut s = [[0f64; 8]; 6];
+    let mut lsum = 0f64;
+    for (xs, ws) in data.x.chunks(256).zip(data.w.chunks(256)) {
+        let mut b = [[0f32; L]; 6];
+        let mut lb = 0f32;
+        for (&p, &w) in xs.iter().zip(ws) {
+            let (t, m) = e.terms(p);
+            if !m.is_finite() {
+                continue;
+            }
+            let (r, sum) = Eval::<L>::weights(&t, m);
+            let f = w / sum;
+            lb += w * (m + fast_ln(sum));
+            let (xx, xy, yy) = (p[0] * p[0], p[0] * p[1], p[1] * p[1]);
+            for h in 0..L {
+                let g = f * r[h];
+                b[0][h] += g;
+                b[1][h] += g * p[0];
+                b[2][h] += g * p[1];
+                b[3][h] += g * xx;
+                b[4][h] += g * xy;
+                b[5][h] += g * yy;
+            }
+        }
+        for (sa, ba) in s.iter_mut().zip(&b) {
+            for h in 0..L {
+                sa[h] += ba[h] as f64;
+            }
+        }
+        lsum += lb as f64;
+    }
+    (s, lsum)
 }
 
 /// Weighted k-means++ seeding of `k` components, each with the weighted moments of the points
@@ -918,7 +969,7 @@ fn kl_estimate(val: &Data, q: &LobeGmm) -> (f64, f64) {
     if !(a > 0.0) || q.is_empty() {
         return (f64::INFINITY, 0.0);
     }
-    let e = Eval8::new(&to_gs(q));
+    let e = Eval::<8>::new(&to_gs(q));
     let (mut s, mut s2) = (0f64, 0f64);
     for i in 0..val.x.len() {
         let lq = e.log_pdf(val.x[i]) as f64;
@@ -951,6 +1002,15 @@ fn fit_bin(
     if data.x.len() < 4 || !(data.weight_sum > 0.0) || val.x.is_empty() {
         return empty;
     }
+    // Shortcut: the maximum-likelihood single Gaussian (the weighted moments). If it is
+    // already within the tolerance of the lobe itself (KL ≥ 0 for every fit), no mixture can
+    // be more than `kl_tolerance` better, so it is the answer.
+    if let Some(single) = seed_components(&data, 1, &mut rng.clone()).first().and_then(|g| to_mixture(&[*g])) {
+        let (kl, se) = kl_estimate(&val, &single);
+        if kl <= config.kl_tolerance as f64 {
+            return BinFit { mixture: single, albedo, kl: kl as f32, kl_se: se as f32 };
+        }
+    }
     let k_max = (data.x.len() / SAMPLES_PER_COMPONENT).clamp(1, config.max_components);
     let init = seed_components(&data, k_max, &mut rng);
     if init.is_empty() {
@@ -959,15 +1019,40 @@ fn fit_bin(
     let (full, _) = em(&data, &init, config.em_iterations, config.em_tolerance);
     let Some(full) = to_mixture(&full) else { return empty };
     let (kl_full, se_full) = kl_estimate(&val, &full);
-    let mut best = (full, kl_full, se_full);
-    for k in 1..full.len() {
+    // The smallest k whose candidate is within the tolerance (the KL of the candidates
+    // decreases with k; the full fit itself qualifies): k = 1, 2, 4, … until one qualifies,
+    // then bisection below it. Most lobes stop at k = 1 or 2.
+    let threshold = kl_full + config.kl_tolerance as f64;
+    let candidate = |k: usize| -> Option<(LobeGmm, f64, f64)> {
         let (reduced, _) = reduce(&full, k, 0.0);
         let (refined, _) = em(&data, &to_gs(&reduced), config.refine_iterations, 0.0);
-        let Some(cand) = to_mixture(&refined) else { continue };
-        let (kl, se) = kl_estimate(&val, &cand);
-        if kl <= kl_full + config.kl_tolerance as f64 {
-            best = (cand, kl, se);
-            break;
+        let m = to_mixture(&refined)?;
+        let (kl, se) = kl_estimate(&val, &m);
+        (kl <= threshold).then_some((m, kl, se))
+    };
+    let mut best = (full, kl_full, se_full);
+    let (mut lo, mut hi) = (1, full.len());
+    let mut k = 1;
+    while k < hi {
+        match candidate(k) {
+            Some(c) => {
+                best = c;
+                hi = k;
+            }
+            None => {
+                lo = k + 1;
+                k *= 2;
+            }
+        }
+    }
+    while lo < hi {
+        let k = (lo + hi) / 2;
+        match candidate(k) {
+            Some(c) => {
+                best = c;
+                hi = k;
+            }
+            None => lo = k + 1,
         }
     }
     BinFit { mixture: best.0, albedo, kl: best.1 as f32, kl_se: best.2 as f32 }
@@ -1637,6 +1722,11 @@ mod tests {
         }
         assert!(table.lookup(0.1, [0.6, 0.0, -0.8]).is_none());
         assert!(table.lookup(0.1, [f32::NAN, 0.0, 1.0]).is_none());
+        // Every bin's own direction finds that bin (at φ = 0 no rotation is applied).
+        for t in 0..config.theta_bins {
+            let lobe = table.lookup(0.2, table.bin_direction(0, t)).unwrap();
+            assert_eq!(lobe.mixture, table.bin(1, 0, t).mixture, "θ bin {t}");
+        }
         // At the rows themselves the lookup is the row's bin; beyond them it is clamped.
         let wi = table.bin_direction(0, 3);
         for (row, r) in [(0, 0.1f32), (1, 0.2), (2, 0.4), (0, 0.01), (2, 0.9)] {

@@ -481,6 +481,11 @@ impl<const N: usize> Mixture<N> {
     /// directional distribution by `angle` about the normal.
     pub fn rotated(&self, angle: f32) -> Self {
         let (s, c) = angle.sin_cos();
+        self.rotated_cs(c, s)
+    }
+
+    /// [`Mixture::rotated`] by the angle whose cosine and sine are `c` and `s` (c² + s² = 1).
+    pub(crate) fn rotated_cs(&self, c: f32, s: f32) -> Self {
         let mut m = *self;
         for i in 0..self.len {
             let (x, y) = (self.mean_x[i], self.mean_y[i]);
