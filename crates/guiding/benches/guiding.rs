@@ -10,7 +10,7 @@
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{criterion_group, BatchSize, Criterion};
 use guiding::{
-    product_into, reduce, BsdfTable, Component, Dir, EmConfig, EmState, Gmm, LambertDisk, ProductGmm, Sample,
+    product_into, prune, reduce, BsdfTable, Component, Dir, EmConfig, EmState, Gmm, LambertDisk, ProductGmm, Sample,
     TableConfig,
 };
 use std::hint::black_box;
@@ -146,8 +146,25 @@ fn products<M: Measurement + 'static>(c: &mut Criterion<M>) {
                 (lm, out.sample(black_box(rng.u3())))
             })
         });
+        c.bench_function(&format!("product+prune+sample/{k}x{k}"), |b| {
+            b.iter(|| {
+                let lm = product_into(black_box(&l), black_box(&f), &mut out);
+                prune(&mut out, 1e-4);
+                (lm, out.sample(black_box(rng.u3())))
+            })
+        });
         product_into(&l, &f, &mut out);
+        let mut pruned = out;
+        prune(&mut pruned, 1e-4);
+        println!("{k}x{k}: {} of {} product components above 1e-4 of the largest", pruned.len(), out.len());
         let pts = points(256);
+        let mut j = 0;
+        c.bench_function(&format!("product_pdf_pruned/{k}x{k}"), |b| {
+            b.iter(|| {
+                j = (j + 1) & 255;
+                black_box(&pruned).pdf(black_box(pts[j]))
+            })
+        });
         let mut i = 0;
         c.bench_function(&format!("product_pdf/{}", k * k), |b| {
             b.iter(|| {
@@ -217,6 +234,9 @@ fn tables<M: Measurement + 'static>(c: &mut Criterion<M>) {
             black_box(&table).lookup(black_box(0.27), black_box(wis[i]))
         })
     });
+    let bytes = table.to_bytes();
+    println!("table file: {} bytes for {} bins", bytes.len(), table.bins().len());
+    c.bench_function("bsdf_table/from_bytes_96_bins", |b| b.iter(|| BsdfTable::from_bytes(black_box(&bytes))));
     // The per-vertex pipeline: lobe lookup, product with a reduced 8-component radiance
     // mixture, one sample.
     let (radiance, _) = reduce(&random_mixture(16, 77), 8, 0.0);

@@ -32,5 +32,5 @@ pub use bsdf_table::{
 pub use chart::{Chart, ConcentricSquare, Dir, Domain, LambertDisk, Point};
 pub use em::{EmConfig, EmState, FitInfo, Sample};
 pub use gmm::{Component, Gmm, Mixture, MAX_COMPONENTS};
-pub use product::{product, product_into, Product, ProductGmm, PRODUCT_CAPACITY};
+pub use product::{product, product_into, prune, Product, ProductGmm, PRODUCT_CAPACITY};
 pub use reduce::{reduce, ReduceInfo};

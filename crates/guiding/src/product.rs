@@ -233,6 +233,67 @@ fn finish<const C: usize>(out: &mut Mixture<C>, log_w: &mut [f32; C], max: f32) 
     Some(max + ln_sum)
 }
 
+/// Removes from `m` the components whose weight is below `min_weight` times the largest weight
+/// and renormalises the rest; returns the removed fraction of the weight (0 if nothing was
+/// removed; the largest component always stays).
+///
+/// The pruned mixture is a mixture like any other: [`Mixture::sample`] draws from it and
+/// [`Mixture::pdf`] is its exact density, so sampling a pruned product and reporting its pdf
+/// stays consistent (unbiased). It differs from the unpruned product by at most the removed
+/// fraction in total variation, and it is cheaper to evaluate: a product of two 8-component
+/// factors has 64 components, most of them negligible where the factors' lobes do not overlap.
+/// The mass ∫ a·b returned by [`product_into`] is that of the unpruned product.
+pub fn prune<const N: usize>(m: &mut Mixture<N>, min_weight: f32) -> f32 {
+    let n = m.len();
+    if n == 0 || !(min_weight > 0.0) {
+        return 0.0;
+    }
+    let wmax = m.weight[..n].iter().fold(0f32, |a, &b| a.max(b));
+    let cut = wmax * min_weight;
+    let mut kept = 0;
+    let mut removed = 0f32;
+    for k in 0..n {
+        if m.weight[k] >= cut {
+            if kept != k {
+                m.weight[kept] = m.weight[k];
+                m.log_weight[kept] = m.log_weight[k];
+                m.mean_x[kept] = m.mean_x[k];
+                m.mean_y[kept] = m.mean_y[k];
+                m.prec_xx[kept] = m.prec_xx[k];
+                m.prec_xy[kept] = m.prec_xy[k];
+                m.prec_yy[kept] = m.prec_yy[k];
+                m.log_norm[kept] = m.log_norm[k];
+            }
+            kept += 1;
+        } else {
+            removed += m.weight[k];
+        }
+    }
+    if kept == n {
+        return 0.0;
+    }
+    // Zero the freed lanes (the lane-parallel pdf relies on it), then renormalise.
+    for k in kept..n {
+        m.weight[k] = 0.0;
+        m.log_weight[k] = f32::NEG_INFINITY;
+        m.mean_x[k] = 0.0;
+        m.mean_y[k] = 0.0;
+        m.prec_xx[k] = 0.0;
+        m.prec_xy[k] = 0.0;
+        m.prec_yy[k] = 0.0;
+        m.log_norm[k] = 0.0;
+    }
+    m.len = kept;
+    // Renormalise: one logarithm for all the log weights.
+    let total: f32 = m.weight[..kept].iter().sum();
+    let (inv, ln_total) = (1.0 / total, fast_ln(total));
+    for k in 0..kept {
+        m.weight[k] *= inv;
+        m.log_weight[k] -= ln_total;
+    }
+    removed
+}
+
 /// Lanes of a [`Factor`]: factors of up to this many components take the blocked path.
 const LANES: usize = 16;
 
@@ -371,7 +432,7 @@ impl Factor {
 mod tests {
     use super::*;
     use crate::chart::{Chart, LambertDisk};
-    use crate::gmm::tests::{comp, cov_rot, iso};
+    use crate::gmm::tests::{comp, cov_rot, iso, pdf64};
     use crate::gmm::{Component, Gmm};
 
     /// A radiance-like factor (broad and medium lobes) and a BSDF-like factor (a glossy lobe
@@ -517,6 +578,52 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn pruning_keeps_a_consistent_mixture() {
+        // Factors whose lobes overlap only in part: many of the 64 pairs are negligible.
+        let (a, b) = (random_mixture(8, 31), random_mixture(8, 32));
+        let full = product(&a, &b).unwrap().mixture;
+        let mut pruned = full;
+        let removed = prune(&mut pruned, 1e-3);
+        assert!(pruned.len() < full.len() && removed > 0.0 && removed < 0.05, "{} {removed}", pruned.len());
+        assert_clean_tail(&pruned);
+        let w: f32 = (0..pruned.len()).map(|i| pruned.weight(i)).sum();
+        assert!((w - 1.0).abs() < 1e-6);
+        // The pdf is the kept components' sum, renormalised by the kept mass.
+        let kept: Vec<Component> = full.components().filter(|c| c.weight >= 1e-3 * max_weight(&full)).collect();
+        assert_eq!(kept.len(), pruned.len());
+        let mass: f64 = kept.iter().map(|c| c.weight as f64).sum();
+        assert!((mass - (1.0 - removed as f64)).abs() < 1e-5);
+        let mut rng = chi2::Uniform::new(3);
+        for _ in 0..2000 {
+            let p = [rng.next_f32() * 2.8 - 1.4, rng.next_f32() * 2.8 - 1.4];
+            let want = pdf64(&kept, [p[0] as f64, p[1] as f64]) / mass;
+            let got = pruned.pdf(p) as f64;
+            assert!((got - want).abs() <= 1e-4 * want + 1e-9, "{got} vs {want}");
+        }
+        // Sampling follows the pruned pdf.
+        let chart = LambertDisk;
+        let cfg = chi2::Config { res_x: 80, res_y: 40, test_count: 1, ..chi2::Config::default() };
+        chi2::test_directions(&cfg, |u| pruned.sample_dir(&chart, u), |d| pruned.pdf_dir(&chart, d) as f64)
+            .unwrap_or_else(|e| panic!("{e}"));
+        // Nothing to prune, or no threshold: unchanged.
+        let mut same = full;
+        assert_eq!(prune(&mut same, 0.0), 0.0);
+        assert_eq!(same, full);
+        // A tiny threshold drops only the components of weight exactly zero (the product
+        // flushes those below e⁻⁶⁹ of the largest), which changes nothing in the density.
+        assert_eq!(prune(&mut same, 1e-30), 0.0);
+        assert_eq!(same.len(), full.components().filter(|c| c.weight > 0.0).count());
+        for _ in 0..200 {
+            let p = [rng.next_f32() * 2.8 - 1.4, rng.next_f32() * 2.8 - 1.4];
+            assert!((same.pdf(p) - full.pdf(p)).abs() <= 1e-5 * full.pdf(p) + 1e-30);
+        }
+    }
+
+    fn max_weight<const N: usize>(m: &Mixture<N>) -> f32 {
+        (0..m.len()).map(|i| m.weight(i)).fold(0.0, f32::max)
     }
 
     #[test]
