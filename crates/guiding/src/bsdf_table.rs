@@ -35,16 +35,26 @@
 //! approximation costs variance, never bias.
 //!
 //! **Fitting** ([`BsdfTable::fit`]), per bin, deterministic given the seed, bins in parallel
-//! (rayon): `fit_samples` BSDF samples form a weighted data set (chart point, importance weight
-//! f·cos/pdf); a batch weighted EM fits `max_components` components from a weighted k-means++
-//! seeding (unless the single moment-matched Gaussian is already within `kl_tolerance` of the
-//! lobe, which ends the bin); then candidates with k < `max_components` components, the full fit reduced to k by
-//! Runnalls' moment-preserving merges ([`crate::reduce`]) and refined by a few EM iterations,
-//! are scored by their KL divergence from the normalised lobe, estimated on
-//! `validation_samples` independent BSDF samples with the `eval` closure; the smallest k within
-//! `kl_tolerance` nats of the full fit is kept (trying k = 1, 2, 4, … then bisecting, the
-//! divergence decreasing with k). The paper's non-linear (Levenberg–Marquardt) refinement is replaced by these EM
-//! refinement sweeps.
+//! (rayon):
+//!
+//! 1. `fit_samples` BSDF samples form a weighted data set (chart point, importance weight
+//!    f·cos/pdf); `validation_samples` more, with `eval` at each, serve to estimate KL
+//!    divergences from the normalised lobe p = f·cos/albedo: KL(p‖q) ≈ (1/n) Σ (w/A)(ln(f/A) −
+//!    ln q(x)) over the n attempts (failed ones count zero), A the albedo estimate.
+//! 2. If the single moment-matched Gaussian (the weighted mean and covariance) is already
+//!    within `kl_tolerance` of the lobe, it is the bin's mixture (no mixture can beat it by more,
+//!    KL being ≥ 0): narrow lobes away from the horizon end here.
+//! 3. Otherwise a batch weighted EM fits `max_components` components (weighted k-means++
+//!    seeding; covariances regularised by 1e−8 sr; components below 1e−5 of the weight dropped).
+//! 4. Candidates with k < `max_components` components (the full fit reduced to k by Runnalls'
+//!    moment-preserving merges, [`crate::reduce()`], then refined by `refine_iterations` EM
+//!    iterations) are scored on the validation samples; the smallest k within `kl_tolerance` nats
+//!    of the full fit is kept (k = 1, 2, 4, … then bisection, the divergence decreasing with k).
+//!
+//! The paper's non-linear (Levenberg–Marquardt) refinement is replaced by the EM refinement of
+//! step 4. The table fits whatever `eval` returns: f·cos as named here; an integrator whose
+//! radiance mixtures already carry the cosine (photon flux) should pass f alone (and weights
+//! f/pdf), or the cosine is counted twice.
 //!
 //! **Persistence.** [`BsdfTable::to_bytes`] / [`BsdfTable::from_bytes`] write and read a small
 //! versioned little-endian format with a checksum; corrupt, truncated or oversized input is
