@@ -125,6 +125,24 @@ struct Element {
     props: Vec<Prop>,
 }
 
+impl Element {
+    /// The fewest bytes one record can take: its scalars and list counts in binary files (lists
+    /// may be empty), one character per value in ASCII files.
+    fn min_record_bytes(&self, format: Format) -> usize {
+        match format {
+            Format::Ascii => self.props.len(),
+            Format::Little | Format::Big => self
+                .props
+                .iter()
+                .map(|p| match p {
+                    Prop::Scalar { ty, .. } => ty.size(),
+                    Prop::List { count, .. } => count.size(),
+                })
+                .sum(),
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Format {
     Ascii,
@@ -355,8 +373,28 @@ pub fn parse_ply(data: &[u8], path: &Path, opts: PlyOptions) -> Result<TriangleM
     let uv_idx =
         [("u", "v"), ("texture_u", "texture_v"), ("s", "t")].iter().find_map(|(a, b)| Some([find(a)?, find(b)?]));
 
+    // Check the declared record counts against the size of the body before reading anything, so
+    // a lying header can neither make the loops below run for ages (records of an element with no
+    // properties take no bytes) nor reserve memory the file cannot fill.
+    let available = data.len() - body;
+    let mut needed = 0usize;
+    for el in &elements {
+        let min = el.min_record_bytes(format);
+        let total = el.count.checked_mul(min).and_then(|t| t.checked_add(needed));
+        match total {
+            Some(t) if t <= available => needed = t,
+            _ => {
+                return Err(fail(format!(
+                    "element \"{}\" declares {} records of at least {min} bytes, more than the file's {available} bytes of data \
+                     (truncated data)",
+                    el.name, el.count
+                )))
+            }
+        }
+    }
+
     let nv = vertex_el.count;
-    // Cap reservations by what the file could hold, so a lying header cannot exhaust memory.
+    // Already bounded by the file size above; the cap is belt and braces.
     let cap = |n: usize| n.min(data.len());
     let mut positions = Vec::with_capacity(cap(nv));
     let mut normals = Vec::with_capacity(if normal_idx.is_some() { cap(nv) } else { 0 });
@@ -368,6 +406,10 @@ pub fn parse_ply(data: &[u8], path: &Path, opts: PlyOptions) -> Result<TriangleM
     let mut vals = Vec::new();
     let mut poly: Vec<f64> = Vec::new();
     for el in &elements {
+        if el.props.is_empty() {
+            // Records without properties hold no data.
+            continue;
+        }
         let is_vertex = el.name == "vertex";
         let is_face = el.name == "face";
         let face_list = if is_face {
@@ -659,6 +701,57 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Fuzzing regression (`ply_binary` timeout): an element without properties and a count of
+    /// 2^48 made the record loop spin for hours. Such records hold no data and are skipped.
+    #[test]
+    fn empty_records_with_huge_counts_are_skipped() {
+        for fmt in ["ascii", "binary_little_endian"] {
+            let mut d = format!(
+                "ply\nformat {fmt} 1.0\nelement vertex 3\nproperty uchar x\nproperty uchar y\nproperty uchar z\n\
+                 element material 281474976542560\nelement face 1\nproperty list uchar uchar vertex_indices\nend_header\n"
+            )
+            .into_bytes();
+            if fmt == "ascii" {
+                d.extend_from_slice(b"0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n");
+            } else {
+                d.extend_from_slice(&[0, 0, 0, 1, 0, 0, 0, 1, 0, 3, 0, 1, 2]);
+            }
+            let start = std::time::Instant::now();
+            let m = parse(&d).unwrap_or_else(|e| panic!("{fmt}: {e}"));
+            assert!(start.elapsed().as_secs_f64() < 1.0, "{fmt}: {:?}", start.elapsed());
+            assert_eq!(m.positions, vec![Vec3::ZERO, Vec3::X, Vec3::Y], "{fmt}");
+            assert_eq!(m.indices, vec![[0, 1, 2]], "{fmt}");
+        }
+    }
+
+    /// Declared record counts are checked against the file size before any record is read (and
+    /// before memory is reserved for them).
+    #[test]
+    fn record_counts_are_checked_against_the_file_size() {
+        let header = |fmt: &str, n: u64| {
+            format!(
+                "ply\nformat {fmt} 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n\
+                 property list uint int junk\nend_header\n"
+            )
+        };
+        // 16 bytes per binary record at least: 2 records need 32 bytes.
+        let mut d = header("binary_little_endian", 2).into_bytes();
+        d.extend_from_slice(&[0; 31]);
+        let e = parse(&d).unwrap_err();
+        assert!(e.message.contains("declares 2 records of at least 16 bytes"), "{e}");
+        assert!(e.message.contains("31 bytes"), "{e}");
+        // The same for counts whose byte size overflows.
+        let e = parse(header("binary_big_endian", u64::MAX).as_bytes()).unwrap_err();
+        assert!(e.message.contains("declares 18446744073709551615 records"), "{e}");
+        // ASCII: at least one character per value (4 per record here).
+        let e = parse(format!("{}0 0 0\n", header("ascii", 2)).as_bytes()).unwrap_err();
+        assert!(e.message.contains("declares 2 records of at least 4 bytes"), "{e}");
+        // Exactly enough bytes is fine.
+        let mut d = header("binary_little_endian", 2).into_bytes();
+        d.extend_from_slice(&[0; 32]);
+        assert_eq!(parse(&d).unwrap().positions, vec![Vec3::ZERO; 2]);
     }
 
     #[test]
