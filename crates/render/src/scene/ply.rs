@@ -248,12 +248,15 @@ impl Reader<'_> {
             }
             return Ok(());
         }
-        let bytes = ty.size().checked_mul(n).ok_or("list too long")?;
-        if self.pos + bytes > self.data.len() {
-            return Err("unexpected end of file (truncated data)".into());
+        // Lengths come from the file: neither product nor sum may overflow (in release builds
+        // the sum would wrap and move the reader backwards).
+        match ty.size().checked_mul(n).and_then(|b| self.pos.checked_add(b)) {
+            Some(end) if end <= self.data.len() => {
+                self.pos = end;
+                Ok(())
+            }
+            _ => Err("unexpected end of file (truncated data)".into()),
         }
-        self.pos += bytes;
-        Ok(())
     }
 }
 
@@ -723,6 +726,29 @@ mod tests {
             assert!(start.elapsed().as_secs_f64() < 1.0, "{fmt}: {:?}", start.elapsed());
             assert_eq!(m.positions, vec![Vec3::ZERO, Vec3::X, Vec3::Y], "{fmt}");
             assert_eq!(m.indices, vec![[0, 1, 2]], "{fmt}");
+        }
+    }
+
+    /// Fuzzing regression (`ply_binary` crash, "attempt to add with overflow" in `Reader::skip`):
+    /// a skipped list whose 64-bit length is near 2^64.
+    #[test]
+    fn huge_skipped_list_lengths_are_truncation_errors() {
+        for (count_ty, len) in
+            [("uint64", u64::MAX), ("uint64", 1 << 62), ("int64", i64::MAX as u64), ("uint", 1 << 31)]
+        {
+            for item in ["uchar", "double"] {
+                let mut d = format!(
+                    "ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty uchar x\nproperty uchar y\n\
+                     property uchar z\nproperty list {count_ty} {item} junk\nend_header\n"
+                )
+                .into_bytes();
+                d.extend_from_slice(&[1, 2, 3]);
+                let n = if count_ty == "uint" { 4 } else { 8 };
+                d.extend_from_slice(&len.to_le_bytes()[..n]);
+                d.extend_from_slice(&[0; 16]);
+                let e = parse(&d).unwrap_err();
+                assert!(e.message.contains("truncated"), "{count_ty} {item} {len}: {e}");
+            }
         }
     }
 
