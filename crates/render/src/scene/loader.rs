@@ -37,6 +37,9 @@
 //!
 //! Relative `filename`s in included files resolve as in Mitsuba against the main scene's folder
 //! first, then against the included file's own folder.
+//!
+//! Not in Mitsuba: chains of objects inside (or referenced by) other objects may be at most
+//! `MAX_OBJECT_DEPTH` (256) long, so that no scene can overflow the stack.
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -81,7 +84,14 @@ struct Builder<'t> {
     shapes: Vec<Shape>,
     emitters: Vec<Emitter>,
     environment: Vec<u32>,
+    /// How many `props_of` calls are active (objects nested in, or referenced by, objects).
+    depth: usize,
 }
+
+/// Deepest chain of objects inside (or referenced by) objects that a scene may have. Building
+/// recurses once per level, so a long chain of `<ref>`s (which the XML nesting limit does not
+/// bound) would otherwise overflow the stack.
+pub const MAX_OBJECT_DEPTH: usize = crate::scene::xml::MAX_NESTING_DEPTH;
 
 const ALL_KINDS: &[ObjectKind] = &[
     ObjectKind::Scene,
@@ -131,6 +141,7 @@ impl<'t> Builder<'t> {
             shapes: Vec::new(),
             emitters: Vec::new(),
             environment: Vec::new(),
+            depth: 0,
         }
     }
 
@@ -169,6 +180,19 @@ impl<'t> Builder<'t> {
     /// The `Properties` of `node`: its simple parameters, and its nested textures and BSDFs as
     /// values unless their kind is in `keep`; all other nested objects come back as children.
     fn props_of(&mut self, node: usize, keep: &[ObjectKind]) -> Result<(Properties, Vec<Child>)> {
+        if self.depth >= MAX_OBJECT_DEPTH {
+            return Err(Error::at(
+                self.tree.location(node),
+                format!("objects nested in (or referenced by) each other more than {MAX_OBJECT_DEPTH} deep"),
+            ));
+        }
+        self.depth += 1;
+        let r = self.props_of_inner(node, keep);
+        self.depth -= 1;
+        r
+    }
+
+    fn props_of_inner(&mut self, node: usize, keep: &[ObjectKind]) -> Result<(Properties, Vec<Child>)> {
         let tree = self.tree;
         let n = &tree.nodes[node];
         let mut props = Properties::new(n.plugin.clone(), Location::new(tree.files[n.file].clone(), Some(n.line)));
@@ -672,6 +696,33 @@ mod tests {
             p.set(n, v, Some(8 + i as u32)).unwrap();
         }
         p
+    }
+
+    /// Stack-overflow regression: a chain of objects referring to the previous one (which the XML
+    /// nesting limit does not bound) is an error, not a crash.
+    #[test]
+    fn long_reference_chains_are_an_error_not_a_stack_overflow() {
+        // t0 refers to t1, which refers to t2...: building t0 (the first top-level object) walks
+        // the whole chain before any plugin is constructed.
+        let chain = |n: usize| {
+            let mut xml = String::from("<scene version=\"3.0.0\">\n");
+            for i in 0..n - 1 {
+                xml += &format!(
+                    "<texture type=\"checkerboard\" id=\"t{i}\"><ref name=\"color0\" id=\"t{}\"/></texture>\n",
+                    i + 1
+                );
+            }
+            xml += &format!("<texture type=\"checkerboard\" id=\"t{}\"/>\n</scene>", n - 1);
+            xml
+        };
+        let e = load(&chain(20_000)).err().expect("a 20000-long chain must be refused");
+        assert!(e.message.contains("more than 256 deep"), "{e}");
+        // The first object too deep: t256, declared on line 258.
+        assert_eq!(e.location.line, Some(258), "{e}");
+        // A shorter chain is not refused for its depth (the plugins may still refuse it).
+        if let Err(e) = load(&chain(MAX_OBJECT_DEPTH)) {
+            assert!(!e.message.contains("deep"), "{e}");
+        }
     }
 
     #[test]

@@ -29,6 +29,11 @@
 //! - `<include filename>` (relative to the including file) parses another file: if its root is a
 //!   `<scene>`, its children join the including element; otherwise its root object becomes a child
 //!   (named by the include's `name`). Includes nest up to 15 deep.
+//! - Limits that Mitsuba does not have, so that no file can exhaust the stack, memory or time:
+//!   elements nest at most 256 deep (across includes); `$name` substitution may make an attribute
+//!   at most 1 MiB long (and scan at most 256 MiB of text per scene); a `<!DOCTYPE>` is accepted
+//!   but entity declarations (`<!ENTITY>`) are refused: Mitsuba's XML parser (pugixml) does not
+//!   expand them either, and their expansion is unbounded ("billion laughs").
 //!
 //! Every error names the file and line.
 
@@ -43,6 +48,19 @@ use crate::spectrum::Rgb;
 
 /// Maximum nesting depth of `<include>`.
 pub const MAX_INCLUDE_DEPTH: usize = 15;
+
+/// Deepest nesting of elements accepted, counted across included files. The XML parser and this
+/// loader recurse once per level, so an unbounded depth would overflow the stack; real scenes
+/// nest a handful of levels.
+pub const MAX_NESTING_DEPTH: usize = 256;
+
+/// Longest attribute value that `$name` substitution may produce.
+pub const MAX_SUBSTITUTED_LEN: usize = 1 << 20;
+
+/// Total text that `$name` substitution may scan while parsing one scene (all files together).
+/// Substituted values can grow exponentially (each `<default>` value may use the previous ones
+/// twice), so without a budget a small file could take unbounded time and memory.
+const SUBSTITUTION_BUDGET: usize = 256 << 20;
 
 /// The kinds of object tag.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -289,6 +307,10 @@ struct Parser {
     params: Vec<Param>,
     /// Per node: how many generated `_arg_N` names it has handed out.
     generated: Vec<usize>,
+    /// Current element nesting depth (across included files).
+    depth: usize,
+    /// Bytes that `$name` substitution has scanned so far.
+    substitution_work: usize,
 }
 
 type Attrs = Vec<(String, String)>;
@@ -317,6 +339,8 @@ impl Parser {
             tree: XmlTree { files: Vec::new(), nodes: Vec::new(), ids: HashMap::new() },
             params,
             generated: Vec::new(),
+            depth: 0,
+            substitution_work: 0,
         })
     }
 
@@ -400,16 +424,42 @@ impl Parser {
         }
         let mut s = value.to_string();
         for p in self.params.iter_mut() {
+            if !s.contains('$') {
+                break;
+            }
+            self.substitution_work += s.len();
+            if self.substitution_work > SUBSTITUTION_BUDGET {
+                return Err(ctx.err(
+                    line,
+                    format!(
+                        "parameter substitution takes too much work (over {} MiB of text in this scene): \
+                         <default> values that use each other?",
+                        SUBSTITUTION_BUDGET >> 20
+                    ),
+                ));
+            }
+            if !s.contains(&p.key) {
+                continue;
+            }
             let mut out = String::with_capacity(s.len());
             let mut rest = s.as_str();
             while let Some(pos) = rest.find(&p.key) {
                 let escaped =
                     pos > 0 && rest.as_bytes()[pos - 1] == b'\\' || pos == 0 && out.as_bytes().last() == Some(&b'\\');
                 out.push_str(&rest[..pos]);
-                if escaped {
-                    out.push_str(&p.key);
-                } else {
-                    out.push_str(&p.value);
+                let insert = if escaped { &p.key } else { &p.value };
+                if out.len() + insert.len() + rest.len() - pos - p.key.len() > MAX_SUBSTITUTED_LEN {
+                    return Err(ctx.err(
+                        line,
+                        format!(
+                            "substituting ${} makes an attribute longer than {} MiB",
+                            &p.key[1..],
+                            MAX_SUBSTITUTED_LEN >> 20
+                        ),
+                    ));
+                }
+                out.push_str(insert);
+                if !escaped {
                     p.used = true;
                 }
                 rest = &rest[pos + p.key.len()..];
@@ -482,6 +532,7 @@ impl Parser {
         self.tree.files.push(path.to_path_buf());
         let ctx = FileCtx { path, file, line_starts, depth };
 
+        scan_markup(text).map_err(|(pos, m)| ctx.err(ctx.line(pos), m))?;
         let opts = roxmltree::ParsingOptions { allow_dtd: true, ..Default::default() };
         let doc = roxmltree::Document::parse_with_options(text, opts)
             .map_err(|e| ctx.err(e.pos().row, format!("XML syntax error: {e}")))?;
@@ -538,6 +589,23 @@ impl Parser {
     /// Parse one element inside object `parent`. `name_override` is set for the root object of an
     /// included file (the include's `name`, possibly none).
     fn parse_element(
+        &mut self,
+        ctx: &FileCtx,
+        node: roxmltree::Node,
+        parent: usize,
+        name_override: Option<Option<String>>,
+    ) -> Result<()> {
+        if self.depth >= MAX_NESTING_DEPTH {
+            let line = ctx.line(node.range().start);
+            return Err(ctx.err(line, format!("elements nested more than {MAX_NESTING_DEPTH} deep (across includes)")));
+        }
+        self.depth += 1;
+        let r = self.parse_element_inner(ctx, node, parent, name_override);
+        self.depth -= 1;
+        r
+    }
+
+    fn parse_element_inner(
         &mut self,
         ctx: &FileCtx,
         node: roxmltree::Node,
@@ -693,6 +761,83 @@ impl Parser {
         };
         self.add_prop(parent, XmlProp { name, value, file: ctx.file, line }, ctx)
     }
+}
+
+/// Check a document before it goes to the XML parser: elements may nest at most
+/// `MAX_NESTING_DEPTH` deep (the parser recurses once per level) and entities may not be declared
+/// (their expansion is unbounded). Returns the byte offset and message of the first problem.
+///
+/// The nesting estimate never falls below the true depth of any prefix the parser would accept:
+/// comments, CDATA sections and processing instructions are skipped as the parser skips them,
+/// quoted attribute values may contain `>` and `/`, and an end tag is counted only where it
+/// really is one (raw `<` cannot occur in text or attribute values).
+fn scan_markup(text: &str) -> std::result::Result<(), (usize, String)> {
+    let b = text.as_bytes();
+    let find = |from: usize, pat: &[u8]| -> usize {
+        b[from.min(b.len())..].windows(pat.len()).position(|w| w == pat).map_or(b.len(), |p| from + p + pat.len())
+    };
+    let mut depth = 0usize;
+    let mut i = 0;
+    while let Some(off) = b[i..].iter().position(|&c| c == b'<') {
+        let at = i + off;
+        let rest = &b[at..];
+        if rest.starts_with(b"<!--") {
+            i = find(at + 4, b"-->");
+        } else if rest.starts_with(b"<![CDATA[") {
+            i = find(at + 9, b"]]>");
+        } else if rest.starts_with(b"<?") {
+            i = find(at + 2, b"?>");
+        } else if rest.starts_with(b"<!ENTITY") {
+            return Err((
+                at,
+                "entity declarations (<!ENTITY>) are not supported (Mitsuba does not expand them either)".into(),
+            ));
+        } else if rest.starts_with(b"<!") {
+            // <!DOCTYPE, and <!ELEMENT / <!ATTLIST in its internal subset.
+            i = at + 2;
+        } else if rest.starts_with(b"</") {
+            depth = depth.saturating_sub(1);
+            i = at + 2;
+        } else {
+            depth += 1;
+            if depth > MAX_NESTING_DEPTH {
+                return Err((at, format!("elements nested more than {MAX_NESTING_DEPTH} deep")));
+            }
+            // Find the end of the start tag, skipping quoted attribute values.
+            let mut j = at + 1;
+            let mut quote = None;
+            while j < b.len() {
+                let c = b[j];
+                match quote {
+                    Some(q) if c == q => quote = None,
+                    Some(_) => {}
+                    None if c == b'"' || c == b'\'' => quote = Some(c),
+                    None if c == b'>' => {
+                        if b[j - 1] == b'/' {
+                            depth -= 1;
+                        }
+                        break;
+                    }
+                    // A raw '<' ends a malformed tag (the parser stops there).
+                    None if c == b'<' => break,
+                    None => {}
+                }
+                if quote.is_some() && c == b'<' {
+                    // Not allowed in attribute values: the parser stops there too.
+                    break;
+                }
+                j += 1;
+            }
+            i = j.min(b.len());
+            if i < b.len() && b[i] == b'>' {
+                i += 1;
+            }
+        }
+        if i >= b.len() {
+            break;
+        }
+    }
+    Ok(())
 }
 
 fn is_property_tag(tag: &str) -> bool {
@@ -1236,6 +1381,140 @@ mod tests {
             let xml = format!("<scene version=\"3.0.0\">\n{body}\n</scene>");
             expect_err(&xml, *line, needle);
         }
+    }
+
+    /// `<scene>` holding `n` nested `<bsdf>`s.
+    fn nested(n: usize) -> String {
+        format!("<scene version=\"3.0.0\">{}{}</scene>", "<bsdf type=\"a\">".repeat(n), "</bsdf>".repeat(n))
+    }
+
+    /// Stack-overflow regression (found while fuzzing: the XML parser recurses once per level and
+    /// so does this loader): deep nesting is an error.
+    #[test]
+    fn deep_nesting_is_an_error_not_a_stack_overflow() {
+        // The root counts: 255 levels inside <scene> are the most.
+        let t = parse(&nested(MAX_NESTING_DEPTH - 1)).unwrap();
+        assert_eq!(t.nodes.len(), MAX_NESTING_DEPTH);
+        for n in [MAX_NESTING_DEPTH, 100_000] {
+            let e = parse(&nested(n)).unwrap_err();
+            assert!(e.message.contains("nested more than 256 deep"), "{n}: {e}");
+            assert_eq!(e.location.line, Some(1));
+        }
+        // Unclosed tags count as well (the parser would recurse before finding the error).
+        let e = parse(&format!("<scene version=\"3.0.0\">\n{}", "<bsdf type=\"a\">".repeat(300))).unwrap_err();
+        assert!(e.message.contains("nested more than"), "{e}");
+        assert_eq!(e.location.line, Some(2));
+        // Self-closing tags, markup in comments, CDATA and PIs, and '>' or '/>' in attribute values
+        // do not nest.
+        let mut xml =
+            String::from("<?xml version=\"1.0\"?>\n<!DOCTYPE scene>\n<scene version=\"3.0.0\"><shape type=\"a\">");
+        for i in 0..400 {
+            xml += &format!("<string name=\"s{i}\" value=\"a/>b>\"/><!-- <x><y> --><?pi <z> ?>");
+        }
+        xml += &format!("<![CDATA[{}]]></shape></scene>", "<q>".repeat(400));
+        let t = parse(&xml).unwrap();
+        assert_eq!(t.nodes[1].props.len(), 400);
+    }
+
+    #[test]
+    fn nesting_depth_counts_across_includes() {
+        let dir = temp_dir("deep-include");
+        let inner = 150;
+        std::fs::write(
+            dir.join("inner.xml"),
+            format!(
+                "<bsdf version=\"3.0.0\" type=\"i\">{}{}</bsdf>",
+                "<bsdf type=\"a\">".repeat(inner),
+                "</bsdf>".repeat(inner)
+            ),
+        )
+        .unwrap();
+        let main = |outer: usize| {
+            format!(
+                "<scene version=\"3.0.0\">{}<include filename=\"inner.xml\"/>{}</scene>",
+                "<bsdf type=\"a\">".repeat(outer),
+                "</bsdf>".repeat(outer)
+            )
+        };
+        std::fs::write(dir.join("ok.xml"), main(50)).unwrap();
+        assert!(parse_file(&dir.join("ok.xml"), &[]).is_ok());
+        // Each file alone is shallow enough, together they are not.
+        std::fs::write(dir.join("deep.xml"), main(150)).unwrap();
+        let e = parse_file(&dir.join("deep.xml"), &[]).unwrap_err();
+        assert!(e.message.contains("nested more than 256 deep (across includes)"), "{e}");
+        assert_eq!(e.location.file.as_deref(), Some(dir.join("inner.xml").as_path()));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Entity declarations are refused: their expansion is unbounded (and Mitsuba's parser does
+    /// not expand them). A DOCTYPE without them is fine.
+    #[test]
+    fn entity_declarations_are_refused() {
+        let e =
+            parse("<?xml version=\"1.0\"?>\n<!DOCTYPE scene [\n<!ENTITY v \"3.0.0\">\n]>\n<scene version=\"&v;\"/>")
+                .unwrap_err();
+        assert!(e.message.contains("entity declarations"), "{e}");
+        assert_eq!(e.location.line, Some(3));
+        // A "billion laughs" document within the XML parser's own reference limits (10 levels,
+        // 255 references): about 40 MB of text from 1.3 kB.
+        let mut xml = String::from("<!DOCTYPE scene [<!ENTITY l0 \"");
+        xml += &"x".repeat(1000);
+        xml += "\">";
+        xml += &format!("<!ENTITY l1 \"{}\">]>", "&l0;".repeat(250));
+        xml += &format!("<scene version=\"3.0.0\"><shape type=\"a\">{}</shape></scene>", "&l1;".repeat(160));
+        let start = std::time::Instant::now();
+        assert!(parse(&xml).unwrap_err().message.contains("entity declarations"));
+        assert!(start.elapsed().as_secs_f64() < 0.5, "{:?}", start.elapsed());
+        assert!(parse("<!DOCTYPE scene>\n<scene version=\"3.0.0\"/>").is_ok());
+        assert!(parse(
+            "<!DOCTYPE scene [ <!ELEMENT scene ANY> <!-- <!ENTITY x \"y\"> --> ]>\n<scene version=\"3.0.0\"/>"
+        )
+        .is_ok());
+        // Predefined entities and character references still work.
+        let t = parse(
+            "<scene version=\"3.0.0\"><shape type=\"a\"><string name=\"s\" value=\"&lt;&amp;&#x41;\"/></shape></scene>",
+        )
+        .unwrap();
+        assert_eq!(prop(&t, 1, "s"), &XmlValue::String("<&A".into()));
+    }
+
+    /// Memory/time regression: each `<default>` value may use the previous one twice, so 40 lines
+    /// of defaults asked for 2^44 bytes (found while fuzzing the substitution code).
+    #[test]
+    fn parameter_substitution_is_bounded() {
+        let mut xml = String::from("<scene version=\"3.0.0\">\n<default name=\"a\" value=\"xxxxxxxxxxxxxxxx\"/>\n");
+        let mut prev = "a".to_string();
+        for i in 0..40 {
+            xml += &format!("<default name=\"b{i}\" value=\"${prev}${prev}\"/>\n");
+            prev = format!("b{i}");
+        }
+        xml += "</scene>";
+        let start = std::time::Instant::now();
+        let e = parse(&xml).unwrap_err();
+        assert!(start.elapsed().as_secs_f64() < 1.0, "{:?}", start.elapsed());
+        assert!(e.message.contains("longer than 1 MiB"), "{e}");
+        // b_i (line i + 3) is 16 · 2^(i+1) bytes long: b15 is exactly 1 MiB, b16 (line 19) too long.
+        assert_eq!(e.location.line, Some(19), "{e}");
+        assert!(e.message.contains("$b15"), "{e}");
+        // The scanning budget: a 600 kB value that keeps a dollar (written `\\$`, stored `\$`), so
+        // that every later parameter scans it again, substituted into attributes that 100 more
+        // parameters then scan: 60 MB per attribute.
+        let mut xml =
+            format!("<scene version=\"3.0.0\">\n<default name=\"big\" value=\"{}\\\\$\"/>\n", "x".repeat(600_000));
+        for i in 0..100 {
+            xml += &format!("<default name=\"p{i}\" value=\"1\"/>\n");
+        }
+        xml += "<shape type=\"a\">\n";
+        for i in 0..10 {
+            xml += &format!("<string name=\"s{i}\" value=\"$big\"/>\n");
+        }
+        xml += "</shape></scene>";
+        let start = std::time::Instant::now();
+        let e = parse(&xml).unwrap_err();
+        assert!(start.elapsed().as_secs_f64() < 1.0, "{:?}", start.elapsed());
+        assert!(e.message.contains("too much work"), "{e}");
+        // s0 is on line 104; the fifth attribute (s4) goes over 256 MB.
+        assert_eq!(e.location.line, Some(108), "{e}");
     }
 
     #[test]
