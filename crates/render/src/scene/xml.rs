@@ -928,6 +928,16 @@ fn parse_xyz(attrs: &Attrs, default: Option<f64>, tag: &str, ctx: &FileCtx, line
     Ok(DVec3::from_array(out))
 }
 
+/// `v` in single precision, which must still be finite (values are parsed as f64).
+fn single_precision(v: DVec3, tag: &str, ctx: &FileCtx, line: u32) -> Result<Vec3> {
+    let f = v.as_vec3();
+    if !f.is_finite() {
+        return Err(ctx
+            .err(line, format!("<{tag}>: value ({:e}, {:e}, {:e}) is too large for single precision", v.x, v.y, v.z)));
+    }
+    Ok(f)
+}
+
 fn parse_property(tag: &str, attrs: &Attrs, ctx: &FileCtx, line: u32) -> Result<XmlValue> {
     let value = || attr(attrs, "value").unwrap_or_default();
     Ok(match tag {
@@ -964,7 +974,7 @@ fn parse_property(tag: &str, attrs: &Attrs, ctx: &FileCtx, line: u32) -> Result<
             check_attrs(attrs, &["name", "value"], &["name", "value"], tag, ctx, line)?;
             let l = parse_list(value(), &[1, 3], tag, ctx, line)?;
             let c = if l.len() == 1 { DVec3::splat(l[0]) } else { DVec3::new(l[0], l[1], l[2]) };
-            XmlValue::Rgb(c.as_vec3())
+            XmlValue::Rgb(single_precision(c, tag, ctx, line)?)
         }
         "spectrum" => {
             check_attrs(attrs, &["name", "value", "filename"], &["name"], tag, ctx, line)?;
@@ -991,7 +1001,7 @@ fn parse_property(tag: &str, attrs: &Attrs, ctx: &FileCtx, line: u32) -> Result<
         }
         "point" | "vector" => {
             check_attrs(attrs, &["name", "value", "x", "y", "z"], &["name"], tag, ctx, line)?;
-            let v = parse_xyz(attrs, None, tag, ctx, line)?.as_vec3();
+            let v = single_precision(parse_xyz(attrs, None, tag, ctx, line)?, tag, ctx, line)?;
             if tag == "point" {
                 XmlValue::Point(v)
             } else {
@@ -1381,6 +1391,27 @@ mod tests {
             let xml = format!("<scene version=\"3.0.0\">\n{body}\n</scene>");
             expect_err(&xml, *line, needle);
         }
+    }
+
+    /// Fuzzing regression (`xml` target, "assertion failed: c.is_finite()"): values are parsed in
+    /// f64 and stored in f32; one finite in f64 but not in f32 became an infinite colour.
+    #[test]
+    fn values_beyond_single_precision_are_errors() {
+        let cases: &[(&str, &str)] = &[
+            ("<rgb name=\"x\" value=\"0.201e308 1 1\"/>", "<rgb>: value (2.01e307, 1e0, 1e0) is too large"),
+            ("<rgb name=\"x\" value=\"-4e38\"/>", "too large for single precision"),
+            ("<point name=\"x\" x=\"1\" y=\"1e39\" z=\"0\"/>", "<point>: value (1e0, 1e39, 0e0) is too large"),
+            ("<vector name=\"x\" value=\"1e300\"/>", "too large for single precision"),
+        ];
+        for (body, needle) in cases {
+            expect_err(&format!("<scene version=\"3.0.0\">\n<shape type=\"obj\">\n{body}</shape></scene>"), 3, needle);
+        }
+        // The largest f32 is fine.
+        let t = parse(
+            "<scene version=\"3.0.0\"><shape type=\"o\"><rgb name=\"x\" value=\"3.4028235e38\"/></shape></scene>",
+        )
+        .unwrap();
+        assert_eq!(prop(&t, 1, "x"), &XmlValue::Rgb(Vec3::splat(f32::MAX)));
     }
 
     /// `<scene>` holding `n` nested `<bsdf>`s.
