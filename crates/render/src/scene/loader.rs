@@ -86,6 +86,8 @@ struct Builder<'t> {
     environment: Vec<u32>,
     /// How many `props_of` calls are active (objects nested in, or referenced by, objects).
     depth: usize,
+    /// Nodes that some `<shape>` contains or refers to (computed on first use).
+    shape_children: Option<HashSet<usize>>,
 }
 
 /// Deepest chain of objects inside (or referenced by) objects that a scene may have. Building
@@ -142,6 +144,7 @@ impl<'t> Builder<'t> {
             emitters: Vec::new(),
             environment: Vec::new(),
             depth: 0,
+            shape_children: None,
         }
     }
 
@@ -346,11 +349,15 @@ impl<'t> Builder<'t> {
         if tree.nodes[node].plugin == "area" {
             // As in Mitsuba, a top-level area emitter only exists through the shapes that refer to
             // it; one that no shape uses is refused here (Mitsuba ignores it silently).
-            let used = tree
-                .nodes
-                .iter()
-                .any(|n| n.kind == ObjectKind::Shape && n.props.iter().any(|p| tree.target(&p.value) == Some(node)));
-            if used {
+            // One pass over the tree for all area emitters (a scene may have thousands).
+            let used = self.shape_children.get_or_insert_with(|| {
+                tree.nodes
+                    .iter()
+                    .filter(|n| n.kind == ObjectKind::Shape)
+                    .flat_map(|n| n.props.iter().filter_map(|p| tree.target(&p.value)))
+                    .collect()
+            });
+            if used.contains(&node) {
                 return Ok(());
             }
             return Err(Error::at(
@@ -723,6 +730,33 @@ mod tests {
         if let Err(e) = load(&chain(MAX_OBJECT_DEPTH)) {
             assert!(!e.message.contains("deep"), "{e}");
         }
+    }
+
+    /// Whether a top-level area emitter is used by a shape is found with one pass over the tree,
+    /// not one per emitter (quadratic before: 20 000 emitters took seconds).
+    #[test]
+    fn many_area_emitters_are_checked_in_linear_time() {
+        let n = 20_000;
+        let mut xml = String::from("<scene version=\"3.0.0\">\n");
+        for i in 0..n {
+            xml += &format!("<emitter type=\"area\" id=\"e{i}\"><rgb name=\"radiance\" value=\"1\"/></emitter>\n");
+        }
+        for i in 0..n {
+            xml += &format!("<shape type=\"sphere\"><ref id=\"e{i}\"/></shape>\n");
+        }
+        xml += "</scene>";
+        let start = std::time::Instant::now();
+        // The plugins (stubs, perhaps) may refuse the shapes, but not the emitters as unused.
+        if let Err(e) = load(&xml) {
+            assert!(!e.message.contains("must be nested in"), "{e}");
+        }
+        assert!(start.elapsed().as_secs_f64() < 2.0, "{:?}", start.elapsed());
+        // Only the shapes' references count.
+        let e = load("<scene version=\"3.0.0\">\n<emitter type=\"area\" id=\"a\"/>\n<bsdf type=\"diffuse\"><ref id=\"a\"/></bsdf></scene>")
+            .err()
+            .expect("an area emitter that no shape uses is refused");
+        assert!(e.message.contains("must be nested in"), "{e}");
+        assert_eq!(e.location.line, Some(2));
     }
 
     #[test]

@@ -26,6 +26,7 @@
 //! Errors (bad header, truncated data, out-of-range indices, non-finite values) name the file and,
 //! for the header, the line.
 
+use std::collections::HashSet;
 use std::path::Path;
 
 use crate::error::{Error, Location, Result};
@@ -268,6 +269,9 @@ fn parse_header(data: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usize
     let mut line_no = 0usize;
     let mut format = None;
     let mut elements: Vec<Element> = Vec::new();
+    // Names seen so far, to find duplicates in constant time: (element index, property name), and
+    // element names under usize::MAX.
+    let mut names: HashSet<(usize, &str)> = HashSet::new();
     loop {
         line_no += 1;
         let Some(len) = data[pos..].iter().position(|&b| b == b'\n') else {
@@ -309,7 +313,7 @@ fn parse_header(data: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usize
                 }
                 let count: usize =
                     toks[2].parse().map_err(|_| err(line_no, format!("bad element count \"{}\"", toks[2])))?;
-                if elements.iter().any(|e| e.name == toks[1]) {
+                if !names.insert((usize::MAX, toks[1])) {
                     return Err(err(line_no, format!("duplicate element \"{}\"", toks[1])));
                 }
                 elements.push(Element { name: toks[1].to_string(), count, props: Vec::new() });
@@ -318,6 +322,7 @@ fn parse_header(data: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usize
                 if format.is_none() {
                     return Err(err(line_no, "\"property\" before \"format\"".into()));
                 }
+                let el_index = elements.len().wrapping_sub(1);
                 let Some(el) = elements.last_mut() else {
                     return Err(err(line_no, "\"property\" before \"element\"".into()));
                 };
@@ -337,7 +342,8 @@ fn parse_header(data: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usize
                     }
                     Prop::Scalar { name: toks[2].to_string(), ty: ty(toks[1])? }
                 };
-                if el.props.iter().any(|p| p.name() == prop.name()) {
+                // The name is the last token (checked above).
+                if !names.insert((el_index, toks[toks.len() - 1])) {
                     return Err(err(line_no, format!("duplicate property \"{}\"", prop.name())));
                 }
                 el.props.push(prop);
@@ -750,6 +756,31 @@ mod tests {
                 assert!(e.message.contains("truncated"), "{count_ty} {item} {len}: {e}");
             }
         }
+    }
+
+    /// Duplicate names are found in constant time: a header with 200 000 properties (3 MB) took
+    /// quadratic time before.
+    #[test]
+    fn long_headers_parse_in_linear_time() {
+        let mut h = String::from(
+            "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\n",
+        );
+        for i in 0..200_000 {
+            h += &format!("property uchar p{i}\n");
+        }
+        for i in 0..1000 {
+            h += &format!("element e{i} 0\n");
+        }
+        let start = std::time::Instant::now();
+        let m = parse(format!("{h}end_header\n1 2 3 {}\n", "0 ".repeat(200_000)).as_bytes()).unwrap();
+        assert!(start.elapsed().as_secs_f64() < 2.0, "{:?}", start.elapsed());
+        assert_eq!(m.positions, vec![Vec3::new(1.0, 2.0, 3.0)]);
+        // Duplicates are still found; properties of different elements may share names.
+        let e = parse(format!("{h}property uchar p7\nproperty uchar p7\nend_header\n").as_bytes()).unwrap_err();
+        assert!(e.message.contains("duplicate property \"p7\""), "{e}");
+        assert_eq!(e.location.line, Some(200_000 + 1000 + 8));
+        let e = parse(format!("{h}element e5 0\nend_header\n").as_bytes()).unwrap_err();
+        assert!(e.message.contains("duplicate element \"e5\""), "{e}");
     }
 
     /// Declared record counts are checked against the file size before any record is read (and

@@ -37,7 +37,7 @@
 //!
 //! Every error names the file and line.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use glam::{DMat4, DVec3, DVec4};
@@ -311,6 +311,9 @@ struct Parser {
     depth: usize,
     /// Bytes that `$name` substitution has scanned so far.
     substitution_work: usize,
+    /// (node, parameter name) of every parameter added so far, to find duplicates in constant
+    /// time (a scene root may have hundreds of thousands of children).
+    prop_names: HashSet<(usize, String)>,
 }
 
 type Attrs = Vec<(String, String)>;
@@ -341,6 +344,7 @@ impl Parser {
             generated: Vec::new(),
             depth: 0,
             substitution_work: 0,
+            prop_names: HashSet::new(),
         })
     }
 
@@ -501,7 +505,7 @@ impl Parser {
     fn add_prop(&mut self, parent: usize, prop: XmlProp, ctx: &FileCtx) -> Result<()> {
         let p = &mut self.tree.nodes[parent];
         debug_assert_eq!(prop.file, ctx.file);
-        if p.props.iter().any(|q| q.name == prop.name) {
+        if !self.prop_names.insert((parent, prop.name.clone())) {
             return Err(ctx.err(
                 prop.line,
                 format!("parameter '{}' of <{} type=\"{}\"> given twice", prop.name, p.kind.tag(), p.plugin),
@@ -1412,6 +1416,28 @@ mod tests {
         )
         .unwrap();
         assert_eq!(prop(&t, 1, "x"), &XmlValue::Rgb(Vec3::splat(f32::MAX)));
+    }
+
+    /// Duplicate parameters are found in constant time: a root with 100 000 children (a large
+    /// exported scene) and an object with 50 000 parameters took quadratic time before.
+    #[test]
+    fn many_children_and_parameters_parse_in_linear_time() {
+        let mut xml = String::from("<scene version=\"3.0.0\">");
+        xml += &"<bsdf type=\"a\"/>".repeat(100_000);
+        xml += "<shape type=\"s\">";
+        for i in 0..50_000 {
+            xml += &format!("<float name=\"p{i}\" value=\"1\"/>");
+        }
+        xml += "</shape></scene>";
+        let start = std::time::Instant::now();
+        let t = parse(&xml).unwrap();
+        assert!(start.elapsed().as_secs_f64() < 2.0, "{:?}", start.elapsed());
+        assert_eq!(t.root().props.len(), 100_001);
+        assert_eq!(t.root().props[99_999].name, "_arg_99999");
+        assert_eq!(t.nodes[100_001].props.len(), 50_000);
+        // Duplicates are still found, in whichever node they are.
+        xml.insert_str(xml.len() - "</shape></scene>".len(), "<float name=\"p17\" value=\"2\"/>");
+        assert!(parse(&xml).unwrap_err().message.contains("parameter 'p17' of <shape type=\"s\"> given twice"));
     }
 
     /// `<scene>` holding `n` nested `<bsdf>`s.
