@@ -19,8 +19,22 @@ const TYPES: &[&str] = &[
 ];
 const INT_TYPES: &[&str] = &["uchar", "uint8", "ushort", "int", "uint", "char", "int64", "uint64"];
 const NAMES: &[&str] = &[
-    "x", "y", "z", "nx", "ny", "nz", "u", "v", "s", "t", "texture_u", "texture_v", "vertex_indices", "vertex_index",
-    "red", "flags",
+    "x",
+    "y",
+    "z",
+    "nx",
+    "ny",
+    "nz",
+    "u",
+    "v",
+    "s",
+    "t",
+    "texture_u",
+    "texture_v",
+    "vertex_indices",
+    "vertex_index",
+    "red",
+    "flags",
 ];
 
 /// Render a header chosen by `u`; returns the file (header then the remaining bytes as body).

@@ -1513,7 +1513,7 @@ mod tests {
         assert!(e.message.contains("entity declarations"), "{e}");
         assert_eq!(e.location.line, Some(3));
         // A "billion laughs" document within the XML parser's own reference limits (10 levels,
-        // 255 references): about 40 MB of text from 1.3 kB.
+        // 255 references): about 40 MB of text from 2.7 kB.
         let mut xml = String::from("<!DOCTYPE scene [<!ENTITY l0 \"");
         xml += &"x".repeat(1000);
         xml += "\">";
