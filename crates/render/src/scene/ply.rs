@@ -26,6 +26,7 @@
 //! Errors (bad header, truncated data, out-of-range indices, non-finite values) name the file and,
 //! for the header, the line.
 
+use std::collections::HashSet;
 use std::path::Path;
 
 use crate::error::{Error, Location, Result};
@@ -123,6 +124,24 @@ struct Element {
     name: String,
     count: usize,
     props: Vec<Prop>,
+}
+
+impl Element {
+    /// The fewest bytes one record can take: its scalars and list counts in binary files (lists
+    /// may be empty), one character per value in ASCII files.
+    fn min_record_bytes(&self, format: Format) -> usize {
+        match format {
+            Format::Ascii => self.props.len(),
+            Format::Little | Format::Big => self
+                .props
+                .iter()
+                .map(|p| match p {
+                    Prop::Scalar { ty, .. } => ty.size(),
+                    Prop::List { count, .. } => count.size(),
+                })
+                .sum(),
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -230,12 +249,15 @@ impl Reader<'_> {
             }
             return Ok(());
         }
-        let bytes = ty.size().checked_mul(n).ok_or("list too long")?;
-        if self.pos + bytes > self.data.len() {
-            return Err("unexpected end of file (truncated data)".into());
+        // Lengths come from the file: neither product nor sum may overflow (in release builds
+        // the sum would wrap and move the reader backwards).
+        match ty.size().checked_mul(n).and_then(|b| self.pos.checked_add(b)) {
+            Some(end) if end <= self.data.len() => {
+                self.pos = end;
+                Ok(())
+            }
+            _ => Err("unexpected end of file (truncated data)".into()),
         }
-        self.pos += bytes;
-        Ok(())
     }
 }
 
@@ -247,6 +269,9 @@ fn parse_header(data: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usize
     let mut line_no = 0usize;
     let mut format = None;
     let mut elements: Vec<Element> = Vec::new();
+    // Names seen so far, to find duplicates in constant time: (element index, property name), and
+    // element names under usize::MAX.
+    let mut names: HashSet<(usize, &str)> = HashSet::new();
     loop {
         line_no += 1;
         let Some(len) = data[pos..].iter().position(|&b| b == b'\n') else {
@@ -288,7 +313,7 @@ fn parse_header(data: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usize
                 }
                 let count: usize =
                     toks[2].parse().map_err(|_| err(line_no, format!("bad element count \"{}\"", toks[2])))?;
-                if elements.iter().any(|e| e.name == toks[1]) {
+                if !names.insert((usize::MAX, toks[1])) {
                     return Err(err(line_no, format!("duplicate element \"{}\"", toks[1])));
                 }
                 elements.push(Element { name: toks[1].to_string(), count, props: Vec::new() });
@@ -297,6 +322,7 @@ fn parse_header(data: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usize
                 if format.is_none() {
                     return Err(err(line_no, "\"property\" before \"format\"".into()));
                 }
+                let el_index = elements.len().wrapping_sub(1);
                 let Some(el) = elements.last_mut() else {
                     return Err(err(line_no, "\"property\" before \"element\"".into()));
                 };
@@ -316,7 +342,8 @@ fn parse_header(data: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usize
                     }
                     Prop::Scalar { name: toks[2].to_string(), ty: ty(toks[1])? }
                 };
-                if el.props.iter().any(|p| p.name() == prop.name()) {
+                // The name is the last token (checked above).
+                if !names.insert((el_index, toks[toks.len() - 1])) {
                     return Err(err(line_no, format!("duplicate property \"{}\"", prop.name())));
                 }
                 el.props.push(prop);
@@ -355,8 +382,28 @@ pub fn parse_ply(data: &[u8], path: &Path, opts: PlyOptions) -> Result<TriangleM
     let uv_idx =
         [("u", "v"), ("texture_u", "texture_v"), ("s", "t")].iter().find_map(|(a, b)| Some([find(a)?, find(b)?]));
 
+    // Check the declared record counts against the size of the body before reading anything, so
+    // a lying header can neither make the loops below run for ages (records of an element with no
+    // properties take no bytes) nor reserve memory the file cannot fill.
+    let available = data.len() - body;
+    let mut needed = 0usize;
+    for el in &elements {
+        let min = el.min_record_bytes(format);
+        let total = el.count.checked_mul(min).and_then(|t| t.checked_add(needed));
+        match total {
+            Some(t) if t <= available => needed = t,
+            _ => {
+                return Err(fail(format!(
+                    "element \"{}\" declares {} records of at least {min} bytes, more than the file's {available} bytes of data \
+                     (truncated data)",
+                    el.name, el.count
+                )))
+            }
+        }
+    }
+
     let nv = vertex_el.count;
-    // Cap reservations by what the file could hold, so a lying header cannot exhaust memory.
+    // Already bounded by the file size above; the cap is belt and braces.
     let cap = |n: usize| n.min(data.len());
     let mut positions = Vec::with_capacity(cap(nv));
     let mut normals = Vec::with_capacity(if normal_idx.is_some() { cap(nv) } else { 0 });
@@ -368,6 +415,10 @@ pub fn parse_ply(data: &[u8], path: &Path, opts: PlyOptions) -> Result<TriangleM
     let mut vals = Vec::new();
     let mut poly: Vec<f64> = Vec::new();
     for el in &elements {
+        if el.props.is_empty() {
+            // Records without properties hold no data.
+            continue;
+        }
         let is_vertex = el.name == "vertex";
         let is_face = el.name == "face";
         let face_list = if is_face {
@@ -659,6 +710,105 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Fuzzing regression (`ply_binary` timeout): an element without properties and a count of
+    /// 2^48 made the record loop spin for hours. Such records hold no data and are skipped.
+    #[test]
+    fn empty_records_with_huge_counts_are_skipped() {
+        for fmt in ["ascii", "binary_little_endian"] {
+            let mut d = format!(
+                "ply\nformat {fmt} 1.0\nelement vertex 3\nproperty uchar x\nproperty uchar y\nproperty uchar z\n\
+                 element material 281474976542560\nelement face 1\nproperty list uchar uchar vertex_indices\nend_header\n"
+            )
+            .into_bytes();
+            if fmt == "ascii" {
+                d.extend_from_slice(b"0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n");
+            } else {
+                d.extend_from_slice(&[0, 0, 0, 1, 0, 0, 0, 1, 0, 3, 0, 1, 2]);
+            }
+            let start = std::time::Instant::now();
+            let m = parse(&d).unwrap_or_else(|e| panic!("{fmt}: {e}"));
+            assert!(start.elapsed().as_secs_f64() < 1.0, "{fmt}: {:?}", start.elapsed());
+            assert_eq!(m.positions, vec![Vec3::ZERO, Vec3::X, Vec3::Y], "{fmt}");
+            assert_eq!(m.indices, vec![[0, 1, 2]], "{fmt}");
+        }
+    }
+
+    /// Fuzzing regression (`ply_binary` crash, "attempt to add with overflow" in `Reader::skip`):
+    /// a skipped list whose 64-bit length is near 2^64.
+    #[test]
+    fn huge_skipped_list_lengths_are_truncation_errors() {
+        for (count_ty, len) in
+            [("uint64", u64::MAX), ("uint64", 1 << 62), ("int64", i64::MAX as u64), ("uint", 1 << 31)]
+        {
+            for item in ["uchar", "double"] {
+                let mut d = format!(
+                    "ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty uchar x\nproperty uchar y\n\
+                     property uchar z\nproperty list {count_ty} {item} junk\nend_header\n"
+                )
+                .into_bytes();
+                d.extend_from_slice(&[1, 2, 3]);
+                let n = if count_ty == "uint" { 4 } else { 8 };
+                d.extend_from_slice(&len.to_le_bytes()[..n]);
+                d.extend_from_slice(&[0; 16]);
+                let e = parse(&d).unwrap_err();
+                assert!(e.message.contains("truncated"), "{count_ty} {item} {len}: {e}");
+            }
+        }
+    }
+
+    /// Duplicate names are found in constant time: a header with 200 000 properties (3 MB) took
+    /// quadratic time before.
+    #[test]
+    fn long_headers_parse_in_linear_time() {
+        let mut h = String::from(
+            "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\n",
+        );
+        for i in 0..200_000 {
+            h += &format!("property uchar p{i}\n");
+        }
+        for i in 0..1000 {
+            h += &format!("element e{i} 0\n");
+        }
+        let start = std::time::Instant::now();
+        let m = parse(format!("{h}end_header\n1 2 3 {}\n", "0 ".repeat(200_000)).as_bytes()).unwrap();
+        assert!(start.elapsed().as_secs_f64() < 2.0, "{:?}", start.elapsed());
+        assert_eq!(m.positions, vec![Vec3::new(1.0, 2.0, 3.0)]);
+        // Duplicates are still found; properties of different elements may share names.
+        let e = parse(format!("{h}property uchar p7\nproperty uchar p7\nend_header\n").as_bytes()).unwrap_err();
+        assert!(e.message.contains("duplicate property \"p7\""), "{e}");
+        assert_eq!(e.location.line, Some(200_000 + 1000 + 8));
+        let e = parse(format!("{h}element e5 0\nend_header\n").as_bytes()).unwrap_err();
+        assert!(e.message.contains("duplicate element \"e5\""), "{e}");
+    }
+
+    /// Declared record counts are checked against the file size before any record is read (and
+    /// before memory is reserved for them).
+    #[test]
+    fn record_counts_are_checked_against_the_file_size() {
+        let header = |fmt: &str, n: u64| {
+            format!(
+                "ply\nformat {fmt} 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n\
+                 property list uint int junk\nend_header\n"
+            )
+        };
+        // 16 bytes per binary record at least: 2 records need 32 bytes.
+        let mut d = header("binary_little_endian", 2).into_bytes();
+        d.extend_from_slice(&[0; 31]);
+        let e = parse(&d).unwrap_err();
+        assert!(e.message.contains("declares 2 records of at least 16 bytes"), "{e}");
+        assert!(e.message.contains("31 bytes"), "{e}");
+        // The same for counts whose byte size overflows.
+        let e = parse(header("binary_big_endian", u64::MAX).as_bytes()).unwrap_err();
+        assert!(e.message.contains("declares 18446744073709551615 records"), "{e}");
+        // ASCII: at least one character per value (4 per record here).
+        let e = parse(format!("{}0 0 0\n", header("ascii", 2)).as_bytes()).unwrap_err();
+        assert!(e.message.contains("declares 2 records of at least 4 bytes"), "{e}");
+        // Exactly enough bytes is fine.
+        let mut d = header("binary_little_endian", 2).into_bytes();
+        d.extend_from_slice(&[0; 32]);
+        assert_eq!(parse(&d).unwrap().positions, vec![Vec3::ZERO; 2]);
     }
 
     #[test]
