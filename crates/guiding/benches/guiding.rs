@@ -1,7 +1,8 @@
 //! Criterion benchmarks of the per-sample and per-vertex operations of the guiding library.
 //!
 //! Run with `cargo bench -p guiding -- --warm-up-time 1 --measurement-time 3` (short times: the
-//! machine's 2 cores are shared). See docs/GUIDING_PERFORMANCE.md for the numbers.
+//! machine's 2 cores are shared). See docs/GUIDING_PERFORMANCE.md for the numbers, and the
+//! "Guiding library" section of docs/PERFORMANCE.md for `cache_lookup` (spatial cache lookups).
 //!
 //! The times are the benchmark thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), not wall-clock
 //! time, so that other jobs on the shared cores do not count; `GUIDING_BENCH_WALL=1` switches to
@@ -10,8 +11,8 @@
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{criterion_group, BatchSize, Criterion};
 use guiding::{
-    product_into, prune, reduce, BsdfTable, Component, Dir, EmConfig, EmState, Gmm, LambertDisk, ProductGmm, Sample,
-    TableConfig,
+    product_into, prune, reduce, Bounds, BsdfTable, Component, Dir, EmConfig, EmState, FieldConfig, Frame, Gmm,
+    GuidingField, LambertDisk, Particle, ProductGmm, Sample, TableConfig,
 };
 use std::hint::black_box;
 
@@ -260,6 +261,163 @@ fn table_fit<M: Measurement + 'static>(c: &mut Criterion<M>) {
     g.finish();
 }
 
+/// 3-vectors of the spatial cache.
+type V3 = [f32; 3];
+
+fn v_add(a: V3, b: V3, s: f32) -> V3 {
+    [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]]
+}
+
+fn unit(v: V3) -> V3 {
+    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    [v[0] / l, v[1] / l, v[2] / l]
+}
+
+fn iso(s: f32) -> [f32; 3] {
+    [s * s, 0.0, s * s]
+}
+
+fn cov_rot(s1: f32, s2: f32, a: f32) -> [f32; 3] {
+    let (s, c) = a.sin_cos();
+    let (v1, v2) = (s1 * s1, s2 * s2);
+    [c * c * v1 + s * s * v2, c * s * (v1 - v2), s * s * v1 + c * c * v2]
+}
+
+fn gmm(cs: &[(f32, [f32; 2], [f32; 3])]) -> Gmm {
+    let cs: Vec<Component> = cs.iter().map(|&(weight, mean, cov)| Component { weight, mean, cov }).collect();
+    Gmm::from_components(&cs).expect("valid components")
+}
+
+/// The synthetic scene of the cache's `lookup_timing` test (crates/guiding/src/cache/tests.rs),
+/// rebuilt from the public API: three unit squares (floor, wall, ramp) in the unit cube with a
+/// particle density rising along one tangent, each with its own true directional distribution.
+struct CacheScene {
+    surfaces: Vec<(V3, Frame, Gmm)>,
+}
+
+impl CacheScene {
+    fn new() -> Self {
+        let broad = gmm(&[(0.6, [0.3, -0.2], iso(0.35)), (0.4, [-0.5, 0.4], cov_rot(0.3, 0.15, 0.5))]);
+        let sharp = gmm(&[(1.0, [0.2, 0.1], iso(0.04))]);
+        let two_lobes = gmm(&[(0.5, [-0.7, -0.5], iso(0.12)), (0.5, [0.8, 0.6], cov_rot(0.2, 0.07, -0.4))]);
+        CacheScene {
+            surfaces: vec![
+                ([0.5, 0.5, 0.0], Frame::from_normal([0.0, 0.0, 1.0]), broad),
+                ([0.0, 0.5, 0.5], Frame::from_normal([1.0, 0.0, 0.0]), sharp),
+                ([0.6, 0.6, 0.5], Frame::from_normal(unit([0.0, -0.5, 0.85])), two_lobes),
+            ],
+        }
+    }
+
+    fn point(&self, rng: &mut chi2::Uniform, s: usize) -> V3 {
+        let (c, f, _) = &self.surfaces[s];
+        let u = rng.next_f32().powf(0.4) - 0.5;
+        let v = rng.next_f32() - 0.5;
+        v_add(v_add(*c, f.tangent, u), f.bitangent, v)
+    }
+
+    fn direction(rng: &mut chi2::Uniform, g: &Gmm, f: &Frame) -> V3 {
+        loop {
+            if let Some(d) = g.sample_dir(&LambertDisk, [rng.next_f32(), rng.next_f32(), rng.next_f32()]) {
+                if d[2] >= 0.01 {
+                    return f.to_world(d);
+                }
+            }
+        }
+    }
+
+    fn particles(&self, seed: u64, count: usize) -> Vec<Particle> {
+        let mut rng = chi2::Uniform::new(seed);
+        (0..count)
+            .map(|i| {
+                let s = i % self.surfaces.len();
+                let (_, f, g) = &self.surfaces[s];
+                Particle {
+                    position: self.point(&mut rng, s),
+                    normal: f.normal,
+                    direction: Self::direction(&mut rng, g, f),
+                    weight: 0.2 + rng.next_f32(),
+                    distance: 0.3 + rng.next_f32(),
+                }
+            })
+            .collect()
+    }
+
+    fn queries(&self, seed: u64, count: usize) -> Vec<(V3, V3)> {
+        let mut rng = chi2::Uniform::new(seed);
+        (0..count)
+            .map(|i| {
+                let s = i % self.surfaces.len();
+                (self.point(&mut rng, s), self.surfaces[s].1.normal)
+            })
+            .collect()
+    }
+
+    /// Three passes of 100 000 particles, each followed by 5000 record queries (as the test).
+    fn train(&self) -> GuidingField {
+        let config = FieldConfig { size_mult: 0.1, ..FieldConfig::default() };
+        let mut field =
+            GuidingField::new(config, Bounds { min: [0.0; 3], max: [1.0; 3] }).expect("valid field configuration");
+        for pass in 0..3u64 {
+            field.add_particles(&self.particles(100 + pass, 100_000));
+            field.end_pass();
+            for (p, n) in self.queries(200 + pass, 5000) {
+                field.query_or_create(p, n);
+            }
+        }
+        field.flush();
+        field
+    }
+
+    /// Lookup queries: points a little off the surfaces, normals perturbed (some beyond the
+    /// lookup's normal limit), 5% flipped.
+    fn lookup_queries(&self, seed: u64, count: usize) -> Vec<(V3, V3)> {
+        let mut rng = chi2::Uniform::new(seed);
+        let mut qs = self.queries(seed, count);
+        for q in qs.iter_mut() {
+            q.0 = v_add(q.0, q.1, 0.02 * (rng.next_f32() - 0.5));
+            let k = rng.next_f32();
+            let jitter = [rng.next_f32() - 0.5, rng.next_f32() - 0.5, rng.next_f32() - 0.5];
+            q.1 = unit(v_add(q.1, jitter, if k < 0.5 { 0.3 } else { 1.6 }));
+            if k > 0.95 {
+                q.1 = [-q.1[0], -q.1[1], -q.1[2]];
+            }
+        }
+        qs
+    }
+}
+
+fn cache_lookup<M: Measurement + 'static>(c: &mut Criterion<M>) {
+    let scene = CacheScene::new();
+    let field = scene.train();
+    const N: usize = 1 << 20;
+    let mut qs = scene.lookup_queries(3, N);
+    let hits = qs.iter().filter(|&&(p, n)| field.lookup(p, n).is_some()).count();
+    println!(
+        "cache: {} records, {} bytes; {:.1}% of {N} queries find a record",
+        field.records().len(),
+        field.memory_bytes(),
+        100.0 * hits as f64 / N as f64
+    );
+    let mut i = 0;
+    c.bench_function("cache_lookup/random", |b| {
+        b.iter(|| {
+            i = (i + 1) & (N - 1);
+            let (p, n) = qs[i];
+            black_box(&field).lookup(black_box(p), black_box(n)).map(|r| r.index)
+        })
+    });
+    // Coherent order, as neighbouring pixels query neighbouring points: sorted by 1/64 cells.
+    qs.sort_by_key(|q| ((q.0[0] * 64.0) as i32, (q.0[1] * 64.0) as i32, (q.0[2] * 64.0) as i32));
+    c.bench_function("cache_lookup/sorted", |b| {
+        b.iter(|| {
+            i = (i + 1) & (N - 1);
+            let (p, n) = qs[i];
+            black_box(&field).lookup(black_box(p), black_box(n)).map(|r| r.index)
+        })
+    });
+}
+
 fn cpu_time(clock: libc::clockid_t) -> Criterion<CpuTime> {
     Criterion::default().with_measurement(CpuTime(WallTime, clock))
 }
@@ -267,14 +425,14 @@ fn cpu_time(clock: libc::clockid_t) -> Criterion<CpuTime> {
 criterion_group! {
     name = cpu_benches;
     config = cpu_time(libc::CLOCK_THREAD_CPUTIME_ID);
-    targets = mixtures, em, products, reduction, tables
+    targets = mixtures, em, products, reduction, tables, cache_lookup
 }
 criterion_group! {
     name = cpu_fit;
     config = cpu_time(libc::CLOCK_PROCESS_CPUTIME_ID);
     targets = table_fit
 }
-criterion_group!(wall_benches, mixtures, em, products, reduction, tables, table_fit);
+criterion_group!(wall_benches, mixtures, em, products, reduction, tables, cache_lookup, table_fit);
 
 fn main() {
     if std::env::var_os("GUIDING_BENCH_WALL").is_some() {
