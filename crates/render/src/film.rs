@@ -342,36 +342,11 @@ impl Image {
         [m[0] / n, m[1] / n, m[2] / n]
     }
 
-    /// Read an OpenEXR file's RGB channels (A and others ignored; Y alone is broadcast).
+    /// Read an OpenEXR file's RGB channels (A and others ignored; Y alone is broadcast), with the
+    /// same reader the textures use.
     pub fn read_exr(path: &Path) -> Result<Image> {
-        use exr::prelude::{ReadChannels, ReadLayers};
-        let err = |e: exr::error::Error| Error::in_file(path, format!("cannot read EXR: {e}"));
-        let image = exr::prelude::read()
-            .no_deep_data()
-            .largest_resolution_level()
-            .all_channels()
-            .first_valid_layer()
-            .all_attributes()
-            .from_file(path)
-            .map_err(err)?;
-        let layer = &image.layer_data;
-        let size = layer.size;
-        let (w, h) = (size.width(), size.height());
-        if w == 0 || h == 0 {
-            return Err(Error::in_file(path, "empty EXR image"));
-        }
-        let find = |names: &[&str]| {
-            layer.channel_data.list.iter().position(|c| names.iter().any(|n| c.name.eq_case_insensitive(n)))
-        };
-        let (r, g, b) = match (find(&["R"]), find(&["G"]), find(&["B"]), find(&["Y"])) {
-            (Some(r), Some(g), Some(b), _) => (r, g, b),
-            (_, _, _, Some(y)) => (y, y, y),
-            _ => return Err(Error::in_file(path, "EXR has neither R, G, B nor Y channels")),
-        };
-        let chan = |i: usize| -> Vec<f32> { layer.channel_data.list[i].sample_data.values_as_f32().collect() };
-        let (cr, cg, cb) = (chan(r), chan(g), chan(b));
-        let data = (0..w * h).map(|i| Rgb::new(cr[i], cg[i], cb[i])).collect();
-        Ok(Image { width: w as u32, height: h as u32, data })
+        let img = crate::texture::image_io::read_exr(path)?;
+        Ok(Image { width: img.width, height: img.height, data: img.data })
     }
 
     /// Write float32 linear RGB OpenEXR, atomically (temporary file, then rename).

@@ -63,14 +63,13 @@ fn flipz(v: Vec3) -> Vec3 {
 /// instead of at its poles, where a near-specular lobe would fall within one sliver of cos θ. The
 /// shading normal maps to φ = 0, so the horizon (the pdf's discontinuity) is the cell boundary
 /// φ = ±π/2.
-fn chi2_smooth_cfg(name: &str, b: &Bsdf, wi: Vec3, mode: TransportMode, test_count: usize, beckmann_visible: bool) {
+fn chi2_smooth(name: &str, b: &Bsdf, wi: Vec3, mode: TransportMode, test_count: usize) {
     let horiz = Vec3::new(wi.x, wi.y, 0.0);
     let hz = if horiz.length() > 1e-4 { Vec3::Z.cross(horiz).normalize() } else { Vec3::Y };
     let hx = Vec3::Z;
     let hy = hz.cross(hx);
     let to_h = |d: Vec3| Vec3::new(d.dot(hx), d.dot(hy), d.dot(hz));
     let from_h = |d: Vec3| hx * d.x + hy * d.y + hz * d.z;
-    let _ = beckmann_visible;
     let integral_tolerance = 2e-3;
     let cfg = Config { sample_count: 300_000, test_count, integral_tolerance, ..Config::default() };
     let r = test_directions(
@@ -87,11 +86,6 @@ fn chi2_smooth_cfg(name: &str, b: &Bsdf, wi: Vec3, mode: TransportMode, test_cou
     if let Err(e) = r {
         panic!("{name} wi {wi}: {e}");
     }
-}
-
-fn chi2_smooth(name: &str, b: &Bsdf, wi: Vec3, mode: TransportMode, test_count: usize) {
-    let bv = name.contains("beckmann") && !name.contains("not visible") && !name.contains("vis=false");
-    chi2_smooth_cfg(name, b, wi, mode, test_count, bv)
 }
 
 /// For smooth-lobe samples: `pdf` equals `pdf()` at the sampled direction and the weight equals

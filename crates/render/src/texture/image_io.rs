@@ -129,7 +129,8 @@ fn read_with_image_crate(path: &Path, raw: bool) -> Result<RgbImage> {
     Ok(RgbImage { width, height, data, grey })
 }
 
-fn read_exr(path: &Path) -> Result<RgbImage> {
+/// Read an OpenEXR image (R, G, B; or Y, or a single channel, broadcast), linear.
+pub fn read_exr(path: &Path) -> Result<RgbImage> {
     use exr::prelude::{read, ReadChannels, ReadLayers, Vec2};
     let fail = |msg: String| Error::in_file(path, msg);
     let image = read()
