@@ -94,6 +94,27 @@ struct RTCRay {
     pub flags: c_uint,
 }
 
+impl RTCRay {
+    /// A ray `o + t·d`, t in (tnear, tfar), that hits everything (full mask).
+    #[inline]
+    fn new(o: Vec3, d: Vec3, tnear: f32, tfar: f32) -> RTCRay {
+        RTCRay {
+            org_x: o.x,
+            org_y: o.y,
+            org_z: o.z,
+            tnear,
+            dir_x: d.x,
+            dir_y: d.y,
+            dir_z: d.z,
+            time: 0.0,
+            tfar,
+            mask: u32::MAX,
+            id: 0,
+            flags: 0,
+        }
+    }
+}
+
 /// `struct RTCHit` (32 bytes, 16-byte aligned).
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug)]
@@ -690,20 +711,7 @@ impl Scene {
     pub fn intersect(&self, o: Vec3, d: Vec3, tnear: f32, tfar: f32) -> Option<RawHit> {
         let mut ctx = RTCIntersectContext::new();
         let mut rh = RTCRayHit {
-            ray: RTCRay {
-                org_x: o.x,
-                org_y: o.y,
-                org_z: o.z,
-                tnear,
-                dir_x: d.x,
-                dir_y: d.y,
-                dir_z: d.z,
-                time: 0.0,
-                tfar,
-                mask: u32::MAX,
-                id: 0,
-                flags: 0,
-            },
+            ray: RTCRay::new(o, d, tnear, tfar),
             hit: RTCHit {
                 Ng_x: 0.0,
                 Ng_y: 0.0,
@@ -727,20 +735,7 @@ impl Scene {
     #[inline]
     pub fn occluded(&self, o: Vec3, d: Vec3, tnear: f32, tfar: f32) -> bool {
         let mut ctx = RTCIntersectContext::new();
-        let mut ray = RTCRay {
-            org_x: o.x,
-            org_y: o.y,
-            org_z: o.z,
-            tnear,
-            dir_x: d.x,
-            dir_y: d.y,
-            dir_z: d.z,
-            time: 0.0,
-            tfar,
-            mask: u32::MAX,
-            id: 0,
-            flags: 0,
-        };
+        let mut ray = RTCRay::new(o, d, tnear, tfar);
         // SAFETY: committed scene; aligned, initialised ray and context on the stack.
         unsafe { rtcOccluded1(self.raw.as_ptr(), &mut ctx, &mut ray) };
         ray.tfar == f32::NEG_INFINITY

@@ -41,7 +41,7 @@ impl Integrator {
             Some(p) if p.plugin == name => p.clone(),
             _ => Properties::new(name, Default::default()),
         };
-        apply_overrides(&mut props, overrides)?;
+        apply_overrides(&mut props, overrides);
         let integrator = match name {
             "path" => Integrator::Path(PathSettings::from_props(&props)?),
             other => {
@@ -72,7 +72,7 @@ impl Integrator {
 }
 
 /// Replace or add integrator parameters from `key=value` strings (numbers, booleans, strings).
-pub fn apply_overrides(props: &mut Properties, overrides: &Options) -> Result<()> {
+pub fn apply_overrides(props: &mut Properties, overrides: &Options) {
     use crate::scene::properties::Value;
     for (k, v) in overrides {
         let value = if let Ok(i) = v.parse::<i64>() {
@@ -86,7 +86,6 @@ pub fn apply_overrides(props: &mut Properties, overrides: &Options) -> Result<()
         };
         props.replace(k, value);
     }
-    Ok(())
 }
 
 /// How long and how much to render.

@@ -125,7 +125,7 @@ pub fn radiance(scene: &Scene, settings: &PathSettings, mut ray: Ray, sampler: &
         let u_sel = sampler.next_1d();
         let u_em = sampler.next_2d();
         if bsdf_flags & flags::SMOOTH != 0 {
-            if let Some((es, em)) = scene.sample_emitter_direction(si.p, u_sel, u_em) {
+            if let Some((es, _)) = scene.sample_emitter_direction(si.p, u_sel, u_em) {
                 if es.pdf > 0.0 && es.weight != Rgb::ZERO {
                     let shadow = if es.dist.is_finite() { si.spawn_ray_to(es.p) } else { si.spawn_ray(es.d) };
                     if !scene.occluded(&shadow) {
@@ -136,7 +136,6 @@ pub fn radiance(scene: &Scene, settings: &PathSettings, mut ray: Ray, sampler: &
                             result += throughput * f * es.weight * mis;
                         }
                     }
-                    let _ = em;
                 }
             }
         }
