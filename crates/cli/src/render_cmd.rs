@@ -17,7 +17,7 @@ const MAX_SPP: u32 = 1 << 24;
 pub struct RenderArgs {
     /// The Mitsuba 3 scene (XML).
     scene: PathBuf,
-    /// Integrator: path (default: the scene's, else path).
+    /// Integrator: path, vorba or product (default: the scene's, else path).
     #[arg(long)]
     integrator: Option<String>,
     /// Samples per pixel (default: the scene's sampler sample_count).
@@ -53,6 +53,12 @@ pub struct RenderArgs {
     /// Integrator option: --opt key=value.
     #[arg(long = "opt", value_name = "KEY=VALUE")]
     opt: Vec<String>,
+    /// Guided integrators: write the trained guiding cache to FILE.
+    #[arg(long, value_name = "FILE")]
+    save_guiding: Option<PathBuf>,
+    /// Guided integrators: render with the guiding cache in FILE instead of training.
+    #[arg(long, value_name = "FILE")]
+    load_guiding: Option<PathBuf>,
 }
 
 fn parse_kv(s: &str, what: &str) -> render::Result<(String, String)> {
@@ -145,7 +151,15 @@ pub fn run(a: RenderArgs) -> render::Result<()> {
         time_budget: a.time,
         seed: a.seed,
         spp_per_pass: 0,
+        load_guiding: a.load_guiding.clone(),
+        save_guiding: a.save_guiding.clone(),
     };
+    if integrator.guided().is_none() && (a.load_guiding.is_some() || a.save_guiding.is_some()) {
+        return Err(Error::msg(format!(
+            "--save-guiding and --load-guiding need a guided integrator (vorba or product), not '{}'",
+            integrator.name()
+        )));
+    }
     let bar = if !a.quiet && std::io::stderr().is_terminal() {
         let pb = indicatif::ProgressBar::new(1000);
         pb.set_style(
@@ -191,6 +205,8 @@ pub fn run(a: RenderArgs) -> render::Result<()> {
         "seconds_wall": total,
         "paths_per_second": if out.seconds_rendering > 0.0 { pixels * out.spp as f64 / out.seconds_rendering } else { 0.0 },
         "guiding_memory_bytes": out.guiding_memory_bytes,
+        "cache_records": out.cache_records,
+        "training_passes": out.training_passes,
         "image_mean": out.image.mean(),
         "nonfinite_samples": out.nonfinite_samples,
         "passes": out.passes.iter().map(|(t, s)| serde_json::json!({"seconds": t, "spp": s})).collect::<Vec<_>>(),

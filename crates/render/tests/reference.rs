@@ -33,7 +33,7 @@ fn exr(name: &str, file: &str) -> Image {
 
 fn render_path(scene: &Scene, spp: u32, seed: u64) -> RenderOutput {
     let integrator = Integrator::new("path", Some(&scene.integrator.props), &vec![]).unwrap();
-    let settings = RenderSettings { spp, time_budget: None, seed, spp_per_pass: 0 };
+    let settings = RenderSettings { spp, time_budget: None, seed, ..Default::default() };
     integrator::render(scene, &integrator, &settings, &|_| {}).unwrap()
 }
 

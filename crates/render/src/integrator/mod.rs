@@ -4,8 +4,10 @@
 //! `spp_per_pass` samples of its own deterministic streams; tiles are rendered in parallel and
 //! merged in a fixed order, so the image depends only on scene, sample count and seed.
 
+pub mod guided;
 pub mod path;
 
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
@@ -18,6 +20,7 @@ use crate::sampler::Sampler;
 use crate::scene::properties::Properties;
 use crate::scene::Scene;
 use crate::spectrum::{is_finite, Rgb};
+use guided::{GuideKind, GuidedSettings, GuidingState};
 use path::PathSettings;
 
 /// `--opt key=value` style overrides of integrator parameters.
@@ -28,10 +31,13 @@ pub type Options = Vec<(String, String)>;
 pub enum Integrator {
     /// Unidirectional path tracing with NEE and MIS (Mitsuba's `path`).
     Path(PathSettings),
+    /// Guided path tracing: `vorba` (learnt radiance mixtures) or `product` (their product with
+    /// the BSDF's lobe mixtures), after photon/importon training.
+    Guided(GuidedSettings),
 }
 
 /// Names of the integrators `Integrator::new` accepts.
-pub const INTEGRATORS: &[&str] = &["path"];
+pub const INTEGRATORS: &[&str] = &["path", "vorba", "product"];
 
 impl Integrator {
     /// Build the integrator `name` from the scene's `<integrator>` properties (used only when
@@ -44,6 +50,8 @@ impl Integrator {
         apply_overrides(&mut props, overrides);
         let integrator = match name {
             "path" => Integrator::Path(PathSettings::from_props(&props)?),
+            "vorba" => Integrator::Guided(GuidedSettings::from_props(GuideKind::Vorba, &props)?),
+            "product" => Integrator::Guided(GuidedSettings::from_props(GuideKind::Product, &props)?),
             other => {
                 return Err(Error::msg(format!("unknown integrator '{other}' (available: {})", INTEGRATORS.join(", "))))
             }
@@ -56,17 +64,33 @@ impl Integrator {
     pub fn name(&self) -> &'static str {
         match self {
             Integrator::Path(_) => "path",
+            Integrator::Guided(g) => match g.kind {
+                GuideKind::Vorba => "vorba",
+                GuideKind::Product => "product",
+            },
+        }
+    }
+
+    /// The guided settings, for integrators that train.
+    pub fn guided(&self) -> Option<&GuidedSettings> {
+        match self {
+            Integrator::Guided(g) => Some(g),
+            Integrator::Path(_) => None,
         }
     }
 
     /// Radiance of one camera sample.
     #[inline]
-    fn sample(&self, scene: &Scene, film_pos: Vec2, sampler: &mut Sampler) -> Rgb {
+    fn sample(&self, scene: &Scene, state: Option<&GuidingState>, film_pos: Vec2, sampler: &mut Sampler) -> Rgb {
         let w = scene.film.width as f32;
         let h = scene.film.height as f32;
         let ray = scene.camera.generate_ray(Vec2::new(film_pos.x / w, film_pos.y / h));
         match self {
             Integrator::Path(s) => path::radiance(scene, s, ray, sampler),
+            Integrator::Guided(g) => match state {
+                Some(state) => guided::path::radiance(scene, g, state, ray, sampler),
+                None => Rgb::ZERO,
+            },
         }
     }
 }
@@ -99,6 +123,16 @@ pub struct RenderSettings {
     pub seed: u64,
     /// Samples per pixel of one pass (progress granularity); 0 chooses automatically.
     pub spp_per_pass: u32,
+    /// Guided integrators: read the trained field from this file instead of training.
+    pub load_guiding: Option<PathBuf>,
+    /// Guided integrators: write the trained field to this file.
+    pub save_guiding: Option<PathBuf>,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings { spp: 1, time_budget: None, seed: 0, spp_per_pass: 0, load_guiding: None, save_guiding: None }
+    }
 }
 
 /// What a render produced.
@@ -118,11 +152,18 @@ pub struct RenderOutput {
     pub nonfinite_samples: u64,
     /// Bytes used by guiding structures.
     pub guiding_memory_bytes: u64,
+    /// Records of the radiance cache (guided integrators).
+    pub cache_records: u64,
+    /// Training passes run (0 when the field was loaded or the integrator does not train).
+    pub training_passes: u32,
     /// Image after each pass with the time it was reached (for convergence plots): (seconds, spp).
     pub passes: Vec<(f64, u32)>,
 }
 
 const TILE: u32 = 16;
+
+/// Share of the progress bar given to training in sample-count mode.
+const TRAINING_SHARE: f64 = 0.25;
 
 /// Render `scene` with `integrator`. `progress` receives the fraction done (0..1).
 pub fn render(
@@ -135,6 +176,30 @@ pub fn render(
         return Err(Error::msg("spp must be at least 1"));
     }
     let start = Instant::now();
+    // Guided integrators: train (or load) first; the time budget counts the training.
+    let mut training_passes = 0;
+    let state = match integrator.guided() {
+        None => None,
+        Some(g) => {
+            let state = match &settings.load_guiding {
+                Some(file) => GuidingState::load(file, scene, g)?,
+                None => {
+                    training_passes = g.passes;
+                    let report = |f: f64| match settings.time_budget {
+                        Some(b) => progress((start.elapsed().as_secs_f64() / b).min(1.0)),
+                        None => progress(TRAINING_SHARE * f),
+                    };
+                    let (state, _) = guided::train::train(scene, g, &report)?;
+                    state
+                }
+            };
+            if let Some(file) = &settings.save_guiding {
+                state.save(file)?;
+            }
+            Some(state)
+        }
+    };
+    let seconds_training = start.elapsed().as_secs_f64();
     let (w, h) = (scene.film.width, scene.film.height);
     let mut film = Film::new(&scene.film);
     let tiles: Vec<(u32, u32, u32, u32)> = (0..h.div_ceil(TILE))
@@ -172,7 +237,7 @@ pub fn render(
                         for s in s0..s0 + this_pass as u64 {
                             let mut sampler = Sampler::for_pixel_sample(settings.seed, pixel, s);
                             let pos = Vec2::new(x as f32, y as f32) + sampler.next_2d();
-                            let mut l = integrator.sample(scene, pos, &mut sampler);
+                            let mut l = integrator.sample(scene, state.as_ref(), pos, &mut sampler);
                             if !is_finite(l) {
                                 bad += 1;
                                 l = Rgb::ZERO;
@@ -195,7 +260,8 @@ pub fn render(
         passes.push((elapsed, done_spp));
         match settings.time_budget {
             None => {
-                progress(done_spp as f64 / target_spp as f64);
+                let f = done_spp as f64 / target_spp as f64;
+                progress(if training_passes > 0 { TRAINING_SHARE + (1.0 - TRAINING_SHARE) * f } else { f });
                 if done_spp >= target_spp {
                     break;
                 }
@@ -216,10 +282,12 @@ pub fn render(
         image: film.develop(),
         variance: film.develop_variance(),
         spp: done_spp,
-        seconds_training: 0.0,
-        seconds_rendering: start.elapsed().as_secs_f64(),
+        seconds_training,
+        seconds_rendering: start.elapsed().as_secs_f64() - seconds_training,
         nonfinite_samples: nonfinite.load(Ordering::Relaxed),
-        guiding_memory_bytes: 0,
+        guiding_memory_bytes: state.as_ref().map_or(0, |s| s.memory_bytes()),
+        cache_records: state.as_ref().map_or(0, |s| s.records()),
+        training_passes,
         passes,
     })
 }

@@ -1,0 +1,194 @@
+//! The guided integrators: `vorba` (Vorba et al. 2014) and `product` (Herholz et al. 2016).
+//!
+//! Both train the same way ([`train`]): passes in which importons from the camera, guided by the
+//! radiance field, refresh the importance field, and photons from the emitters, guided by the
+//! importance field, refresh the radiance field. Rendering then freezes the radiance field and
+//! runs a path tracer (next-event estimation with MIS as in `path`) whose vertices sample with
+//! [`vertex::GuidedBsdf`]: one-sample MIS of BSDF sampling (probability `bsdf_fraction`) and
+//! the guide, the record's learnt mixture (`vorba`) or its product with the material's lobe
+//! mixture (`product`). Delta and near-delta lobes, and vertices without a record, use BSDF
+//! sampling alone.
+//!
+//! # Parameters (integrator XML properties and `--opt key=value`)
+//!
+//! | name | default | meaning |
+//! |---|---|---|
+//! | `max_depth`, `rr_depth`, `hide_emitters` | -1, 5, false | as `path` (training uses the same depth limit) |
+//! | `passes` | 10 | training passes (Vorba's code default) |
+//! | `photons` | 100000 | photons traced per pass |
+//! | `importons` | 100000 | importons traced per pass |
+//! | `bsdf_fraction` | 0.5 | probability of BSDF sampling at a guided vertex (Vorba's c) |
+//! | `components` | 8 | Gaussian components per radiance mixture (1..=16) |
+//! | `reduced_components` | 4 | components of the reduced radiance mixture for products (1..=8) |
+//! | `reduction_bound` | 0.001 | Runnalls KL bound below which components are merged further |
+//! | `bsdf_components` | 8 | most components per BSDF lobe mixture (1..=8) |
+//! | `near_delta_roughness` | 0.05 | purely specular lobes smoother than this use BSDF sampling alone |
+//! | `training_seed` | 0 | seed of the training passes (independent of the render seed) |
+//!
+//! The rendered image is unbiased for any trained field: the guide only changes the sampling
+//! density, and the estimator divides by the exact density of the procedure it runs.
+
+pub mod lobes;
+pub mod path;
+pub mod train;
+pub mod vertex;
+
+use std::path::Path;
+
+use guiding::{FieldConfig, GuidingField};
+
+use crate::error::{Error, Result};
+use crate::scene::properties::Properties;
+use crate::scene::Scene;
+use lobes::{LobeConfig, MaterialLobes};
+
+use super::path::PathSettings;
+
+/// Which guide the render-time vertices sample.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GuideKind {
+    /// The learnt incident-radiance mixture (Vorba et al. 2014).
+    Vorba,
+    /// Its product with the BSDF lobe mixture (Herholz et al. 2016).
+    Product,
+}
+
+/// Settings of the guided integrators.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GuidedSettings {
+    /// `vorba` or `product`.
+    pub kind: GuideKind,
+    /// Depth, Russian roulette and emitter visibility, as `path`.
+    pub path: PathSettings,
+    /// Training passes.
+    pub passes: u32,
+    /// Photons per pass.
+    pub photons: u64,
+    /// Importons per pass.
+    pub importons: u64,
+    /// Probability of BSDF sampling at a guided vertex.
+    pub bsdf_fraction: f32,
+    /// Components per radiance mixture.
+    pub components: usize,
+    /// Components of the reduced radiance mixture.
+    pub reduced_components: usize,
+    /// Reduction KL bound.
+    pub reduction_bound: f32,
+    /// Most components per BSDF lobe mixture.
+    pub bsdf_components: usize,
+    /// Specular lobes smoother than this are not guided.
+    pub near_delta_roughness: f32,
+    /// Seed of the training passes.
+    pub training_seed: u64,
+}
+
+impl GuidedSettings {
+    /// Read the settings of `kind` from integrator properties.
+    pub fn from_props(kind: GuideKind, props: &Properties) -> Result<GuidedSettings> {
+        let path = PathSettings::from_props(props)?;
+        let int_in = |name: &str, default: i64, lo: i64, hi: i64| -> Result<i64> {
+            let v = props.int(name, default)?;
+            if !(lo..=hi).contains(&v) {
+                return Err(props.error(name, &format!("must be between {lo} and {hi}")));
+            }
+            Ok(v)
+        };
+        let passes = int_in("passes", 10, 0, 10_000)? as u32;
+        let photons = int_in("photons", 100_000, 0, 1 << 32)? as u64;
+        let importons = int_in("importons", 100_000, 0, 1 << 32)? as u64;
+        let components = int_in("components", 8, 1, guiding::MAX_COMPONENTS as i64)? as usize;
+        let reduced_components = int_in("reduced_components", 4, 1, 8)? as usize;
+        let bsdf_components = int_in("bsdf_components", 8, 1, guiding::MAX_LOBE_COMPONENTS as i64)? as usize;
+        let training_seed = int_in("training_seed", 0, 0, i64::MAX)? as u64;
+        let bsdf_fraction = props.float("bsdf_fraction", 0.5)? as f32;
+        if !(bsdf_fraction > 0.0 && bsdf_fraction <= 1.0) {
+            return Err(props.error("bsdf_fraction", "must be in (0, 1]"));
+        }
+        let reduction_bound = props.float("reduction_bound", 1e-3)? as f32;
+        if !(reduction_bound >= 0.0 && reduction_bound.is_finite()) {
+            return Err(props.error("reduction_bound", "must be finite and non-negative"));
+        }
+        let near_delta_roughness = props.float("near_delta_roughness", 0.05)? as f32;
+        if !(near_delta_roughness >= 0.0 && near_delta_roughness.is_finite()) {
+            return Err(props.error("near_delta_roughness", "must be finite and non-negative"));
+        }
+        Ok(GuidedSettings {
+            kind,
+            path,
+            passes,
+            photons,
+            importons,
+            bsdf_fraction,
+            components,
+            reduced_components,
+            reduction_bound,
+            bsdf_components,
+            near_delta_roughness,
+            training_seed,
+        })
+    }
+
+    /// The guiding library's field configuration for these settings.
+    pub fn field_config(&self) -> FieldConfig {
+        let mut config = FieldConfig::default();
+        config.em.components = self.components;
+        config.reduce_components = self.reduced_components;
+        config.reduce_tau = self.reduction_bound;
+        config.seed = self.training_seed;
+        config
+    }
+
+    /// The lobe-table configuration for these settings.
+    pub fn lobe_config(&self) -> LobeConfig {
+        LobeConfig { components: self.bsdf_components, ..LobeConfig::default() }
+    }
+}
+
+/// What training produced and rendering reads.
+#[derive(Debug)]
+pub struct GuidingState {
+    /// The radiance field (frozen while rendering).
+    pub radiance: GuidingField,
+    /// BSDF lobe tables (`product` only; empty for `vorba`).
+    pub lobes: MaterialLobes,
+}
+
+impl GuidingState {
+    /// Bytes held by the guiding structures used for rendering.
+    pub fn memory_bytes(&self) -> u64 {
+        (self.radiance.memory_bytes() + self.lobes.memory_bytes()) as u64
+    }
+
+    /// Records in the radiance field.
+    pub fn records(&self) -> u64 {
+        self.radiance.records().len() as u64
+    }
+
+    /// Write the trained radiance field to `file` (the lobe tables are refitted on load: they
+    /// depend only on the materials).
+    pub fn save(&self, file: &Path) -> Result<()> {
+        self.radiance.save_file(file).map_err(|e| Error::in_file(file, format!("cannot save the guiding cache: {e}")))
+    }
+
+    /// Read a radiance field saved by [`GuidingState::save`] for `scene`; the lobe tables are
+    /// fitted for `settings`. A field trained on a scene with other bounds is refused.
+    pub fn load(file: &Path, scene: &Scene, settings: &GuidedSettings) -> Result<GuidingState> {
+        let radiance = GuidingField::load_file(file)
+            .map_err(|e| Error::in_file(file, format!("cannot load the guiding cache: {e}")))?;
+        let b = radiance.bounds();
+        let expect = train::scene_bounds(scene);
+        let tol = 1e-4 * expect.diagonal().max(1e-6);
+        let same = (0..3).all(|i| (b.min[i] - expect.min[i]).abs() <= tol && (b.max[i] - expect.max[i]).abs() <= tol);
+        if !same {
+            return Err(Error::in_file(
+                file,
+                "the guiding cache was trained on a scene with other bounds (not this scene)".to_string(),
+            ));
+        }
+        let lobes = match settings.kind {
+            GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config())?,
+            GuideKind::Vorba => MaterialLobes::default(),
+        };
+        Ok(GuidingState { radiance, lobes })
+    }
+}

@@ -1,0 +1,246 @@
+//! Training (Vorba et al. 2014, §1.4 of ALGORITHMS.md): importons and photons guide each other.
+//!
+//! Pass k:
+//! 1. `importons` importons leave the camera (uniform film positions, weight 1) and scatter with
+//!    the radiance field as guide ([`GuidedBsdf`], radiance transport). Every vertex with a
+//!    non-delta BSDF deposits a particle in the *importance* field: the position, the shading
+//!    normal on the side the importon came from, the direction back along its path, its
+//!    throughput (luminance) and the segment length. Misses of the radiance field queue records
+//!    there (they are created at the radiance field's next `end_pass`).
+//! 2. The importance field ends its pass: records queued by the previous photons are created,
+//!    every record is refreshed by stepwise EM on the new particles.
+//! 3. `photons` photons leave the emitters (an emitter chosen by power, then its `sample_ray`; flux
+//!    = weight / (probability · photons)) and scatter with the importance field as guide
+//!    (importance transport), depositing their flux in the *radiance* field the same way.
+//! 4. The radiance field ends its pass.
+//!
+//! Paths end at `max_depth` (as rendering) and by Russian roulette from `rr_depth` on, on the
+//! throughput relative to the starting weight (Mitsuba's rule), which also implements the lower
+//! bound of Vorba's weight window; particles above the window are not split (a guide's training
+//! data may be biased without biasing the image).
+//!
+//! Each particle's random numbers depend only on (training seed, pass, kind, index), and the
+//! guiding fields are independent of the order in which particles and queries arrive, so the
+//! trained field is the same at any thread count.
+
+use std::time::Instant;
+
+use guiding::{Bounds, GuidingField, Particle};
+use rayon::prelude::*;
+
+use super::lobes::MaterialLobes;
+use super::vertex::{Guide, GuidedBsdf};
+use super::{GuideKind, GuidedSettings, GuidingState};
+use crate::bsdf::{flags, TransportMode};
+use crate::error::{Error, Result};
+use crate::geometry::Ray;
+use crate::math::{Frame, Vec3};
+use crate::sampler::{mix64, Sampler};
+use crate::scene::Scene;
+use crate::spectrum::{luminance, Rgb};
+
+/// Particles traced per parallel work item.
+const CHUNK: u64 = 1024;
+
+/// The guiding field's bounds for `scene`: its bounding box (a unit box around the origin if the
+/// scene is empty or degenerate).
+pub fn scene_bounds(scene: &Scene) -> Bounds {
+    let b = &scene.bbox;
+    if b.is_empty() || !b.min.is_finite() || !b.max.is_finite() {
+        return Bounds { min: [-1.0; 3], max: [1.0; 3] };
+    }
+    Bounds { min: b.min.to_array(), max: b.max.to_array() }
+}
+
+/// A guiding library frame as a renderer frame.
+#[inline]
+pub fn frame_of(f: &guiding::Frame) -> Frame {
+    Frame { s: Vec3::from(f.tangent), t: Vec3::from(f.bitangent), n: Vec3::from(f.normal) }
+}
+
+/// What a training run did.
+#[derive(Clone, Debug, Default)]
+pub struct TrainingReport {
+    /// Seconds spent.
+    pub seconds: f64,
+    /// Particles stored in the radiance and importance fields, summed over passes.
+    pub particles: (u64, u64),
+    /// Records of the radiance field at the end.
+    pub records: u64,
+}
+
+/// The kind of particle.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Importon,
+    Photon,
+}
+
+/// Train the radiance field of `scene` (and fit the lobe tables for `product`). `progress`
+/// receives the fraction of passes done.
+pub fn train(
+    scene: &Scene,
+    settings: &GuidedSettings,
+    progress: &(dyn Fn(f64) + Sync),
+) -> Result<(GuidingState, TrainingReport)> {
+    let start = Instant::now();
+    let bounds = scene_bounds(scene);
+    let config = settings.field_config();
+    let field_error = |e: guiding::FieldError| Error::msg(format!("cannot build the guiding cache: {e}"));
+    let mut radiance = GuidingField::new(config.clone(), bounds).map_err(field_error)?;
+    let mut importance = GuidingField::new(config, bounds).map_err(field_error)?;
+    let lobes = match settings.kind {
+        GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config())?,
+        GuideKind::Vorba => MaterialLobes::default(),
+    };
+    let mut report = TrainingReport::default();
+    for pass in 0..settings.passes {
+        report.particles.1 += trace(scene, settings, pass, Kind::Importon, &radiance, &importance);
+        importance.end_pass();
+        report.particles.0 += trace(scene, settings, pass, Kind::Photon, &importance, &radiance);
+        radiance.end_pass();
+        progress((pass + 1) as f64 / settings.passes as f64);
+    }
+    drop(importance);
+    report.records = radiance.records().len() as u64;
+    report.seconds = start.elapsed().as_secs_f64();
+    Ok((GuidingState { radiance, lobes }, report))
+}
+
+/// Trace one pass of `kind` particles, guided by `guide` and depositing into `target`; returns
+/// the number of particles deposited.
+fn trace(
+    scene: &Scene,
+    settings: &GuidedSettings,
+    pass: u32,
+    kind: Kind,
+    guide: &GuidingField,
+    target: &GuidingField,
+) -> u64 {
+    let count = match kind {
+        Kind::Importon => settings.importons,
+        Kind::Photon => settings.photons,
+    };
+    if count == 0 || (kind == Kind::Photon && scene.emitters.is_empty()) {
+        return 0;
+    }
+    let stream = mix64(settings.training_seed ^ mix64(((pass as u64) << 1) | (kind == Kind::Photon) as u64));
+    (0..count.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|chunk| {
+            let mut batch = Vec::new();
+            for i in chunk * CHUNK..((chunk + 1) * CHUNK).min(count) {
+                let mut sampler = Sampler::from_seed(stream, i);
+                let start = match kind {
+                    Kind::Importon => {
+                        let film = sampler.next_2d();
+                        Some((scene.camera.generate_ray(film), Rgb::ONE))
+                    }
+                    Kind::Photon => emit(scene, &mut sampler, count),
+                };
+                if let Some((ray, weight)) = start {
+                    walk(scene, settings, kind, guide, ray, weight, &mut sampler, &mut batch);
+                }
+            }
+            target.add_particles(&batch);
+            batch.len() as u64
+        })
+        .sum()
+}
+
+/// A photon's first ray and flux (emitter chosen by the scene's light sampler).
+fn emit(scene: &Scene, sampler: &mut Sampler, count: u64) -> Option<(Ray, Rgb)> {
+    let (idx, pmf) = scene.light_sampler.sample(sampler.next_1d())?;
+    let u_pos = sampler.next_2d();
+    let u_dir = sampler.next_2d();
+    let (ray, w) = scene.emitters[idx].sample_ray(&scene.shapes, u_pos, u_dir)?;
+    let flux = w / (pmf * count as f32);
+    (pmf > 0.0 && crate::spectrum::is_finite(flux) && flux.max_element() > 0.0).then_some((ray, flux))
+}
+
+/// Follow one particle, depositing at every non-delta vertex.
+#[allow(clippy::too_many_arguments)]
+fn walk(
+    scene: &Scene,
+    settings: &GuidedSettings,
+    kind: Kind,
+    guide_field: &GuidingField,
+    mut ray: Ray,
+    start: Rgb,
+    sampler: &mut Sampler,
+    batch: &mut Vec<Particle>,
+) {
+    let mode = match kind {
+        Kind::Importon => TransportMode::Radiance,
+        Kind::Photon => TransportMode::Importance,
+    };
+    let start_lum = luminance(start);
+    if !(start_lum > 0.0) {
+        return;
+    }
+    let mut throughput = start;
+    let mut eta = 1.0f32;
+    let max_depth = settings.path.max_depth;
+    let mut depth = 0i32;
+    loop {
+        // A particle's vertex at depth d starts a path segment d + 1 (camera side) or ends one
+        // (light side): both are bounded by max_depth.
+        if max_depth >= 0 && depth + 1 > max_depth {
+            break;
+        }
+        let Some(si) = scene.intersect(&ray) else { break };
+        let bsdf_index = scene.shapes[si.shape as usize].bsdf;
+        let bsdf = &scene.bsdfs[bsdf_index as usize];
+        let bsdf_flags = bsdf.flags();
+        let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+        let smooth = bsdf_flags & flags::SMOOTH != 0;
+        if smooth {
+            let w = luminance(throughput);
+            if w > 0.0 && w.is_finite() {
+                batch.push(Particle {
+                    position: si.p.to_array(),
+                    normal: n.to_array(),
+                    direction: (-ray.d).to_array(),
+                    weight: w,
+                    distance: si.t,
+                });
+            }
+        }
+        let guide = if smooth && super::lobes::specular_roughness(bsdf, si.uv, si.wi) >= settings.near_delta_roughness {
+            match guide_field.query_or_create(si.p.to_array(), n.to_array()) {
+                Some(r) => Guide::Radiance { frame: frame_of(r.record.frame()), mixture: r.record.mixture() },
+                None => Guide::None,
+            }
+        } else {
+            Guide::None
+        };
+        let gb = GuidedBsdf {
+            bsdf,
+            mode,
+            uv: si.uv,
+            shading: si.sh,
+            wi: si.wi,
+            guide,
+            bsdf_fraction: settings.bsdf_fraction,
+        };
+        let u_sel = sampler.next_1d();
+        let u1 = sampler.next_1d();
+        let u2 = sampler.next_2d();
+        let Some(s) = gb.sample(u_sel, u1, u2) else { break };
+        throughput *= s.weight;
+        eta *= s.eta;
+        ray = si.spawn_ray(s.d);
+        depth += 1;
+        let ratio = luminance(throughput) / start_lum;
+        if !(ratio > 0.0) || !ratio.is_finite() {
+            break;
+        }
+        if depth >= settings.path.rr_depth {
+            let q = (throughput.max_element() / start.max_element() * eta * eta).min(0.95);
+            if !(q > 0.0) || sampler.next_1d() >= q {
+                break;
+            }
+            throughput /= q;
+        }
+    }
+}

@@ -1,0 +1,172 @@
+//! The complete guided sampling routine at one path vertex: one-sample MIS (balance heuristic)
+//! of BSDF sampling and guide sampling, with the density the integrator divides by.
+//!
+//! With probability `bsdf_fraction` = c the BSDF samples the direction, otherwise the guide: the
+//! learnt incident-radiance mixture of the vertex's record (`vorba`) or its product with the
+//! BSDF's lobe mixture (`product`). Either way a non-delta direction ω has the density
+//! `c·p_bsdf(ω) + (1 − c)·p_guide(ω)` and the weight `f·|cos|/that`. A delta lobe chosen by the BSDF
+//! has weight `bs.weight / c`: the guide never produces that direction, so its share of the
+//! one-sample estimator is the BSDF's alone (Vorba's `GuidedBRDF`). Guide samples that leave the
+//! chart count as failed samples (zero contribution), and the guide densities are those of the
+//! untruncated mixtures, so the estimator stays unbiased.
+
+use guiding::{Gmm, LambertDisk, ProductGmm};
+
+use crate::bsdf::{flags, Bsdf, TransportMode};
+use crate::math::{Frame, Vec2, Vec3};
+use crate::spectrum::Rgb;
+
+/// What guides a vertex, in a chart of its own frame (z = the record's normal).
+#[derive(Clone, Debug)]
+pub enum Guide<'a> {
+    /// No guide: BSDF sampling alone.
+    None,
+    /// The record's incident-radiance mixture (Vorba et al. 2014).
+    Radiance {
+        /// The chart's frame (world).
+        frame: Frame,
+        /// The mixture in the Lambert disk of `frame`.
+        mixture: &'a Gmm,
+    },
+    /// The product of the reduced radiance mixture and the BSDF lobe (Herholz et al. 2016).
+    Product {
+        /// The chart's frame (world).
+        frame: Frame,
+        /// The normalised product mixture in the Lambert disk of `frame`.
+        mixture: Box<ProductGmm>,
+    },
+}
+
+impl Guide<'_> {
+    /// Whether there is a guide distribution.
+    #[inline]
+    pub fn is_some(&self) -> bool {
+        !matches!(self, Guide::None)
+    }
+
+    /// Density per unit solid angle of [`Guide::sample`] at the world direction `d`.
+    #[inline]
+    pub fn pdf(&self, d: Vec3) -> f32 {
+        match self {
+            Guide::None => 0.0,
+            Guide::Radiance { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
+            Guide::Product { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
+        }
+    }
+
+    /// A world direction from the guide, or `None` (no guide, or a sample outside the chart).
+    #[inline]
+    pub fn sample(&self, u: [f32; 3]) -> Option<Vec3> {
+        let (frame, local) = match self {
+            Guide::None => return None,
+            Guide::Radiance { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
+            Guide::Product { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
+        };
+        let d = frame.to_world(Vec3::from(local));
+        d.is_finite().then_some(d)
+    }
+}
+
+/// A sampled direction with everything the integrator needs.
+#[derive(Clone, Copy, Debug)]
+pub struct GuidedSample {
+    /// World direction.
+    pub d: Vec3,
+    /// Direction in the shading frame.
+    pub wo: Vec3,
+    /// f·|cos| / pdf.
+    pub weight: Rgb,
+    /// The combined density of the routine at `d` (for MIS with emitter sampling); for a delta
+    /// lobe, the BSDF's discrete probability times c (unused by MIS).
+    pub pdf: f32,
+    /// Relative index of refraction of the sampled lobe (1 for reflection).
+    pub eta: f32,
+    /// Whether a delta lobe was sampled.
+    pub delta: bool,
+}
+
+/// The guided BSDF of one vertex.
+pub struct GuidedBsdf<'a> {
+    /// The material.
+    pub bsdf: &'a Bsdf,
+    /// Radiance (camera paths, importons) or importance (photons).
+    pub mode: TransportMode,
+    /// Surface uv.
+    pub uv: Vec2,
+    /// The shading frame (world).
+    pub shading: Frame,
+    /// Direction towards the previous vertex, in the shading frame.
+    pub wi: Vec3,
+    /// The guide.
+    pub guide: Guide<'a>,
+    /// Probability c of BSDF sampling when there is a guide.
+    pub bsdf_fraction: f32,
+}
+
+impl GuidedBsdf<'_> {
+    /// The effective BSDF-sampling probability: 1 without a guide.
+    #[inline]
+    fn c(&self) -> f32 {
+        if self.guide.is_some() {
+            self.bsdf_fraction
+        } else {
+            1.0
+        }
+    }
+
+    /// Sample a direction: `u_sel` chooses the strategy, `u1, u2` feed it.
+    pub fn sample(&self, u_sel: f32, u1: f32, u2: Vec2) -> Option<GuidedSample> {
+        let c = self.c();
+        if u_sel < c {
+            let bs = self.bsdf.sample(self.mode, self.uv, self.wi, u1, u2)?;
+            let d = self.shading.to_world(bs.wo);
+            if bs.lobe & flags::DELTA != 0 {
+                return Some(GuidedSample {
+                    d,
+                    wo: bs.wo,
+                    weight: bs.weight / c,
+                    pdf: bs.pdf * c,
+                    eta: bs.eta,
+                    delta: true,
+                });
+            }
+            if c >= 1.0 {
+                return Some(GuidedSample { d, wo: bs.wo, weight: bs.weight, pdf: bs.pdf, eta: bs.eta, delta: false });
+            }
+            let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, bs.wo);
+            self.finish(d, bs.wo, f, bsdf_pdf, bs.eta)
+        } else {
+            let d = self.guide.sample([u1, u2.x, u2.y])?;
+            let wo = self.shading.to_local(d);
+            let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, wo);
+            // η only steers Russian roulette (any choice is unbiased); guide directions lie on the
+            // record's side, i.e. reflection.
+            self.finish(d, wo, f, bsdf_pdf, 1.0)
+        }
+    }
+
+    fn finish(&self, d: Vec3, wo: Vec3, f: Rgb, bsdf_pdf: f32, eta: f32) -> Option<GuidedSample> {
+        let c = self.c();
+        let pdf = c * bsdf_pdf + (1.0 - c) * self.guide.pdf(d);
+        if !(pdf > 0.0) || !pdf.is_finite() || f == Rgb::ZERO {
+            return None;
+        }
+        let weight = f / pdf;
+        crate::spectrum::is_finite(weight).then_some(GuidedSample { d, wo, weight, pdf, eta, delta: false })
+    }
+
+    /// f·|cos| and the combined density of [`GuidedBsdf::sample`] at the world direction `d`
+    /// (non-delta part).
+    pub fn eval_pdf(&self, d: Vec3) -> (Rgb, f32) {
+        let wo = self.shading.to_local(d);
+        let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, wo);
+        let c = self.c();
+        let pdf = if c >= 1.0 { bsdf_pdf } else { c * bsdf_pdf + (1.0 - c) * self.guide.pdf(d) };
+        (f, pdf)
+    }
+
+    /// The combined density at the world direction `d`.
+    pub fn pdf(&self, d: Vec3) -> f32 {
+        self.eval_pdf(d).1
+    }
+}
