@@ -30,6 +30,8 @@
 
 pub mod lobes;
 pub mod path;
+#[cfg(test)]
+mod tests;
 pub mod train;
 pub mod vertex;
 

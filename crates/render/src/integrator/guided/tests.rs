@@ -1,0 +1,1 @@
+//! Tests of the guided sampling routine (χ² against the combined density).
