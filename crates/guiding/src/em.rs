@@ -54,7 +54,7 @@
 //! * random restarts are not offered (Vorba's default `nRandomRestarts` is 0).
 
 use crate::chart::{Chart, ConcentricSquare, Domain, Point};
-use crate::gmm::{Gmm, MAX_COMPONENTS};
+use crate::gmm::{fast_exp, fast_ln, Gmm, MAX_COMPONENTS};
 use crate::rng::SplitMix64;
 
 /// A weighted point of a chart's plane: a training particle.
@@ -77,7 +77,7 @@ impl Sample {
 /// Parameters of the stepwise EM. [`Default`] is Vorba's configuration in his unit-square chart.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EmConfig {
-    /// Number of components K (1..=16; Vorba: `nMaxComponents` = 8).
+    /// Number of components K (1..=8 = `MAX_COMPONENTS`; Vorba: `nMaxComponents` = 8).
     pub components: usize,
     /// Step-size exponent α of η = (k+1)^−α, in (0.5, 1] (Vorba: 0.7).
     pub alpha: f32,
@@ -167,7 +167,7 @@ pub struct EmState {
 
 impl EmState {
     /// A new state with a random initial mixture (Vorba's `randomInit`), deterministic given
-    /// `seed`, and empty statistics. Out-of-range settings are clamped: K to 1..=16, α to
+    /// `seed`, and empty statistics. Out-of-range settings are clamped: K to 1..=8, α to
     /// (0.5, 1] (0.7 if not finite), the batch size to ≥ 1.
     pub fn new(config: EmConfig, seed: u64) -> Self {
         let mut config = config;
@@ -284,7 +284,7 @@ impl EmState {
         for _ in 0..kc {
             let u = [self.rng.next_f32(), self.rng.next_f32()];
             let mean = self.config.domain.uniform(u);
-            // Cannot fail: the capacity is 16 ≥ K and init_variance > 0 (checked in `new`).
+            // Cannot fail: the capacity is MAX_COMPONENTS ≥ K and init_variance > 0 (checked in `new`).
             let pushed = m.push_precision(1.0 / kc as f32, mean, prec);
             debug_assert!(pushed.is_some());
         }
@@ -325,12 +325,14 @@ impl EmState {
             return false;
         }
         let mut denom = 0.0;
+        // fast_exp/fast_ln: relative error below 1e−6, far inside what the statistics resolve,
+        // and a fraction of the cost of libm's (this loop dominates training).
         for p in post.iter_mut().take(kc) {
-            *p = (*p - max).exp();
+            *p = fast_exp(*p - max);
             denom += *p;
         }
         let inv_denom = 1.0 / denom;
-        let eta = ((self.k + 1) as f32).powf(-self.config.alpha);
+        let eta = fast_exp(-self.config.alpha * fast_ln((self.k + 1) as f32));
         let keep = 1.0 - eta;
         let w = s.weight;
         self.mean_weight = keep * self.mean_weight + eta * w;

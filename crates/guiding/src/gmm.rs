@@ -4,7 +4,7 @@
 //! no heap). Each component is stored as Vorba et al.'s code stores it: weight, mean, precision
 //! matrix Λ = Σ⁻¹ (symmetric 2×2: `xx, xy, yy`) and the log normaliser
 //! `ln(1/(2π√det Σ)) = ½ ln det Λ − ln 2π`, so evaluation needs no inversion.
-//! [`Gmm`] is the mixture of up to [`MAX_COMPONENTS`] = 16 components used for guiding
+//! [`Gmm`] is the mixture of up to [`MAX_COMPONENTS`] = 8 components used for guiding
 //! distributions; the product of two of them lives in a larger `Mixture<64>` (see `product`).
 //! The weights of a mixture always sum to one.
 //!
@@ -20,7 +20,7 @@ use crate::chart::{Chart, Dir, Point};
 use std::f32::consts::PI;
 
 /// Capacity of a guiding mixture [`Gmm`].
-pub const MAX_COMPONENTS: usize = 16;
+pub const MAX_COMPONENTS: usize = 8;
 
 /// A guiding mixture: at most [`MAX_COMPONENTS`] components.
 pub type Gmm = Mixture<MAX_COMPONENTS>;
@@ -667,8 +667,8 @@ pub(crate) mod tests {
         assert!(Gmm::from_components(&[comp(-1.0, [0.0, 0.0], iso(1.0))]).is_none());
         assert!(Gmm::from_components(&[comp(0.0, [0.0, 0.0], iso(1.0))]).is_none());
         assert!(Gmm::from_components(&[comp(1.0, [f32::NAN, 0.0], iso(1.0))]).is_none());
-        assert!(Gmm::from_components(&vec![comp(1.0, [0.0, 0.0], iso(1.0)); 17]).is_none());
-        assert!(Gmm::from_components(&vec![comp(1.0, [0.0, 0.0], iso(1.0)); 16]).is_some());
+        assert!(Gmm::from_components(&vec![comp(1.0, [0.0, 0.0], iso(1.0)); MAX_COMPONENTS + 1]).is_none());
+        assert!(Gmm::from_components(&vec![comp(1.0, [0.0, 0.0], iso(1.0)); MAX_COMPONENTS]).is_some());
     }
 
     #[test]

@@ -14,8 +14,8 @@
 //!            position 3 f32, normal 3 f32, radius f32,
 //!            stats: particles u64, weight sum f64, weighted distance f64, search radius f32,
 //!                   last found u32, undersampled u8, created pass u32, updates u32,
-//!            EM state: component count u8, 16 lanes × (weight, mean x, mean y, precision xx,
-//!                   xy, yy, log normaliser) f32, 16 log weights, 6 × 16 statistics, mean weight
+//!            EM state: component count u8, MAX_COMPONENTS (8) lanes × (weight, mean x, mean y, precision xx,
+//!                   xy, yy, log normaliser) f32, 8 log weights, 6 × 8 statistics, mean weight
 //!                   f32, k u64, n cap u64, generator state u64
 //! ```
 //!
@@ -41,7 +41,7 @@ use std::path::Path;
 /// Magic bytes at the start of a saved field.
 pub const MAGIC: [u8; 8] = *b"PGCACHE\0";
 /// Version of the binary layout.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 /// The version of this crate, which must match the saving crate's.
 pub const CRATE_VERSION: &str = env!("CARGO_PKG_VERSION");
 /// Bytes per stored record.

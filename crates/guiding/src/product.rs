@@ -569,7 +569,7 @@ mod tests {
                 }
                 assert_clean_tail(&fast);
                 if ka * kb <= 16 {
-                    let mut small = Gmm::new();
+                    let mut small = Mixture::<16>::new();
                     product_into(&random_mixture(4, 7), &random_mixture(4, 8), &mut small);
                     let l16 = product_into(&a, &b, &mut small).unwrap();
                     assert_eq!(l16, lf);
@@ -629,14 +629,14 @@ mod tests {
     #[test]
     fn capacity_and_empty_factors() {
         let one = [comp(1.0, [0.0, 0.0], iso(0.3))];
-        let g16 = Gmm::from_components(&[one[0]; 16]).unwrap();
+        let g16 = Mixture::<16>::from_components(&[one[0]; 16]).unwrap();
         let g4 = Gmm::from_components(&[one[0]; 4]).unwrap();
         let g5 = Gmm::from_components(&[one[0]; 5]).unwrap();
         assert!(product(&g16, &g4).is_some()); // 64 components
         assert!(product(&g16, &g5).is_none()); // 80 > 64
         assert!(product(&Gmm::new(), &g4).is_none());
         // Two reduced 4-component factors fit a 16-component mixture.
-        let mut out = Gmm::new();
+        let mut out = Mixture::<16>::new();
         let lm = product_into(&g4, &g4, &mut out).unwrap();
         assert_eq!(out.len(), 16);
         // Identical factors N(0, 0.09 I)²: ∫ = N(0 | 0, 0.18 I) = 1/(2π·0.18).

@@ -258,7 +258,7 @@ mod tests {
         for c in [[0.0f32, 0.0], [0.0, 1.0], [1.0, 0.0], [-1.0, 0.0]] {
             cs.push(comp(0.1, c, iso(0.05)));
         }
-        let g = Gmm::from_components(&cs).unwrap();
+        let g = Mixture::<16>::from_components(&cs).unwrap();
         let tau = 0.005;
         let (r, info) = reduce(&g, 16, tau);
         assert_eq!(info.merges, 4, "{info:?}");

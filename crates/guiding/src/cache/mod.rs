@@ -864,6 +864,20 @@ impl GuidingField {
         refreshed
     }
 
+    /// Releases what only training needs: the particle set and its kd-tree, the staged
+    /// particles and the queued queries (their capacity too). Lookups are unaffected; a later
+    /// [`GuidingField::end_pass`] refreshes from the particles added after this call. Called
+    /// when training ends, so that [`GuidingField::memory_bytes`] is what rendering holds.
+    pub fn release_training_data(&mut self) {
+        self.particles = ParticleTree::build(Vec::new());
+        *lock(&self.staged) = Vec::new();
+        for shard in &self.pending {
+            *lock(shard) = Vec::new();
+        }
+        self.records.shrink_to_fit();
+        self.entries.shrink_to_fit();
+    }
+
     /// Memory held by the field in bytes (records, lookup structure, particles, queues).
     pub fn memory_bytes(&self) -> usize {
         std::mem::size_of::<Self>()

@@ -7,7 +7,10 @@ use crate::cache::tests::{disk_particles, train, Scene};
 fn small_field() -> GuidingField {
     let mut rng = chi2::Uniform::new(3);
     let bounds = Bounds { min: [0.0; 3], max: [10.0; 3] };
-    let mut field = GuidingField::new(FieldConfig::default(), bounds).unwrap();
+    // Six components: the unused mixture lanes are part of the format and checked too.
+    let mut config = FieldConfig::default();
+    config.em.components = 6;
+    let mut field = GuidingField::new(config, bounds).unwrap();
     let f = Frame::from_normal([0.0, 0.0, 1.0]);
     let g = crate::gmm::tests::disk_mixtures()[1].1;
     let mut ps = disk_particles(&mut rng, [5.0, 5.0, 5.0], &f, 0.05, 300, &g, 1.0);
@@ -119,10 +122,11 @@ fn every_flipped_byte_is_detected() {
 fn other_versions_are_refused() {
     let bytes = small_field().to_bytes();
     let mut d = bytes.clone();
-    d[8..12].copy_from_slice(&2u32.to_le_bytes());
+    let other = FORMAT_VERSION + 1;
+    d[8..12].copy_from_slice(&other.to_le_bytes());
     match GuidingField::from_bytes(&d) {
-        Err(e @ PersistError::UnsupportedFormat { found: 2, expected: FORMAT_VERSION }) => {
-            assert!(e.to_string().contains("format version 2"), "{e}");
+        Err(e @ PersistError::UnsupportedFormat { found, expected: FORMAT_VERSION }) if found == other => {
+            assert!(e.to_string().contains(&format!("format version {other}")), "{e}");
         }
         other => panic!("{other:?}"),
     }
@@ -192,15 +196,19 @@ fn inconsistent_contents_are_refused_even_with_valid_checksums() {
     set(&mut d, mix_at + 1 + 24, &7.0f32.to_le_bytes());
     expect_corrupt(d, "normaliser");
     let mut d = bytes.clone();
-    set(&mut d, mix_at + 1 + 15 * 28, &1.0f32.to_le_bytes());
+    set(&mut d, mix_at + 1 + (MAX_COMPONENTS - 1) * 28, &1.0f32.to_le_bytes());
     expect_corrupt(d, "unused mixture lane");
     // A statistic that is not finite.
     let mut d = bytes.clone();
-    set(&mut d, mix_at + 1 + 16 * 28 + 16 * 4, &f32::INFINITY.to_le_bytes());
+    set(&mut d, mix_at + 1 + MAX_COMPONENTS * 28 + MAX_COMPONENTS * 4, &f32::INFINITY.to_le_bytes());
     expect_corrupt(d, "EM state");
     // An EM sample count beyond any training (it would overflow when training continues).
     let mut d = bytes.clone();
-    set(&mut d, mix_at + 1 + 16 * 28 + 16 * 4 + 6 * 16 * 4 + 4, &u64::MAX.to_le_bytes());
+    set(
+        &mut d,
+        mix_at + 1 + MAX_COMPONENTS * 28 + MAX_COMPONENTS * 4 + 6 * MAX_COMPONENTS * 4 + 4,
+        &u64::MAX.to_le_bytes(),
+    );
     expect_corrupt(d, "sample count");
     let mut d = bytes.clone();
     set(&mut d, records_at + 28, &u64::MAX.to_le_bytes());

@@ -45,7 +45,8 @@ impl Integrator {
     pub fn new(name: &str, scene_props: Option<&Properties>, overrides: &Options) -> Result<Integrator> {
         let mut props = match scene_props {
             Some(p) if p.plugin == name => p.clone(),
-            _ => Properties::new(name, Default::default()),
+            Some(p) => inherit_path_parameters(p, name)?,
+            None => Properties::new(name, Default::default()),
         };
         apply_overrides(&mut props, overrides);
         let integrator = match name {
@@ -93,6 +94,23 @@ impl Integrator {
             },
         }
     }
+}
+
+/// Properties for integrator `name` when the scene names another one: the parameters every
+/// integrator here shares with Mitsuba's `path` (`max_depth`, `rr_depth`, `hide_emitters`) carry
+/// over, so that `--integrator vorba` on a scene made for `path` renders the same light paths.
+fn inherit_path_parameters(scene: &Properties, name: &str) -> Result<Properties> {
+    use crate::scene::properties::Value;
+    let mut props = Properties::new(name, Default::default());
+    for key in ["max_depth", "rr_depth"] {
+        if let Some(v) = scene.int_opt(key)? {
+            props.replace(key, Value::Int(v));
+        }
+    }
+    if scene.has("hide_emitters") {
+        props.replace("hide_emitters", Value::Bool(scene.bool("hide_emitters", false)?));
+    }
+    Ok(props)
 }
 
 /// Replace or add integrator parameters from `key=value` strings (numbers, booleans, strings).

@@ -175,8 +175,9 @@ impl GuidingState {
     /// Read a radiance field saved by [`GuidingState::save`] for `scene`; the lobe tables are
     /// fitted for `settings`. A field trained on a scene with other bounds is refused.
     pub fn load(file: &Path, scene: &Scene, settings: &GuidedSettings) -> Result<GuidingState> {
-        let radiance = GuidingField::load_file(file)
+        let mut radiance = GuidingField::load_file(file)
             .map_err(|e| Error::in_file(file, format!("cannot load the guiding cache: {e}")))?;
+        radiance.release_training_data();
         let b = radiance.bounds();
         let expect = train::scene_bounds(scene);
         let tol = 1e-4 * expect.diagonal().max(1e-6);

@@ -102,6 +102,7 @@ pub fn train(
         progress((pass + 1) as f64 / settings.passes as f64);
     }
     drop(importance);
+    radiance.release_training_data();
     report.records = radiance.records().len() as u64;
     report.seconds = start.elapsed().as_secs_f64();
     Ok((GuidingState { radiance, lobes }, report))
