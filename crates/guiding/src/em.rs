@@ -303,7 +303,8 @@ impl EmState {
 
     fn refresh_log_weights(&mut self) {
         for h in 0..self.mixture.len() {
-            self.log_weight[h] = self.mixture.weight(h).ln();
+            let w = self.mixture.weight(h);
+            self.log_weight[h] = if w >= f32::MIN_POSITIVE { fast_ln(w) } else { w.ln() };
         }
     }
 

@@ -403,8 +403,9 @@ impl<const N: usize> Mixture<N> {
         if !max.is_finite() {
             return f32::NEG_INFINITY;
         }
-        let s: f32 = terms[..self.len].iter().map(|t| (t - max).exp()).sum();
-        max + s.ln()
+        // fast_exp/fast_ln (relative error < 4e−7): EM fits evaluate this once per sample and sweep.
+        let s: f32 = terms[..self.len].iter().map(|t| fast_exp(t - max)).sum();
+        max + fast_ln(s)
     }
 
     /// Draws a point of the plane from the untruncated mixture: `u[0]` chooses the component by

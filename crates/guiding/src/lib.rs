@@ -14,7 +14,8 @@
 //!   roughness parameter ([`BsdfTable`], Herholz et al. 2016), fitted from BSDF closures, with
 //!   interpolation between roughness rows, a binary file format and a cache ([`TableStore`]).
 //! * [`cache`]: Vorba's spatial cache, the [`GuidingField`]: lazily created records with
-//!   validity radii, progressive refresh, lock-free lookups.
+//!   validity radii, progressive refresh, lock-free lookups; and the [`FrozenField`] rendering
+//!   reads (the lookup structure and one mixture per record, nothing of training).
 //! * [`persist`]: saving and loading a trained field (versioned, checksummed binary format).
 
 // Structure-of-arrays code indexes several arrays in lockstep.
@@ -34,7 +35,10 @@ pub use bsdf_table::{
     BinFit, BsdfTable, Lobe, LobeGmm, MixtureLerp, TableConfig, TableError, TableSource, TableStore,
     MAX_LOBE_COMPONENTS,
 };
-pub use cache::{Bounds, FieldConfig, FieldError, Frame, GuidingField, Particle, Record, RecordRef};
+pub use cache::{
+    Bounds, FieldConfig, FieldError, Frame, FrozenField, FrozenMixture, FrozenRecord, GuidingField, Particle, Record,
+    RecordRef,
+};
 pub use chart::{Chart, ConcentricSquare, Dir, Domain, LambertDisk, Point};
 pub use em::{EmConfig, EmState, FitInfo, Sample};
 pub use gmm::{Component, Gmm, Mixture, MAX_COMPONENTS};

@@ -70,11 +70,13 @@
 //! recompute radii and clamp neighbours sequentially in record order. The result is bit for bit
 //! independent of the number of threads.
 
+mod frozen;
 mod grid;
 mod kdtree;
 pub(crate) mod math;
 mod record;
 
+pub use frozen::{FrozenField, FrozenMixture, FrozenRecord};
 pub use kdtree::{Neighbor, Particle, ParticleTree, LEAF_SIZE};
 pub use math::Vec3;
 pub use record::{Frame, Record, RecordStats};
@@ -267,7 +269,7 @@ impl Query {
 
 /// The lookup data of a record, packed (32 bytes).
 #[derive(Clone, Copy, Debug, PartialEq)]
-struct Entry {
+pub(crate) struct Entry {
     center: Vec3,
     radius2: f32,
     normal: Vec3,
@@ -275,6 +277,29 @@ struct Entry {
 }
 
 const SHARDS: usize = 16;
+
+/// The lookup rule (module docs): among the spheres of `grid` containing `p` whose normals pass
+/// the normal test, the one of least score, ties to the lower index.
+#[inline]
+pub(crate) fn find_in(entries: &[Entry], grid: &SphereGrid, inv_max: f32, p: Vec3, n: Vec3) -> Option<u32> {
+    let mut best = (f32::INFINITY, u32::MAX);
+    grid.for_each_candidate(p, |i| {
+        let e = &entries[i as usize];
+        let d2 = dist2(p, e.center);
+        if !(d2 <= e.radius2) {
+            return;
+        }
+        let normal_term = 2.0 * (1.001 - dot(n, e.normal)).max(0.0).sqrt();
+        if !(normal_term <= 1.0) {
+            return;
+        }
+        let score = d2.sqrt() * inv_max + normal_term;
+        if score < best.0 || (score == best.0 && i < best.1) {
+            best = (score, i);
+        }
+    });
+    (best.1 != u32::MAX).then_some(best.1)
+}
 
 /// The spheres listed where a point lies (either form of the grid).
 trait Candidates {
@@ -559,24 +584,7 @@ impl GuidingField {
 
     #[inline]
     fn find(&self, p: Vec3, n: Vec3) -> Option<u32> {
-        let inv_max = self.derived.inv_max_radius;
-        let mut best = (f32::INFINITY, u32::MAX);
-        self.grid.for_each_candidate(p, |i| {
-            let e = &self.entries[i as usize];
-            let d2 = dist2(p, e.center);
-            if !(d2 <= e.radius2) {
-                return;
-            }
-            let normal_term = 2.0 * (1.001 - dot(n, e.normal)).max(0.0).sqrt();
-            if !(normal_term <= 1.0) {
-                return;
-            }
-            let score = d2.sqrt() * inv_max + normal_term;
-            if score < best.0 || (score == best.0 && i < best.1) {
-                best = (score, i);
-            }
-        });
-        (best.1 != u32::MAX).then_some(best.1)
+        find_in(&self.entries, &self.grid, self.derived.inv_max_radius, p, n)
     }
 
     fn rebuild_lookup(&mut self) {

@@ -200,20 +200,25 @@ pub fn render(
         None => None,
         Some(g) => {
             let state = match &settings.load_guiding {
-                Some(file) => GuidingState::load(file, scene, g)?,
+                Some(file) => {
+                    if settings.save_guiding.is_some() {
+                        return Err(Error::msg("--save-guiding and --load-guiding exclude each other"));
+                    }
+                    guided::load_state(file, scene, g)?
+                }
                 None => {
                     training_passes = g.passes;
                     let report = |f: f64| match settings.time_budget {
                         Some(b) => progress((start.elapsed().as_secs_f64() / b).min(1.0)),
                         None => progress(TRAINING_SHARE * f),
                     };
-                    let (state, _) = guided::train::train(scene, g, &report)?;
-                    state
+                    let (field, lobes, _) = guided::train::train(scene, g, &report)?;
+                    if let Some(file) = &settings.save_guiding {
+                        guided::save_field(&field, file)?;
+                    }
+                    GuidingState::new(&field, g, lobes)
                 }
             };
-            if let Some(file) = &settings.save_guiding {
-                state.save(file)?;
-            }
             Some(state)
         }
     };

@@ -19,7 +19,7 @@
 //! | `importons` | 100000 | importons traced per pass |
 //! | `bsdf_fraction` | 0.5 | probability of BSDF sampling at a guided vertex (Vorba's c) |
 //! | `components` | 8 | Gaussian components per radiance mixture (1..=16) |
-//! | `reduced_components` | 4 | components of the reduced radiance mixture for products (1..=8) |
+//! | `reduced_components` | 4 | components of the reduced radiance mixture for products (1..=4) |
 //! | `reduction_bound` | 0.001 | Runnalls KL bound below which components are merged further |
 //! | `bsdf_components` | 8 | most components per BSDF lobe mixture (1..=8) |
 //! | `near_delta_roughness` | 0.05 | purely specular lobes smoother than this use BSDF sampling alone |
@@ -37,7 +37,7 @@ pub mod vertex;
 
 use std::path::Path;
 
-use guiding::{FieldConfig, GuidingField};
+use guiding::{FieldConfig, FrozenField, FrozenMixture, GuidingField};
 
 use crate::error::{Error, Result};
 use crate::scene::properties::Properties;
@@ -99,7 +99,7 @@ impl GuidedSettings {
         let photons = int_in("photons", 100_000, 0, 1 << 32)? as u64;
         let importons = int_in("importons", 100_000, 0, 1 << 32)? as u64;
         let components = int_in("components", 8, 1, guiding::MAX_COMPONENTS as i64)? as usize;
-        let reduced_components = int_in("reduced_components", 4, 1, 8)? as usize;
+        let reduced_components = int_in("reduced_components", 4, 1, REDUCED_CAPACITY as i64)? as usize;
         let bsdf_components = int_in("bsdf_components", 8, 1, guiding::MAX_LOBE_COMPONENTS as i64)? as usize;
         let training_seed = int_in("training_seed", 0, 0, i64::MAX)? as u64;
         let bsdf_fraction = props.float("bsdf_fraction", 0.5)? as f32;
@@ -146,52 +146,71 @@ impl GuidedSettings {
     }
 }
 
-/// What training produced and rendering reads.
+/// Capacity of the reduced radiance mixtures rendering keeps for `product`.
+pub const REDUCED_CAPACITY: usize = 4;
+
+/// What rendering reads: the frozen radiance field and, for `product`, the lobe tables.
 #[derive(Debug)]
 pub struct GuidingState {
-    /// The radiance field (frozen while rendering).
-    pub radiance: GuidingField,
+    /// `vorba`: the learnt radiance mixtures.
+    pub learnt: Option<FrozenField<{ guiding::MAX_COMPONENTS }>>,
+    /// `product`: the reduced radiance mixtures.
+    pub reduced: Option<FrozenField<REDUCED_CAPACITY>>,
     /// BSDF lobe tables (`product` only; empty for `vorba`).
     pub lobes: MaterialLobes,
 }
 
 impl GuidingState {
+    /// Freeze a trained radiance field for `settings.kind`, with the lobe tables (`product`).
+    pub fn new(field: &GuidingField, settings: &GuidedSettings, lobes: MaterialLobes) -> GuidingState {
+        match settings.kind {
+            GuideKind::Vorba => {
+                GuidingState { learnt: Some(field.freeze(FrozenMixture::Learnt)), reduced: None, lobes }
+            }
+            GuideKind::Product => {
+                GuidingState { learnt: None, reduced: Some(field.freeze(FrozenMixture::Reduced)), lobes }
+            }
+        }
+    }
+
     /// Bytes held by the guiding structures used for rendering.
     pub fn memory_bytes(&self) -> u64 {
-        (self.radiance.memory_bytes() + self.lobes.memory_bytes()) as u64
+        let field = self.learnt.as_ref().map_or(0, |f| f.memory_bytes())
+            + self.reduced.as_ref().map_or(0, |f| f.memory_bytes());
+        (field + self.lobes.memory_bytes()) as u64
     }
 
     /// Records in the radiance field.
     pub fn records(&self) -> u64 {
-        self.radiance.records().len() as u64
+        (self.learnt.as_ref().map_or(0, |f| f.len()) + self.reduced.as_ref().map_or(0, |f| f.len())) as u64
     }
+}
 
-    /// Write the trained radiance field to `file` (the lobe tables are refitted on load: they
-    /// depend only on the materials).
-    pub fn save(&self, file: &Path) -> Result<()> {
-        self.radiance.save_file(file).map_err(|e| Error::in_file(file, format!("cannot save the guiding cache: {e}")))
-    }
+/// Write a trained radiance field to `file` (the lobe tables are refitted on load: they depend
+/// only on the materials).
+pub fn save_field(field: &GuidingField, file: &Path) -> Result<()> {
+    field.save_file(file).map_err(|e| Error::in_file(file, format!("cannot save the guiding cache: {e}")))
+}
 
-    /// Read a radiance field saved by [`GuidingState::save`] for `scene`; the lobe tables are
-    /// fitted for `settings`. A field trained on a scene with other bounds is refused.
-    pub fn load(file: &Path, scene: &Scene, settings: &GuidedSettings) -> Result<GuidingState> {
-        let mut radiance = GuidingField::load_file(file)
-            .map_err(|e| Error::in_file(file, format!("cannot load the guiding cache: {e}")))?;
-        radiance.release_training_data();
-        let b = radiance.bounds();
-        let expect = train::scene_bounds(scene);
-        let tol = 1e-4 * expect.diagonal().max(1e-6);
-        let same = (0..3).all(|i| (b.min[i] - expect.min[i]).abs() <= tol && (b.max[i] - expect.max[i]).abs() <= tol);
-        if !same {
-            return Err(Error::in_file(
-                file,
-                "the guiding cache was trained on a scene with other bounds (not this scene)".to_string(),
-            ));
-        }
-        let lobes = match settings.kind {
-            GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config())?,
-            GuideKind::Vorba => MaterialLobes::default(),
-        };
-        Ok(GuidingState { radiance, lobes })
+/// Read a radiance field saved by [`save_field`] for `scene` and freeze it for `settings`
+/// (fitting the lobe tables for `product`). A field trained on a scene with other bounds is
+/// refused.
+pub fn load_state(file: &Path, scene: &Scene, settings: &GuidedSettings) -> Result<GuidingState> {
+    let field = GuidingField::load_file(file)
+        .map_err(|e| Error::in_file(file, format!("cannot load the guiding cache: {e}")))?;
+    let b = field.bounds();
+    let expect = train::scene_bounds(scene);
+    let tol = 1e-4 * expect.diagonal().max(1e-6);
+    let same = (0..3).all(|i| (b.min[i] - expect.min[i]).abs() <= tol && (b.max[i] - expect.max[i]).abs() <= tol);
+    if !same {
+        return Err(Error::in_file(
+            file,
+            "the guiding cache was trained on a scene with other bounds (not this scene)".to_string(),
+        ));
     }
+    let lobes = match settings.kind {
+        GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config())?,
+        GuideKind::Vorba => MaterialLobes::default(),
+    };
+    Ok(GuidingState::new(&field, settings, lobes))
 }

@@ -29,12 +29,18 @@ pub fn vertex_guide<'a>(
     if bsdf.flags() & flags::SMOOTH == 0 || specular_roughness(bsdf, si.uv, si.wi) < settings.near_delta_roughness {
         return Guide::None;
     }
-    let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
-    let Some(r) = state.radiance.lookup(si.p.to_array(), n.to_array()) else { return Guide::None };
-    let frame = frame_of(r.record.frame());
+    let n = (if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n }).to_array();
+    let p = si.p.to_array();
+    if let Some(field) = &state.learnt {
+        let Some(r) = field.lookup(p, n) else { return Guide::None };
+        return Guide::Radiance { frame: frame_of(&r.frame), mixture: r.mixture };
+    }
+    let Some(field) = &state.reduced else { return Guide::None };
+    let Some(r) = field.lookup(p, n) else { return Guide::None };
+    let frame = frame_of(&r.frame);
     if settings.kind == GuideKind::Product && state.lobes.has_table(bsdf_index) {
         if let Some(lobe) = state.lobes.lobe(bsdf_index, &si.sh, si.wi, &frame) {
-            if let Some(p) = product(r.record.reduced(), &lobe) {
+            if let Some(p) = product(r.mixture, &lobe) {
                 if p.log_mass.is_finite() && !p.mixture.is_empty() {
                     return Guide::Product { frame, mixture: Box::new(p.mixture) };
                 }
@@ -42,7 +48,7 @@ pub fn vertex_guide<'a>(
         }
     }
     // Diffuse lobes (f constant: the product is the radiance mixture) and failed products.
-    Guide::Radiance { frame, mixture: r.record.mixture() }
+    Guide::Reduced { frame, mixture: r.mixture }
 }
 
 /// Radiance along a camera ray.

@@ -30,7 +30,7 @@ use rayon::prelude::*;
 
 use super::lobes::MaterialLobes;
 use super::vertex::{Guide, GuidedBsdf};
-use super::{GuideKind, GuidedSettings, GuidingState};
+use super::{GuideKind, GuidedSettings};
 use crate::bsdf::{flags, TransportMode};
 use crate::error::{Error, Result};
 use crate::geometry::Ray;
@@ -77,12 +77,13 @@ enum Kind {
 }
 
 /// Train the radiance field of `scene` (and fit the lobe tables for `product`). `progress`
-/// receives the fraction of passes done.
+/// receives the fraction of passes done. The field is returned with its training data
+/// released (records only), ready to save or freeze.
 pub fn train(
     scene: &Scene,
     settings: &GuidedSettings,
     progress: &(dyn Fn(f64) + Sync),
-) -> Result<(GuidingState, TrainingReport)> {
+) -> Result<(GuidingField, MaterialLobes, TrainingReport)> {
     let start = Instant::now();
     let bounds = scene_bounds(scene);
     let config = settings.field_config();
@@ -105,7 +106,7 @@ pub fn train(
     radiance.release_training_data();
     report.records = radiance.records().len() as u64;
     report.seconds = start.elapsed().as_secs_f64();
-    Ok((GuidingState { radiance, lobes }, report))
+    Ok((radiance, lobes, report))
 }
 
 /// Trace one pass of `kind` particles, guided by `guide` and depositing into `target`; returns

@@ -10,7 +10,7 @@
 //! chart count as failed samples (zero contribution), and the guide densities are those of the
 //! untruncated mixtures, so the estimator stays unbiased.
 
-use guiding::{Gmm, LambertDisk, ProductGmm};
+use guiding::{Gmm, LambertDisk, Mixture, ProductGmm};
 
 use crate::bsdf::{flags, Bsdf, TransportMode};
 use crate::math::{Frame, Vec2, Vec3};
@@ -27,6 +27,14 @@ pub enum Guide<'a> {
         frame: Frame,
         /// The mixture in the Lambert disk of `frame`.
         mixture: &'a Gmm,
+    },
+    /// The record's reduced incident-radiance mixture (`product` at diffuse vertices: f is
+    /// constant there, so this is the product).
+    Reduced {
+        /// The chart's frame (world).
+        frame: Frame,
+        /// The mixture in the Lambert disk of `frame`.
+        mixture: &'a Mixture<4>,
     },
     /// The product of the reduced radiance mixture and the BSDF lobe (Herholz et al. 2016).
     Product {
@@ -50,6 +58,7 @@ impl Guide<'_> {
         match self {
             Guide::None => 0.0,
             Guide::Radiance { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
+            Guide::Reduced { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
             Guide::Product { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
         }
     }
@@ -60,6 +69,7 @@ impl Guide<'_> {
         let (frame, local) = match self {
             Guide::None => return None,
             Guide::Radiance { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
+            Guide::Reduced { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
             Guide::Product { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
         };
         let d = frame.to_world(Vec3::from(local));

@@ -1,0 +1,169 @@
+//! The frozen field: what rendering reads from a trained [`GuidingField`], and nothing else.
+//!
+//! Training needs per record the stepwise-EM statistics, the particle statistics and the
+//! particle set; rendering needs only the lookup structure and one mixture per record. A
+//! [`FrozenField`] keeps the validity spheres (centre, radius, normal), the hashed grid over
+//! them and, per record, either the learnt mixture or its up-front reduction, in a mixture of
+//! capacity `N` (8 for the learnt mixtures, 4 for the reduced ones). Lookups follow exactly
+//! the rule of [`GuidingField::lookup`] (same candidates, score and tie-break), so a frozen field
+//! answers every query with the record the training field would have chosen.
+
+use super::grid::SphereGrid;
+use super::math::Vec3;
+use super::{find_in, Entry, GuidingField};
+use crate::cache::record::Frame;
+use crate::gmm::{Component, Mixture};
+use crate::reduce::reduce;
+
+/// Which mixture of each record a frozen field keeps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrozenMixture {
+    /// The learnt mixture ([`crate::Record::mixture`]).
+    Learnt,
+    /// The reduced mixture for products ([`crate::Record::reduced`]).
+    Reduced,
+}
+
+/// A trained field reduced to what lookups and sampling need (see the module docs).
+#[derive(Clone, Debug)]
+pub struct FrozenField<const N: usize> {
+    entries: Vec<Entry>,
+    grid: SphereGrid,
+    inv_max_radius: f32,
+    mixtures: Vec<Mixture<N>>,
+}
+
+/// A record of a frozen field.
+#[derive(Clone, Copy, Debug)]
+pub struct FrozenRecord<'a, const N: usize> {
+    /// Index of the record (as in the training field).
+    pub index: u32,
+    /// The local frame of the mixture's chart (z = the record's normal).
+    pub frame: Frame,
+    /// The mixture in the Lambert disk of `frame`.
+    pub mixture: &'a Mixture<N>,
+}
+
+/// `m` in a mixture of capacity `N`: copied lane by lane (bit for bit) when it fits, else
+/// reduced to `N` components first (moment-preserving merges). `None` for an empty mixture.
+fn fit_capacity<const M: usize, const N: usize>(m: &Mixture<M>) -> Option<Mixture<N>> {
+    if m.is_empty() {
+        return None;
+    }
+    if m.len() > N {
+        let r = reduce(m, N, 0.0).0;
+        let components: Vec<Component> = r.components().collect();
+        return Mixture::<N>::from_components(&components);
+    }
+    let mut out = Mixture::<N>::new();
+    let k = m.len();
+    out.len = k;
+    out.weight[..k].copy_from_slice(&m.weight[..k]);
+    out.log_weight[..k].copy_from_slice(&m.log_weight[..k]);
+    out.mean_x[..k].copy_from_slice(&m.mean_x[..k]);
+    out.mean_y[..k].copy_from_slice(&m.mean_y[..k]);
+    out.prec_xx[..k].copy_from_slice(&m.prec_xx[..k]);
+    out.prec_xy[..k].copy_from_slice(&m.prec_xy[..k]);
+    out.prec_yy[..k].copy_from_slice(&m.prec_yy[..k]);
+    out.log_norm[..k].copy_from_slice(&m.log_norm[..k]);
+    Some(out)
+}
+
+impl GuidingField {
+    /// The frozen field of this trained field, keeping the `which` mixture of every record.
+    /// Records whose mixture is empty keep an empty mixture (lookups then find no guide).
+    pub fn freeze<const N: usize>(&self, which: FrozenMixture) -> FrozenField<N> {
+        let mixtures = self
+            .records
+            .iter()
+            .map(|r| {
+                let m = match which {
+                    FrozenMixture::Learnt => fit_capacity::<{ crate::gmm::MAX_COMPONENTS }, N>(r.mixture()),
+                    FrozenMixture::Reduced => fit_capacity::<{ crate::gmm::MAX_COMPONENTS }, N>(r.reduced()),
+                };
+                m.unwrap_or_default()
+            })
+            .collect();
+        FrozenField {
+            entries: self.entries.clone(),
+            grid: self.grid.clone(),
+            inv_max_radius: self.derived.inv_max_radius,
+            mixtures,
+        }
+    }
+}
+
+impl<const N: usize> FrozenField<N> {
+    /// The record answering a query at `p` with unit normal `n` (the rule of
+    /// [`GuidingField::lookup`]), or `None`. Lock-free.
+    #[inline]
+    pub fn lookup(&self, p: Vec3, n: Vec3) -> Option<FrozenRecord<'_, N>> {
+        let i = find_in(&self.entries, &self.grid, self.inv_max_radius, p, n)?;
+        let mixture = &self.mixtures[i as usize];
+        if mixture.is_empty() {
+            return None;
+        }
+        Some(FrozenRecord { index: i, frame: Frame::from_normal(self.entries[i as usize].normal), mixture })
+    }
+
+    /// Number of records.
+    pub fn len(&self) -> usize {
+        self.mixtures.len()
+    }
+
+    /// Whether the field has no record.
+    pub fn is_empty(&self) -> bool {
+        self.mixtures.is_empty()
+    }
+
+    /// Memory held in bytes (spheres, grid, mixtures).
+    pub fn memory_bytes(&self) -> usize {
+        std::mem::size_of::<Self>()
+            + self.entries.capacity() * std::mem::size_of::<Entry>()
+            + self.grid.memory_bytes()
+            + self.mixtures.capacity() * std::mem::size_of::<Mixture<N>>()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cache::tests::{train, Scene};
+
+    #[test]
+    fn frozen_lookups_match_the_training_field() {
+        let field = train(&Scene::new(), 3, 20_000, 400);
+        assert!(field.records().len() > 10);
+        let learnt: FrozenField<8> = field.freeze(FrozenMixture::Learnt);
+        let reduced: FrozenField<4> = field.freeze(FrozenMixture::Reduced);
+        let (mut hits, mut misses) = (0, 0);
+        for (p, n) in Scene::new().queries(999, 4000) {
+            let a = field.lookup(p, n);
+            let b = learnt.lookup(p, n);
+            let c = reduced.lookup(p, n);
+            match (a, b, c) {
+                (Some(a), Some(b), Some(c)) => {
+                    hits += 1;
+                    assert_eq!(a.index, b.index);
+                    assert_eq!(a.index, c.index);
+                    assert_eq!(&b.frame, a.record.frame());
+                    assert_eq!(b.mixture, a.record.mixture());
+                    // The reduced mixture fits capacity 4 unchanged (reduce_components = 4).
+                    assert_eq!(c.mixture.len(), a.record.reduced().len());
+                    for d in [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, -0.6, 0.8]] {
+                        let (pa, pc) = (
+                            a.record.reduced().pdf_dir(&crate::LambertDisk, d),
+                            c.mixture.pdf_dir(&crate::LambertDisk, d),
+                        );
+                        assert!((pa - pc).abs() <= 1e-5 * pa.max(1.0), "{pa} vs {pc}");
+                    }
+                }
+                (None, None, None) => misses += 1,
+                other => panic!("frozen and training lookups disagree: {other:?}"),
+            }
+        }
+        assert!(hits > 100 && misses > 0, "hits {hits} misses {misses}");
+        assert!(learnt.memory_bytes() < field.memory_bytes());
+        assert!(reduced.memory_bytes() < learnt.memory_bytes());
+    }
+}
