@@ -1,1 +1,722 @@
-//! Tests of the guided sampling routine (χ² against the combined density).
+//! Tests of the guided sampling routine at one vertex, exactly as the integrators call it:
+//! χ² goodness of fit of [`GuidedBsdf::sample`] against the combined density
+//! [`GuidedBsdf::eval_pdf`] the integrator divides by (BSDF only, the radiance guide of `vorba`
+//! and the product guide of `product`), the sample weights, unbiasedness of the one-sample MIS
+//! estimator against plain BSDF sampling, robustness on adversarial input, and the rotation of
+//! [`MaterialLobes::lobe`] from the shading frame into the record frame.
+//!
+//! What the χ² harness sees. [`GuidedBsdf::sample`] returns `None` for a direction where
+//! f = 0 (such a sample would contribute nothing); delta-lobe samples are excluded from the
+//! histogram (the closure returns `None`) like the failed ones. The law of the remaining samples
+//! therefore has the density `pdf(d)·[f(d) ≠ 0]`, which integrates to the probability of a
+//! returned non-delta sample: `c·(1 − P_delta)·(mass of the smooth BSDF lobes where f ≠ 0)
+//! + (1 − c)·(mass of the guide inside its chart where f ≠ 0)`. The harness checks both that
+//! integral against the fraction of valid samples and the histogram against the density.
+//!
+//! The harness hands the sampler three uniform numbers; the routine needs four. The fourth
+//! (`u_sel`, the strategy choice) comes from an independent SplitMix64 stream of our own, one
+//! draw per call, so every sampler input is still an independent uniform.
+
+use std::sync::{Arc, OnceLock};
+
+use chi2::{test_directions, Config, Uniform};
+use guiding::{product, reduce, Chart, Component, Gmm, LambertDisk, Mixture};
+
+use super::lobes::{LobeConfig, MaterialLobes};
+use super::vertex::{Guide, GuidedBsdf, GuidedSample};
+use crate::bsdf::{flags, Bsdf, TransportMode};
+use crate::error::Location;
+use crate::math::{Frame, Vec2, Vec3};
+use crate::scene::properties::{Properties, Value};
+use crate::spectrum::{self, luminance, Rgb};
+
+const UV: Vec2 = Vec2::ZERO;
+const RAD: TransportMode = TransportMode::Radiance;
+
+/// Samples per χ² test.
+const CHI2_SAMPLES: usize = 200_000;
+
+/// Seed of the stream of strategy choices `u_sel` (independent of the harness's seed 0x5eed).
+const SEL_SEED: u64 = 0x00c0_ffee_5e1e_c7ed;
+
+// ---------------------------------------------------------------------------------------------
+// materials and vertices
+
+fn make(plugin: &str, params: &[(&str, Value)]) -> Bsdf {
+    let mut p = Properties::new(plugin, Location::default());
+    for (name, v) in params {
+        p.set(*name, v.clone(), None).unwrap();
+    }
+    let b = Bsdf::from_props(&p).unwrap_or_else(|e| panic!("{plugin}: {e}"));
+    p.check_unused().unwrap();
+    b
+}
+
+fn fl(v: f32) -> Value {
+    Value::Float(v as f64)
+}
+
+fn st(v: &str) -> Value {
+    Value::String(v.to_string())
+}
+
+/// A direction at polar angle `theta` and azimuth `phi` (degrees).
+fn dir(theta: f32, phi: f32) -> Vec3 {
+    let (t, p) = (theta.to_radians(), phi.to_radians());
+    Vec3::new(t.sin() * p.cos(), t.sin() * p.sin(), t.cos())
+}
+
+fn flipz(v: Vec3) -> Vec3 {
+    Vec3::new(v.x, v.y, -v.z)
+}
+
+/// Indices into [`Fixture::bsdfs`].
+const DIFFUSE: usize = 0;
+const ROUGHPLASTIC: usize = 1;
+const ROUGHCONDUCTOR: usize = 2;
+const ANISOTROPIC: usize = 3;
+const ROUGHDIELECTRIC: usize = 4;
+const PLASTIC: usize = 5;
+const TWOSIDED_MIXED: usize = 6;
+const TWOSIDED_GLOSSY: usize = 7;
+
+/// The test materials and their lobe tables, fitted once (cheaply) for every test.
+struct Fixture {
+    bsdfs: Vec<Bsdf>,
+    lobes: MaterialLobes,
+}
+
+fn fixture() -> &'static Fixture {
+    static FIXTURE: OnceLock<Fixture> = OnceLock::new();
+    FIXTURE.get_or_init(|| {
+        let rough = |a: f32| Arc::new(make("roughconductor", &[("alpha", fl(a)), ("distribution", st("ggx"))]));
+        let bsdfs = vec![
+            make("diffuse", &[("reflectance", fl(0.7))]),
+            make("roughplastic", &[("alpha", fl(0.25)), ("distribution", st("ggx"))]),
+            make("roughconductor", &[("alpha", fl(0.2)), ("material", st("Cu"))]),
+            make("roughconductor", &[("alpha_u", fl(0.35)), ("alpha_v", fl(0.1)), ("distribution", st("ggx"))]),
+            make("roughdielectric", &[("alpha", fl(0.3)), ("distribution", st("ggx"))]),
+            make("plastic", &[]),
+            make(
+                "twosided",
+                &[
+                    ("a", Value::Bsdf(Arc::new(make("diffuse", &[("reflectance", fl(0.4))])))),
+                    ("b", Value::Bsdf(rough(0.25))),
+                ],
+            ),
+            make("twosided", &[("a", Value::Bsdf(rough(0.2)))]),
+        ];
+        let lobes = MaterialLobes::build(&bsdfs, &LobeConfig { samples: 1024, ..LobeConfig::default() })
+            .unwrap_or_else(|e| panic!("{e}"));
+        Fixture { bsdfs, lobes }
+    })
+}
+
+/// A test case: a material and the directions `wi` (shading frame) to test it at.
+struct Case {
+    name: &'static str,
+    bsdf: usize,
+    wis: Vec<Vec3>,
+}
+
+fn cases() -> Vec<Case> {
+    let front = || vec![dir(10.0, 30.0), dir(45.0, 120.0), dir(75.0, 250.0)];
+    vec![
+        Case { name: "diffuse", bsdf: DIFFUSE, wis: front() },
+        Case { name: "roughplastic", bsdf: ROUGHPLASTIC, wis: front() },
+        Case { name: "roughconductor Cu", bsdf: ROUGHCONDUCTOR, wis: front() },
+        Case { name: "roughconductor anisotropic", bsdf: ANISOTROPIC, wis: front() },
+        // Outside, inside (transmission out), inside beyond the critical angle (reflection).
+        Case {
+            name: "roughdielectric",
+            bsdf: ROUGHDIELECTRIC,
+            wis: vec![dir(40.0, 30.0), flipz(dir(25.0, 60.0)), flipz(dir(60.0, 250.0))],
+        },
+        Case { name: "plastic", bsdf: PLASTIC, wis: front() },
+        Case {
+            name: "twosided(diffuse, roughconductor) back",
+            bsdf: TWOSIDED_MIXED,
+            wis: vec![flipz(dir(30.0, 40.0)), flipz(dir(70.0, 200.0))],
+        },
+    ]
+}
+
+/// The glossy cases (those with a lobe table, i.e. a product guide).
+fn glossy_cases() -> Vec<Case> {
+    cases().into_iter().filter(|c| fixture().lobes.has_table(c.bsdf as u32)).collect()
+}
+
+/// The shading frame of the test vertex (world): a generic orientation.
+fn shading_frame() -> Frame {
+    Frame::from_normal(Vec3::new(0.3, -0.2, 1.0).normalize())
+}
+
+/// A record frame on the side of `wi` (shading frame) whose normal is tilted by `tilt` degrees
+/// from the shading normal towards azimuth `azimuth`, with a tangent of its own (so it is also
+/// rotated about the normal relative to the shading frame).
+fn record_frame(shading: &Frame, wi: Vec3, tilt: f32, azimuth: f32) -> Frame {
+    let side = if wi.z < 0.0 { -1.0 } else { 1.0 };
+    let l = dir(tilt, azimuth);
+    Frame::from_normal(shading.to_world(Vec3::new(l.x, l.y, l.z * side)).normalize())
+}
+
+/// The record frame of the χ² tests: tilted by 30°.
+fn test_record(shading: &Frame, wi: Vec3) -> Frame {
+    record_frame(shading, wi, 30.0, 100.0)
+}
+
+/// The mirror direction of `wi` (world).
+fn mirror_world(shading: &Frame, wi: Vec3) -> Vec3 {
+    shading.to_world(Vec3::new(-wi.x, -wi.y, wi.z))
+}
+
+/// A hand-built incident-radiance mixture in the Lambert disk of `record`: a lobe near the
+/// mirror direction of `wi` (where a product has mass), a narrow correlated one elsewhere and a
+/// broad one that spills over the disk's rim (failed samples).
+fn radiance_mixture(shading: &Frame, wi: Vec3, record: &Frame) -> Gmm {
+    let m = LambertDisk.to_chart(record.to_local(mirror_world(shading, wi)).to_array()).unwrap_or([0.0, 0.0]);
+    Gmm::from_components(&[
+        Component { weight: 0.4, mean: [m[0] + 0.1, m[1] - 0.05], cov: [0.03, 0.01, 0.05] },
+        Component { weight: 0.35, mean: [-0.45, 0.5], cov: [0.02, -0.008, 0.03] },
+        Component { weight: 0.25, mean: [0.0, 0.1], cov: [0.25, 0.02, 0.2] },
+    ])
+    .expect("a valid mixture")
+}
+
+/// The product guide as the integrator builds it: the reduced radiance mixture (as a record
+/// keeps it, at most 4 components, bound 1e-3) times the material's lobe in the record chart.
+fn product_guide(bsdf: usize, shading: &Frame, wi: Vec3, record: &Frame, radiance: &Gmm) -> Guide<'static> {
+    let (reduced, _) = reduce(radiance, 4, 1e-3);
+    let lobe = fixture()
+        .lobes
+        .lobe(bsdf as u32, shading, wi, record)
+        .unwrap_or_else(|| panic!("material {bsdf} wi {wi}: no lobe"));
+    let p = product(&reduced, &lobe).unwrap_or_else(|| panic!("material {bsdf} wi {wi}: no product"));
+    assert!(p.log_mass.is_finite() && !p.mixture.is_empty(), "material {bsdf} wi {wi}: degenerate product");
+    Guide::Product { frame: *record, mixture: Box::new(p.mixture) }
+}
+
+fn vertex<'a>(bsdf: &'a Bsdf, shading: Frame, wi: Vec3, guide: Guide<'a>, bsdf_fraction: f32) -> GuidedBsdf<'a> {
+    GuidedBsdf { bsdf, mode: RAD, uv: UV, shading, wi, guide, bsdf_fraction }
+}
+
+// ---------------------------------------------------------------------------------------------
+// χ²
+
+/// χ² test of the non-delta samples of `gb` against `pdf(d)·[f(d) ≠ 0]` (see the module docs).
+///
+/// As in the BSDF tests, the histogram is taken in a frame whose pole is perpendicular to the
+/// plane of incidence (in the shading frame), so that reflection and refraction lobes lie on its
+/// equator, and the shading horizon (a discontinuity of the density) lies on the cell boundary
+/// φ = ±π/2.
+fn chi2_vertex(name: &str, gb: &GuidedBsdf, test_count: usize) {
+    let (shading, wi) = (gb.shading, gb.wi);
+    let horiz = Vec3::new(wi.x, wi.y, 0.0);
+    let hz = if horiz.length() > 1e-4 { Vec3::Z.cross(horiz).normalize() } else { Vec3::Y };
+    let hx = Vec3::Z;
+    let hy = hz.cross(hx);
+    let to_h = |d: Vec3| {
+        let l = shading.to_local(d);
+        Vec3::new(l.dot(hx), l.dot(hy), l.dot(hz))
+    };
+    let from_h = |d: Vec3| shading.to_world(hx * d.x + hy * d.y + hz * d.z);
+    let cfg = Config { sample_count: CHI2_SAMPLES, test_count, ..Config::default() };
+    let mut sel = Uniform::new(SEL_SEED);
+    let r = test_directions(
+        &cfg,
+        |u| {
+            let u_sel = sel.next_f32();
+            let s = gb.sample(u_sel, u[0], Vec2::new(u[1], u[2]))?;
+            if s.delta {
+                return None;
+            }
+            Some(to_h(s.d).to_array())
+        },
+        |d| {
+            let (f, pdf) = gb.eval_pdf(from_h(Vec3::from_array(d)));
+            if f == Rgb::ZERO {
+                0.0
+            } else {
+                pdf as f64
+            }
+        },
+    );
+    if let Err(e) = r {
+        panic!("{name} wi {wi} c {}: {e}", gb.bsdf_fraction);
+    }
+}
+
+fn count_wis(cases: &[Case]) -> usize {
+    cases.iter().map(|c| c.wis.len()).sum()
+}
+
+#[test]
+fn chi2_bsdf_only() {
+    let fx = fixture();
+    let cases = cases();
+    let n = count_wis(&cases);
+    let shading = shading_frame();
+    for case in &cases {
+        for &wi in &case.wis {
+            // bsdf_fraction is irrelevant without a guide.
+            let gb = vertex(&fx.bsdfs[case.bsdf], shading, wi, Guide::None, 0.3);
+            chi2_vertex(case.name, &gb, n);
+        }
+    }
+}
+
+fn chi2_radiance(bsdf_fraction: f32) {
+    let fx = fixture();
+    let cases = cases();
+    let n = count_wis(&cases);
+    let shading = shading_frame();
+    for case in &cases {
+        for &wi in &case.wis {
+            let record = test_record(&shading, wi);
+            let mixture = radiance_mixture(&shading, wi, &record);
+            let guide = Guide::Radiance { frame: record, mixture: &mixture };
+            let gb = vertex(&fx.bsdfs[case.bsdf], shading, wi, guide, bsdf_fraction);
+            chi2_vertex(&format!("{} (radiance guide)", case.name), &gb, n);
+        }
+    }
+}
+
+#[test]
+fn chi2_radiance_guide_half_bsdf() {
+    chi2_radiance(0.5);
+}
+
+#[test]
+fn chi2_radiance_guide_fifth_bsdf() {
+    chi2_radiance(0.2);
+}
+
+fn chi2_product(bsdf_fraction: f32) {
+    let fx = fixture();
+    let cases = glossy_cases();
+    let n = count_wis(&cases);
+    let shading = shading_frame();
+    for case in &cases {
+        for &wi in &case.wis {
+            let record = test_record(&shading, wi);
+            let radiance = radiance_mixture(&shading, wi, &record);
+            let guide = product_guide(case.bsdf, &shading, wi, &record, &radiance);
+            let gb = vertex(&fx.bsdfs[case.bsdf], shading, wi, guide, bsdf_fraction);
+            chi2_vertex(&format!("{} (product guide)", case.name), &gb, n);
+        }
+    }
+}
+
+#[test]
+fn chi2_product_guide_half_bsdf() {
+    chi2_product(0.5);
+}
+
+#[test]
+fn chi2_product_guide_fifth_bsdf() {
+    chi2_product(0.2);
+}
+
+#[test]
+fn only_glossy_materials_have_lobes() {
+    let fx = fixture();
+    let shading = shading_frame();
+    let wi = dir(30.0, 10.0);
+    let record = test_record(&shading, wi);
+    for (i, b) in fx.bsdfs.iter().enumerate() {
+        let glossy = b.flags() & flags::GLOSSY_REFLECTION != 0;
+        assert_eq!(fx.lobes.has_table(i as u32), glossy, "material {i}");
+        assert_eq!(fx.lobes.lobe(i as u32, &shading, wi, &record).is_some(), glossy, "material {i}");
+    }
+    assert_eq!(glossy_cases().len(), 5);
+}
+
+// ---------------------------------------------------------------------------------------------
+// weights, unbiasedness, robustness
+
+/// Every guide of the tests for `case` at `wi`, with the mixtures they borrow kept alive by the
+/// caller.
+fn with_guides(case: &Case, wi: Vec3, mut run: impl FnMut(&str, Guide, f32)) {
+    let shading = shading_frame();
+    let record = test_record(&shading, wi);
+    let radiance = radiance_mixture(&shading, wi, &record);
+    run("none", Guide::None, 1.0);
+    for c in [0.5, 0.2] {
+        run("radiance", Guide::Radiance { frame: record, mixture: &radiance }, c);
+        if fixture().lobes.has_table(case.bsdf as u32) {
+            run("product", product_guide(case.bsdf, &shading, wi, &record, &radiance), c);
+        }
+    }
+}
+
+/// Checks one returned sample: finite, consistent directions, and for a non-delta one
+/// weight·pdf = f·|cos| and pdf = the routine's density at `d` (relative 1e-3).
+fn check_sample(what: &str, gb: &GuidedBsdf, s: &GuidedSample) {
+    assert!(s.d.is_finite() && (s.d.length() - 1.0).abs() < 1e-3, "{what}: d {}", s.d);
+    assert!((gb.shading.to_world(s.wo) - s.d).length() < 1e-4, "{what}: wo {} vs d {}", s.wo, s.d);
+    assert!(spectrum::is_finite(s.weight) && s.weight.min_element() >= 0.0, "{what}: weight {}", s.weight);
+    assert!(s.pdf > 0.0 && s.pdf.is_finite(), "{what}: pdf {}", s.pdf);
+    assert!(s.eta > 0.0 && s.eta.is_finite(), "{what}: eta {}", s.eta);
+    if s.delta {
+        assert!(gb.bsdf.flags() & (flags::DELTA_REFLECTION | flags::DELTA_TRANSMISSION) != 0, "{what}: delta");
+        return;
+    }
+    let (f, pdf) = gb.eval_pdf(s.d);
+    assert!((s.pdf - pdf).abs() <= 1e-3 * pdf, "{what} d {}: sample pdf {} vs pdf() {pdf}", s.d, s.pdf);
+    assert!((gb.pdf(s.d) - pdf).abs() <= 1e-6 * pdf, "{what}: pdf() vs eval_pdf()");
+    let wf = s.weight * s.pdf;
+    assert!(
+        (wf - f).abs().max_element() <= 1e-3 * f.max_element() + 1e-7,
+        "{what} d {}: weight·pdf {wf} vs f·cos {f}",
+        s.d
+    );
+}
+
+#[test]
+fn sample_weights_and_densities_agree() {
+    let fx = fixture();
+    let shading = shading_frame();
+    for case in cases() {
+        for &wi in &case.wis {
+            with_guides(&case, wi, |guide_name, guide, c| {
+                let gb = vertex(&fx.bsdfs[case.bsdf], shading, wi, guide, c);
+                let what = format!("{} wi {wi} guide {guide_name} c {c}", case.name);
+                let mut rng = Uniform::new(0x77);
+                let (mut smooth, mut delta) = (0usize, 0usize);
+                let n = 20_000;
+                for _ in 0..n {
+                    let u = [rng.next_f32(), rng.next_f32(), rng.next_f32(), rng.next_f32()];
+                    if let Some(s) = gb.sample(u[0], u[1], Vec2::new(u[2], u[3])) {
+                        check_sample(&what, &gb, &s);
+                        if s.delta {
+                            delta += 1;
+                        } else {
+                            smooth += 1;
+                        }
+                    }
+                }
+                // Most calls return a sample (the guides put most of their mass where f ≠ 0).
+                assert!(smooth + delta > n / 4, "{what}: {smooth} + {delta} samples of {n}");
+                if case.bsdf == PLASTIC {
+                    assert!(delta > 0, "{what}: no delta sample");
+                }
+            });
+        }
+    }
+}
+
+/// Mean and standard error of the routine's sample weights (delta samples included, failed
+/// samples as zero): an estimate of the directional albedo ∫ f·|cos| dω + delta albedo.
+fn mean_weight(gb: &GuidedBsdf, seed: u64, n: usize) -> (Rgb, Rgb) {
+    let mut rng = Uniform::new(seed);
+    let (mut sum, mut sum2) = (glam::DVec3::ZERO, glam::DVec3::ZERO);
+    for _ in 0..n {
+        let u = [rng.next_f32(), rng.next_f32(), rng.next_f32(), rng.next_f32()];
+        let w = gb.sample(u[0], u[1], Vec2::new(u[2], u[3])).map_or(Rgb::ZERO, |s| s.weight).as_dvec3();
+        sum += w;
+        sum2 += w * w;
+    }
+    let mean = sum / n as f64;
+    let var = (sum2 / n as f64 - mean * mean).max(glam::DVec3::ZERO);
+    (mean.as_vec3(), (var / n as f64).powf(0.5).as_vec3())
+}
+
+/// The one-sample MIS estimator is unbiased: with every guide its mean weight is the
+/// directional albedo estimated independently by plain BSDF sampling (agreement within 4
+/// combined standard errors per channel). This checks the delta weights `bs.weight / c` too.
+#[test]
+fn guided_estimator_matches_bsdf_sampling() {
+    let fx = fixture();
+    let shading = shading_frame();
+    let n = 100_000;
+    for case in cases() {
+        for &wi in &case.wis {
+            let plain = vertex(&fx.bsdfs[case.bsdf], shading, wi, Guide::None, 1.0);
+            let (expect, expect_err) = mean_weight(&plain, 0x1234, n);
+            with_guides(&case, wi, |guide_name, guide, c| {
+                if !guide.is_some() {
+                    return;
+                }
+                let gb = vertex(&fx.bsdfs[case.bsdf], shading, wi, guide, c);
+                let (got, err) = mean_weight(&gb, 0x4321, n);
+                let tol = 4.0 * (err * err + expect_err * expect_err).powf(0.5) + 1e-6;
+                assert!(
+                    (got - expect).abs().cmple(tol).all(),
+                    "{} wi {wi} guide {guide_name} c {c}: mean weight {got} vs BSDF sampling {expect} (± {tol})",
+                    case.name
+                );
+            });
+        }
+    }
+}
+
+/// Mixtures that stress the sampler: a near-singular component, an almost degenerate
+/// correlation, one so broad that nearly every sample fails, a needle on the disk's rim and one
+/// far outside the disk.
+fn adversarial_mixtures() -> Vec<Gmm> {
+    let c = |weight: f32, mean: [f32; 2], cov: [f32; 3]| Component { weight, mean, cov };
+    let mixtures = [
+        vec![c(1.0, [0.2, 0.1], [1e-9, 0.0, 1e-9])],
+        vec![c(0.5, [0.0, 0.0], [0.5, 0.499_99, 0.5]), c(0.5, [0.3, -0.3], [1e-7, 0.0, 1e-2])],
+        vec![c(1.0, [0.0, 0.0], [1e4, 0.0, 1e4])],
+        vec![c(0.9, [LambertDisk::RADIUS, 0.0], [1e-6, 0.0, 1e-6]), c(0.1, [0.0, 0.0], [0.1, 0.0, 0.1])],
+        vec![c(1.0, [3.0, -3.0], [0.01, 0.0, 0.01])],
+    ];
+    mixtures.iter().map(|m| Gmm::from_components(m).expect("a valid mixture")).collect()
+}
+
+#[test]
+fn no_nan_or_inf_on_adversarial_input() {
+    let fx = fixture();
+    let mut bsdfs: Vec<(usize, &Bsdf)> = fx.bsdfs.iter().enumerate().collect();
+    let extra = [
+        make("conductor", &[("material", st("Au"))]),
+        make("dielectric", &[]),
+        make("thindielectric", &[]),
+        make("roughconductor", &[("alpha", fl(1e-4)), ("distribution", st("ggx"))]),
+    ];
+    bsdfs.extend(extra.iter().map(|b| (usize::MAX, b)));
+    let shading = shading_frame();
+    let wis = [
+        Vec3::Z,
+        -Vec3::Z,
+        Vec3::X,
+        Vec3::new(1.0, 0.0, 1e-6).normalize(),
+        Vec3::new(0.0, 1.0, -1e-6).normalize(),
+        dir(89.9, 33.0),
+        flipz(dir(60.0, 10.0)),
+    ];
+    let us = [0.0f32, 1e-7, 0.5, 0.999_999_94, 1.0];
+    let probes: Vec<Vec3> =
+        (0..64).map(|i| dir(180.0 * (i / 8) as f32 / 7.0, 360.0 * (i % 8) as f32 / 8.0 + 7.0)).collect();
+    let mixtures = adversarial_mixtures();
+    for &(index, bsdf) in &bsdfs {
+        for wi in wis {
+            // A record tilted a little, one tilted to the horizon and one facing away from wi.
+            for tilt in [20.0, 89.0, 170.0] {
+                let record = record_frame(&shading, wi, tilt, 45.0);
+                let mut guides = vec![("none", usize::MAX, Guide::None)];
+                for (k, m) in mixtures.iter().enumerate() {
+                    guides.push(("radiance", k, Guide::Radiance { frame: record, mixture: m }));
+                    if index != usize::MAX {
+                        let lobe = fx.lobes.lobe(index as u32, &shading, wi, &record);
+                        if let Some(p) = lobe.and_then(|l| product(&reduce(m, 4, 1e-3).0, &l)) {
+                            if p.log_mass.is_finite() && !p.mixture.is_empty() {
+                                guides.push((
+                                    "product",
+                                    k,
+                                    Guide::Product { frame: record, mixture: Box::new(p.mixture) },
+                                ));
+                            }
+                        }
+                    }
+                }
+                for (kind, k, guide) in guides {
+                    for c in [0.5, 0.05] {
+                        let gb = vertex(bsdf, shading, wi, guide.clone(), c);
+                        let what = || format!("{bsdf:?} wi {wi} tilt {tilt} guide {kind} mixture {k} c {c}");
+                        for &d in &probes {
+                            let (f, pdf) = gb.eval_pdf(d);
+                            assert!(
+                                spectrum::is_finite(f) && pdf.is_finite() && pdf >= 0.0,
+                                "{}: eval_pdf({d})",
+                                what()
+                            );
+                        }
+                        for &u_sel in &[0.0, 0.3, 0.7, 0.999_999_94] {
+                            for &u1 in &us {
+                                for &ux in &us {
+                                    for &uy in &us {
+                                        if let Some(s) = gb.sample(u_sel, u1, Vec2::new(ux, uy)) {
+                                            assert!(
+                                                s.d.is_finite()
+                                                    && (s.d.length() - 1.0).abs() < 1e-3
+                                                    && spectrum::is_finite(s.weight)
+                                                    && s.weight.min_element() >= 0.0
+                                                    && s.pdf > 0.0
+                                                    && s.pdf.is_finite(),
+                                                "{}: {s:?}",
+                                                what()
+                                            );
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// lobe rotation
+
+/// Mean and covariance `[xx, xy, yy]` of a mixture (untruncated, over the plane).
+fn mixture_moments<const N: usize>(m: &Mixture<N>) -> ([f64; 2], [f64; 3]) {
+    let (mut mean, mut second) = ([0f64; 2], [0f64; 3]);
+    for c in m.components() {
+        let (w, mu, cov) = (c.weight as f64, c.mean.map(|v| v as f64), c.cov.map(|v| v as f64));
+        mean[0] += w * mu[0];
+        mean[1] += w * mu[1];
+        second[0] += w * (cov[0] + mu[0] * mu[0]);
+        second[1] += w * (cov[1] + mu[0] * mu[1]);
+        second[2] += w * (cov[2] + mu[1] * mu[1]);
+    }
+    (mean, [second[0] - mean[0] * mean[0], second[1] - mean[0] * mean[1], second[2] - mean[1] * mean[1]])
+}
+
+/// Mean and covariance, in the Lambert disk of `record`, of the normalised BSDF value f
+/// (without the cosine, as the tables fit it) over the reflected directions on the side of
+/// `wi`, by BSDF sampling: sample weights f·|cos|/pdf divided by |cos θo|.
+fn lobe_moments_sampled(bsdf: &Bsdf, shading: &Frame, wi: Vec3, record: &Frame, n: usize) -> ([f64; 2], [f64; 3]) {
+    let mut rng = Uniform::new(0xfeed);
+    let (mut sw, mut m, mut s) = (0f64, [0f64; 2], [0f64; 3]);
+    for _ in 0..n {
+        let Some(bs) = bsdf.sample(RAD, UV, wi, rng.next_f32(), Vec2::new(rng.next_f32(), rng.next_f32())) else {
+            continue;
+        };
+        if bs.lobe & flags::DELTA != 0 || !(bs.wo.z * wi.z > 0.0) {
+            continue;
+        }
+        let Some(p) = LambertDisk.to_chart(record.to_local(shading.to_world(bs.wo)).to_array()) else { continue };
+        let w = (luminance(bs.weight) / bs.wo.z.abs()) as f64;
+        let (x, y) = (p[0] as f64, p[1] as f64);
+        sw += w;
+        m[0] += w * x;
+        m[1] += w * y;
+        s[0] += w * x * x;
+        s[1] += w * x * y;
+        s[2] += w * y * y;
+    }
+    let mean = [m[0] / sw, m[1] / sw];
+    (mean, [s[0] / sw - mean[0] * mean[0], s[1] / sw - mean[0] * mean[1], s[2] / sw - mean[1] * mean[1]])
+}
+
+/// `shading` rotated about its normal by `angle` degrees, flipped to the side of `wi`
+/// (right-handed: (s', −t', −n)), as a record frame.
+fn rotated_record(shading: &Frame, wi: Vec3, angle: f32) -> Frame {
+    let (sn, cs) = angle.to_radians().sin_cos();
+    let s = shading.s * cs + shading.t * sn;
+    let t = shading.t * cs - shading.s * sn;
+    if wi.z < 0.0 {
+        Frame { s, t: -t, n: -shading.n }
+    } else {
+        Frame { s, t, n: shading.n }
+    }
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+/// The record frame equal to the shading frame flipped to the side of `wi`.
+fn identity_record(shading: &Frame, wi: Vec3) -> Frame {
+    rotated_record(shading, wi, 0.0)
+}
+
+/// `a` and `b` have the same components (means 1e-4 absolute, precisions 1e-4 relative).
+fn assert_same_mixture<const N: usize>(what: &str, a: &Mixture<N>, b: &Mixture<N>) {
+    assert_eq!(a.len(), b.len(), "{what}");
+    for i in 0..a.len() {
+        let (ma, mb) = (a.mean(i), b.mean(i));
+        let (pa, pb) = (a.precision(i), b.precision(i));
+        let scale = pa[0].abs().max(pa[2].abs());
+        assert!(
+            (a.weight(i) - b.weight(i)).abs() < 1e-6
+                && (ma[0] - mb[0]).abs() < 1e-4
+                && (ma[1] - mb[1]).abs() < 1e-4
+                && pa.iter().zip(&pb).all(|(x, y)| (x - y).abs() <= 1e-4 * scale),
+            "{what}: component {i}: {:?} vs {:?}",
+            a.component(i),
+            b.component(i)
+        );
+    }
+}
+
+/// With the record frame rotated about the normal relative to the shading frame, the lobe of an
+/// isotropic rough conductor (front side, and the back side of a two-sided one) is centred on the
+/// mirror direction of `wi` in the record's chart.
+///
+/// The sharp check is equivariance: for a record rotated by β about the normal, a point with
+/// coordinates p in the chart of the (side-flipped) shading frame has coordinates R(∓β)·p (−β
+/// on the front; +β on the back, where the flipped frame (s, −t, −n) turns the other way), so
+/// the lobe must be the unrotated one turned by that angle ([`Mixture::rotated`]) to rounding.
+/// The physical checks: the mean is within 0.1 of the mirror direction and within 0.06 of the
+/// centroid of f sampled from the BSDF (the table snaps wi to the nearest of 24 θ bins, ≤ 1.9°
+/// or 0.03 in the chart; fitting 1024 samples of a lobe of standard deviation ≈ 0.25 adds about
+/// 0.01; the f lobe's centroid sits a little off the mirror direction), while a wrong rotation
+/// sign would put the centre 2·r·sin β ≥ 0.9 away in these cases.
+#[test]
+fn lobe_of_isotropic_material_follows_the_mirror_direction() {
+    let fx = fixture();
+    let shading = shading_frame();
+    let cases = [
+        (ROUGHCONDUCTOR, dir(30.0, 15.0)),
+        (ROUGHCONDUCTOR, dir(50.0, 200.0)),
+        (TWOSIDED_GLOSSY, flipz(dir(30.0, 15.0))),
+        (TWOSIDED_GLOSSY, flipz(dir(50.0, 200.0))),
+    ];
+    for (index, wi) in cases {
+        let unrotated = fx.lobes.lobe(index as u32, &shading, wi, &identity_record(&shading, wi)).expect("a lobe");
+        for angle in [70.0f32, -120.0] {
+            let what = format!("material {index} wi {wi} rotation {angle}°");
+            let record = rotated_record(&shading, wi, angle);
+            let lobe = fx.lobes.lobe(index as u32, &shading, wi, &record).expect("a lobe");
+            let turn = if wi.z < 0.0 { angle } else { -angle };
+            assert_same_mixture(&what, &lobe, &unrotated.rotated(turn.to_radians()));
+            let (mean, _) = mixture_moments(&lobe);
+            let mirror = LambertDisk.to_chart(record.to_local(mirror_world(&shading, wi)).to_array()).expect("mirror");
+            let mirror = mirror.map(|v| v as f64);
+            let (sampled, _) = lobe_moments_sampled(&fx.bsdfs[index], &shading, wi, &record, 100_000);
+            assert!(dist(mean, mirror) < 0.1, "{what}: lobe mean {mean:?} vs mirror {mirror:?}");
+            assert!(dist(mean, sampled) < 0.06, "{what}: lobe mean {mean:?} vs sampled centroid {sampled:?}");
+        }
+    }
+}
+
+/// Orientation (radians, modulo π) of the major axis of the covariance `[xx, xy, yy]`.
+fn major_axis(c: [f64; 3]) -> f64 {
+    0.5 * (2.0 * c[1]).atan2(c[0] - c[2])
+}
+
+/// The smallest angle between two axes (modulo π).
+fn axis_difference(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(std::f64::consts::PI);
+    d.min(std::f64::consts::PI - d)
+}
+
+/// An anisotropic rough conductor (α_u = 0.35 along the shading tangent s, α_v = 0.1) seen from a
+/// record frame whose tangent is the shading bitangent (rotated by +90°: s_r = t, t_r = −s).
+///
+/// Sharp check: the lobe is the unrotated one turned by −90°. Physical checks against f
+/// sampled from the BSDF: the major axis of the lobe's covariance lies within 10° of the sampled
+/// one (a swapped axis is 90° off; the variances differ by a factor ≥ 5, so the axis is well
+/// defined), at normal incidence it is the record's y axis (s = −t_r), and the mean is within
+/// 0.15 of the sampled centroid. That last tolerance is loose: the lobe spans much of the disk
+/// (standard deviation ≈ 0.7 along its major axis, so the rim truncates it and the untruncated
+/// mixture's mean differs from the samples'), and a 1024-sample fit of it is noisy, but it is
+/// still a sixth of the ≥ 0.9 a wrong rotation sign would make (wi at 30–40°). wi lies on the
+/// centres of the table's φ bins (multiples of 45°).
+#[test]
+fn lobe_of_anisotropic_material_follows_the_tangent() {
+    let fx = fixture();
+    let shading = shading_frame();
+    let record = Frame { s: shading.t, t: -shading.s, n: shading.n };
+    for wi in [Vec3::Z, dir(35.0, 0.0), dir(35.0, 90.0), dir(40.0, 45.0), dir(30.0, 225.0)] {
+        let lobe = fx.lobes.lobe(ANISOTROPIC as u32, &shading, wi, &record).expect("a lobe");
+        let unrotated = fx.lobes.lobe(ANISOTROPIC as u32, &shading, wi, &shading).expect("a lobe");
+        assert_same_mixture(&format!("wi {wi}"), &lobe, &unrotated.rotated(-std::f32::consts::FRAC_PI_2));
+        let (mean, cov) = mixture_moments(&lobe);
+        let (s_mean, s_cov) = lobe_moments_sampled(&fx.bsdfs[ANISOTROPIC], &shading, wi, &record, 200_000);
+        let what = format!("wi {wi}: lobe mean {mean:?} cov {cov:?}, sampled mean {s_mean:?} cov {s_cov:?}");
+        assert!(s_cov[0].max(s_cov[2]) > 5.0 * s_cov[0].min(s_cov[2]), "{what}");
+        assert!(axis_difference(major_axis(cov), major_axis(s_cov)) < 10f64.to_radians(), "{what}");
+        if wi == Vec3::Z {
+            let y = std::f64::consts::FRAC_PI_2;
+            assert!(axis_difference(major_axis(cov), y) < 10f64.to_radians(), "{what}");
+        }
+        assert!(dist(mean, s_mean) < 0.15, "{what}");
+    }
+}
