@@ -9,9 +9,10 @@
 //! f = 0 (such a sample would contribute nothing); delta-lobe samples are excluded from the
 //! histogram (the closure returns `None`) like the failed ones. The law of the remaining samples
 //! therefore has the density `pdf(d)·[f(d) ≠ 0]`, which integrates to the probability of a
-//! returned non-delta sample: `c·(1 − P_delta)·(mass of the smooth BSDF lobes where f ≠ 0)
-//! + (1 − c)·(mass of the guide inside its chart where f ≠ 0)`. The harness checks both that
-//! integral against the fraction of valid samples and the histogram against the density.
+//! returned non-delta sample, `c·(1 − P_delta)·M_bsdf + (1 − c)·M_guide` with M_bsdf the mass
+//! of the smooth BSDF lobes where f ≠ 0 and M_guide that of the guide inside its chart where
+//! f ≠ 0. The harness checks both that integral against the fraction of valid samples and the
+//! histogram against the density.
 //!
 //! The harness hands the sampler three uniform numbers; the routine needs four. The fourth
 //! (`u_sel`, the strategy choice) comes from an independent SplitMix64 stream of our own, one
@@ -718,5 +719,29 @@ fn lobe_of_anisotropic_material_follows_the_tangent() {
             assert!(axis_difference(major_axis(cov), y) < 10f64.to_radians(), "{what}");
         }
         assert!(dist(mean, s_mean) < 0.15, "{what}");
+    }
+}
+
+/// The lobe of a two-sided material's back side should be the back BSDF's. For
+/// `twosided(diffuse, roughconductor)` it is not: [`MaterialLobes::build`] fits one table per
+/// material, on its front side (here the diffuse one, whose lobe is centred on the normal), and
+/// [`MaterialLobes::lobe`] uses it for both sides, so the glossy back side is product-guided with
+/// a diffuse lobe. That costs variance, not bias (the χ² and unbiasedness tests above cover this
+/// material), and the module documents the front-side fit; ignored until lobes.rs fits a table
+/// per side. Same checks and tolerances as for the isotropic conductor above.
+#[test]
+#[ignore = "lobes.rs fits one table per material, on the front side"]
+fn lobe_of_a_twosided_back_side_is_its_own() {
+    let fx = fixture();
+    let shading = shading_frame();
+    for wi in [flipz(dir(30.0, 15.0)), flipz(dir(50.0, 200.0))] {
+        let record = identity_record(&shading, wi);
+        let lobe = fx.lobes.lobe(TWOSIDED_MIXED as u32, &shading, wi, &record).expect("a lobe");
+        let (mean, _) = mixture_moments(&lobe);
+        let mirror = LambertDisk.to_chart(record.to_local(mirror_world(&shading, wi)).to_array()).expect("mirror");
+        let mirror = mirror.map(|v| v as f64);
+        let (sampled, _) = lobe_moments_sampled(&fx.bsdfs[TWOSIDED_MIXED], &shading, wi, &record, 100_000);
+        assert!(dist(mean, mirror) < 0.1, "wi {wi}: lobe mean {mean:?} vs mirror {mirror:?}");
+        assert!(dist(mean, sampled) < 0.06, "wi {wi}: lobe mean {mean:?} vs sampled centroid {sampled:?}");
     }
 }
