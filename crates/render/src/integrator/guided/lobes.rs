@@ -39,10 +39,39 @@ impl Default for LobeConfig {
     }
 }
 
-/// The lobe tables of a scene's materials.
+/// The lobe tables of a scene's materials: per material, one for each side (front: the
+/// shading normal's side, back: the other), `None` where that side has no glossy reflection.
 #[derive(Clone, Debug, Default)]
 pub struct MaterialLobes {
-    tables: Vec<Option<Arc<BsdfTable>>>,
+    tables: Vec<[Option<Arc<BsdfTable>>; 2]>,
+}
+
+/// The BSDF seen from `side` (0 front, 1 back), in the frame (s, ±t, ±n) that keeps the side's
+/// normal as z and stays right-handed: coordinates (x, y, z) there are (x, ±y, ±z) in the
+/// shading frame.
+#[inline]
+fn side_vec(side: usize, v: [f32; 3]) -> Vec3 {
+    if side == 0 {
+        Vec3::from(v)
+    } else {
+        Vec3::new(v[0], -v[1], -v[2])
+    }
+}
+
+/// Which sides of `bsdf` have a glossy reflection lobe worth a table, and whether the back
+/// side is the same function as the front one (two-sided without a distinct back).
+fn glossy_sides(bsdf: &Bsdf) -> ([bool; 2], bool) {
+    let glossy = |b: &Bsdf| b.flags() & flags::GLOSSY_REFLECTION != 0;
+    match bsdf {
+        Bsdf::TwoSided(t) => match &t.back {
+            Some(back) => ([glossy(&t.front), glossy(back)], false),
+            None => ([glossy(&t.front); 2], true),
+        },
+        // Internal reflection inside a rough dielectric.
+        Bsdf::RoughDielectric(_) => ([true, true], false),
+        // One-sided materials are black from below.
+        other => ([glossy(other), false], false),
+    }
 }
 
 /// Whether `bsdf` (or its front side) is anisotropic.
@@ -77,48 +106,37 @@ pub fn specular_roughness(bsdf: &Bsdf, uv: Vec2, wi: Vec3) -> f32 {
 }
 
 impl MaterialLobes {
-    /// Fit the tables of every glossy material of `bsdfs` (identical materials share one).
+    /// Fit the tables of every glossy material side of `bsdfs` (identical materials share them).
     pub fn build(bsdfs: &[Bsdf], config: &LobeConfig) -> Result<MaterialLobes> {
         let store = TableStore::in_memory();
         let mut tables = Vec::with_capacity(bsdfs.len());
         for bsdf in bsdfs {
-            if bsdf.flags() & flags::GLOSSY_REFLECTION == 0 {
-                tables.push(None);
-                continue;
+            let (sides, same) = glossy_sides(bsdf);
+            let mut pair: [Option<Arc<BsdfTable>>; 2] = [None, None];
+            for side in 0..2 {
+                if !sides[side] {
+                    continue;
+                }
+                if side == 1 && same {
+                    pair[1] = pair[0].clone();
+                    continue;
+                }
+                pair[side] = Some(fit_side(&store, bsdf, side, config)?);
             }
-            let table_config = TableConfig {
-                theta_bins: config.theta_bins,
-                phi_bins: if anisotropic(bsdf) { config.phi_bins_anisotropic } else { 1 },
-                max_components: config.components,
-                fit_samples: config.samples,
-                validation_samples: config.samples,
-                ..TableConfig::default()
-            };
-            let key = format!("{bsdf:?}");
-            let sample = |_: f32, wi: [f32; 3], u: [f32; 3]| {
-                let bs = bsdf.sample(TransportMode::Radiance, TABLE_UV, Vec3::from(wi), u[0], Vec2::new(u[1], u[2]))?;
-                if bs.lobe & flags::DELTA != 0 || !(bs.wo.z > 0.0) {
-                    return None;
-                }
-                Some((bs.wo.to_array(), luminance(bs.weight) / bs.wo.z))
-            };
-            let eval = |_: f32, wi: [f32; 3], wo: [f32; 3]| {
-                if !(wo[2] > 0.0) {
-                    return 0.0;
-                }
-                luminance(bsdf.eval(TransportMode::Radiance, TABLE_UV, Vec3::from(wi), Vec3::from(wo))) / wo[2]
-            };
-            let (table, _) = store
-                .get_or_fit(&key, &table_config, sample, eval)
-                .map_err(|e| Error::msg(format!("cannot fit the BSDF lobe table: {e}")))?;
-            tables.push(Some(table));
+            tables.push(pair);
         }
         Ok(MaterialLobes { tables })
     }
 
-    /// Number of tables (materials with a glossy lobe).
+    /// Number of distinct tables.
     pub fn len(&self) -> usize {
-        self.tables.iter().filter(|t| t.is_some()).count()
+        let mut seen: Vec<*const BsdfTable> = Vec::new();
+        for t in self.tables.iter().flatten().flatten() {
+            if !seen.contains(&Arc::as_ptr(t)) {
+                seen.push(Arc::as_ptr(t));
+            }
+        }
+        seen.len()
     }
 
     /// Whether no material has a table.
@@ -130,7 +148,7 @@ impl MaterialLobes {
     pub fn memory_bytes(&self) -> usize {
         let mut seen: Vec<*const BsdfTable> = Vec::new();
         let mut bytes = 0;
-        for t in self.tables.iter().flatten() {
+        for t in self.tables.iter().flatten().flatten() {
             let p = Arc::as_ptr(t);
             if !seen.contains(&p) {
                 seen.push(p);
@@ -140,10 +158,10 @@ impl MaterialLobes {
         bytes
     }
 
-    /// Whether material `bsdf` has a table.
+    /// Whether material `bsdf` has a table for either side.
     #[inline]
     pub fn has_table(&self, bsdf: u32) -> bool {
-        matches!(self.tables.get(bsdf as usize), Some(Some(_)))
+        self.tables.get(bsdf as usize).is_some_and(|t| t[0].is_some() || t[1].is_some())
     }
 
     /// The normalised lobe mixture (of f, over directions towards the light) of material
@@ -152,9 +170,10 @@ impl MaterialLobes {
     /// the shading and the record normal is ignored (the lobe is rotated about the normal only);
     /// that costs variance, never bias. `None` without a table or a lobe.
     pub fn lobe(&self, bsdf: u32, shading: &Frame, wi: Vec3, record: &Frame) -> Option<LobeGmm> {
-        let table = self.tables.get(bsdf as usize)?.as_ref()?;
+        let back = wi.z < 0.0;
+        let table = self.tables.get(bsdf as usize)?[back as usize].as_ref()?;
         // The shading frame flipped to the side of wi, keeping it right-handed: (s, ±t, ±n).
-        let side = if wi.z < 0.0 { -1.0 } else { 1.0 };
+        let side = if back { -1.0 } else { 1.0 };
         let t_axis = shading.t * side;
         let wi_side = Vec3::new(wi.x, wi.y * side, wi.z * side);
         let lobe = table.lookup(0.0, wi_side.to_array())?;
@@ -166,6 +185,44 @@ impl MaterialLobes {
         // Average the two estimates of the rotation angle (exact when the normals agree).
         let angle = (sy - tx).atan2(sx + ty);
         let m = lobe.mixture.rotated(angle);
-        (m.len() > 0).then_some(m)
+        (!m.is_empty()).then_some(m)
     }
+}
+
+/// Fit the table of one side of `bsdf` (see [`side_vec`] for its frame).
+fn fit_side(store: &TableStore, bsdf: &Bsdf, side: usize, config: &LobeConfig) -> Result<Arc<BsdfTable>> {
+    let side_bsdf = match (bsdf, side) {
+        (Bsdf::TwoSided(t), 0) => &*t.front,
+        (Bsdf::TwoSided(t), _) => t.back.as_deref().unwrap_or(&*t.front),
+        (other, _) => other,
+    };
+    let table_config = TableConfig {
+        theta_bins: config.theta_bins,
+        phi_bins: if anisotropic(side_bsdf) { config.phi_bins_anisotropic } else { 1 },
+        max_components: config.components,
+        fit_samples: config.samples,
+        validation_samples: config.samples,
+        ..TableConfig::default()
+    };
+    let key = format!("{side}:{bsdf:?}");
+    // f without the cosine: the radiance mixtures carry it (module docs).
+    let sample = |_: f32, wi: [f32; 3], u: [f32; 3]| {
+        let wi = side_vec(side, wi);
+        let bs = bsdf.sample(TransportMode::Radiance, TABLE_UV, wi, u[0], Vec2::new(u[1], u[2]))?;
+        let wo = side_vec(side, bs.wo.to_array());
+        if bs.lobe & flags::DELTA != 0 || !(wo.z > 0.0) {
+            return None;
+        }
+        Some((wo.to_array(), luminance(bs.weight) / wo.z))
+    };
+    let eval = |_: f32, wi: [f32; 3], wo: [f32; 3]| {
+        if !(wo[2] > 0.0) {
+            return 0.0;
+        }
+        luminance(bsdf.eval(TransportMode::Radiance, TABLE_UV, side_vec(side, wi), side_vec(side, wo))) / wo[2]
+    };
+    let (table, _) = store
+        .get_or_fit(&key, &table_config, sample, eval)
+        .map_err(|e| Error::msg(format!("cannot fit the BSDF lobe table: {e}")))?;
+    Ok(table)
 }

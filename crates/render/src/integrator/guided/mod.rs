@@ -91,7 +91,7 @@ impl GuidedSettings {
         let int_in = |name: &str, default: i64, lo: i64, hi: i64| -> Result<i64> {
             let v = props.int(name, default)?;
             if !(lo..=hi).contains(&v) {
-                return Err(props.error(name, &format!("must be between {lo} and {hi}")));
+                return Err(props.error(name, format!("must be between {lo} and {hi}")));
             }
             Ok(v)
         };
@@ -102,15 +102,15 @@ impl GuidedSettings {
         let reduced_components = int_in("reduced_components", 4, 1, REDUCED_CAPACITY as i64)? as usize;
         let bsdf_components = int_in("bsdf_components", 8, 1, guiding::MAX_LOBE_COMPONENTS as i64)? as usize;
         let training_seed = int_in("training_seed", 0, 0, i64::MAX)? as u64;
-        let bsdf_fraction = props.float("bsdf_fraction", 0.5)? as f32;
+        let bsdf_fraction = props.float("bsdf_fraction", 0.5)?;
         if !(bsdf_fraction > 0.0 && bsdf_fraction <= 1.0) {
             return Err(props.error("bsdf_fraction", "must be in (0, 1]"));
         }
-        let reduction_bound = props.float("reduction_bound", 1e-3)? as f32;
+        let reduction_bound = props.float("reduction_bound", 1e-3)?;
         if !(reduction_bound >= 0.0 && reduction_bound.is_finite()) {
             return Err(props.error("reduction_bound", "must be finite and non-negative"));
         }
-        let near_delta_roughness = props.float("near_delta_roughness", 0.05)? as f32;
+        let near_delta_roughness = props.float("near_delta_roughness", 0.05)?;
         if !(near_delta_roughness >= 0.0 && near_delta_roughness.is_finite()) {
             return Err(props.error("near_delta_roughness", "must be finite and non-negative"));
         }

@@ -327,7 +327,13 @@ fn only_glossy_materials_have_lobes() {
     for (i, b) in fx.bsdfs.iter().enumerate() {
         let glossy = b.flags() & flags::GLOSSY_REFLECTION != 0;
         assert_eq!(fx.lobes.has_table(i as u32), glossy, "material {i}");
-        assert_eq!(fx.lobes.lobe(i as u32, &shading, wi, &record).is_some(), glossy, "material {i}");
+        // wi is on the front side: a lobe exists iff the front side itself is glossy.
+        let front = match b {
+            Bsdf::TwoSided(t) => &*t.front,
+            other => other,
+        };
+        let front_glossy = front.flags() & flags::GLOSSY_REFLECTION != 0;
+        assert_eq!(fx.lobes.lobe(i as u32, &shading, wi, &record).is_some(), front_glossy, "material {i}");
     }
     assert_eq!(glossy_cases().len(), 5);
 }
@@ -722,15 +728,11 @@ fn lobe_of_anisotropic_material_follows_the_tangent() {
     }
 }
 
-/// The lobe of a two-sided material's back side should be the back BSDF's. For
-/// `twosided(diffuse, roughconductor)` it is not: [`MaterialLobes::build`] fits one table per
-/// material, on its front side (here the diffuse one, whose lobe is centred on the normal), and
-/// [`MaterialLobes::lobe`] uses it for both sides, so the glossy back side is product-guided with
-/// a diffuse lobe. That costs variance, not bias (the χ² and unbiasedness tests above cover this
-/// material), and the module documents the front-side fit; ignored until lobes.rs fits a table
-/// per side. Same checks and tolerances as for the isotropic conductor above.
+/// The lobe of a two-sided material's back side is the back BSDF's: for
+/// `twosided(diffuse, roughconductor)` the back side's lobe is the conductor's, centred on the
+/// mirror direction (a table fitted on the diffuse front would be centred on the normal). Same
+/// checks and tolerances as for the isotropic conductor above.
 #[test]
-#[ignore = "lobes.rs fits one table per material, on the front side"]
 fn lobe_of_a_twosided_back_side_is_its_own() {
     let fx = fixture();
     let shading = shading_frame();

@@ -149,8 +149,8 @@ impl GuidedBsdf<'_> {
             let d = self.guide.sample([u1, u2.x, u2.y])?;
             let wo = self.shading.to_local(d);
             let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, wo);
-            // η only steers Russian roulette (any choice is unbiased); guide directions lie on the
-            // record's side, i.e. reflection.
+            // η only steers Russian roulette (any value keeps it unbiased); guide directions lie
+            // on the record's side, nearly always a reflection, so 1.
             self.finish(d, wo, f, bsdf_pdf, 1.0)
         }
     }
