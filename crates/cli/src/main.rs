@@ -18,7 +18,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Render a scene to OUT.exr (float32 linear RGB) and a tone-mapped OUT.png.
-    Render(render_cmd::RenderArgs),
+    Render(Box<render_cmd::RenderArgs>),
     /// Compare an image with a reference: relMSE, trimmed relMSE, MSE, MAPE, mean ratios.
     Compare(compare::CompareArgs),
 }
@@ -39,7 +39,7 @@ fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
-        Command::Render(a) => render_cmd::run(a),
+        Command::Render(a) => render_cmd::run(*a),
         Command::Compare(a) => compare::run(a),
     };
     match result {

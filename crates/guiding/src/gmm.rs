@@ -669,7 +669,7 @@ pub(crate) mod tests {
         assert!(Gmm::from_components(&[comp(0.0, [0.0, 0.0], iso(1.0))]).is_none());
         assert!(Gmm::from_components(&[comp(1.0, [f32::NAN, 0.0], iso(1.0))]).is_none());
         assert!(Gmm::from_components(&vec![comp(1.0, [0.0, 0.0], iso(1.0)); MAX_COMPONENTS + 1]).is_none());
-        assert!(Gmm::from_components(&vec![comp(1.0, [0.0, 0.0], iso(1.0)); MAX_COMPONENTS]).is_some());
+        assert!(Gmm::from_components(&[comp(1.0, [0.0, 0.0], iso(1.0)); MAX_COMPONENTS]).is_some());
     }
 
     #[test]
