@@ -207,12 +207,13 @@ pub fn render(
                     guided::load_state(file, scene, g)?
                 }
                 None => {
-                    training_passes = g.passes;
                     let report = |f: f64| match settings.time_budget {
                         Some(b) => progress((start.elapsed().as_secs_f64() / b).min(1.0)),
                         None => progress(TRAINING_SHARE * f),
                     };
-                    let (field, lobes, _) = guided::train::train(scene, g, &report)?;
+                    let limit = settings.time_budget.map(|b| b * g.max_training_fraction as f64);
+                    let (field, lobes, done) = guided::train::train(scene, g, limit, &report)?;
+                    training_passes = done.passes;
                     if let Some(file) = &settings.save_guiding {
                         guided::save_field(&field, file)?;
                     }
@@ -284,7 +285,11 @@ pub fn render(
         match settings.time_budget {
             None => {
                 let f = done_spp as f64 / target_spp as f64;
-                progress(if training_passes > 0 { TRAINING_SHARE + (1.0 - TRAINING_SHARE) * f } else { f });
+                progress(if integrator.guided().is_some() && settings.load_guiding.is_none() {
+                    TRAINING_SHARE + (1.0 - TRAINING_SHARE) * f
+                } else {
+                    f
+                });
                 if done_spp >= target_spp {
                     break;
                 }

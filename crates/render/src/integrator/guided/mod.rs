@@ -24,6 +24,7 @@
 //! | `bsdf_components` | 8 | most components per BSDF lobe mixture (1..=8) |
 //! | `near_delta_roughness` | 0.05 | purely specular lobes smoother than this use BSDF sampling alone |
 //! | `training_seed` | 0 | seed of the training passes (independent of the render seed) |
+//! | `max_training_fraction` | 0.3 | with `--time`: training stops after the pass that ends past this share of the budget (never before pass 2) |
 //!
 //! The rendered image is unbiased for any trained field: the guide only changes the sampling
 //! density, and the estimator divides by the exact density of the procedure it runs.
@@ -82,6 +83,8 @@ pub struct GuidedSettings {
     pub near_delta_roughness: f32,
     /// Seed of the training passes.
     pub training_seed: u64,
+    /// With a time budget, the share of it after which training stops.
+    pub max_training_fraction: f32,
 }
 
 impl GuidedSettings {
@@ -110,6 +113,10 @@ impl GuidedSettings {
         if !(reduction_bound >= 0.0 && reduction_bound.is_finite()) {
             return Err(props.error("reduction_bound", "must be finite and non-negative"));
         }
+        let max_training_fraction = props.float("max_training_fraction", 0.3)?;
+        if !(max_training_fraction > 0.0 && max_training_fraction <= 1.0) {
+            return Err(props.error("max_training_fraction", "must be in (0, 1]"));
+        }
         let near_delta_roughness = props.float("near_delta_roughness", 0.05)?;
         if !(near_delta_roughness >= 0.0 && near_delta_roughness.is_finite()) {
             return Err(props.error("near_delta_roughness", "must be finite and non-negative"));
@@ -127,6 +134,7 @@ impl GuidedSettings {
             bsdf_components,
             near_delta_roughness,
             training_seed,
+            max_training_fraction,
         })
     }
 

@@ -67,6 +67,8 @@ pub struct TrainingReport {
     pub particles: (u64, u64),
     /// Records of the radiance field at the end.
     pub records: u64,
+    /// Passes run.
+    pub passes: u32,
 }
 
 /// The kind of particle.
@@ -77,11 +79,14 @@ enum Kind {
 }
 
 /// Train the radiance field of `scene` (and fit the lobe tables for `product`). `progress`
-/// receives the fraction of passes done. The field is returned with its training data
-/// released (records only), ready to save or freeze.
+/// receives the fraction of passes done. With a `time_limit` (seconds), training stops after
+/// the first pass that ends past it, but never before the second pass (the first creates no
+/// radiance records: they are made from the previous pass's photons). The field is returned
+/// with its training data released (records only), ready to save or freeze.
 pub fn train(
     scene: &Scene,
     settings: &GuidedSettings,
+    time_limit: Option<f64>,
     progress: &(dyn Fn(f64) + Sync),
 ) -> Result<(GuidingField, MaterialLobes, TrainingReport)> {
     let start = Instant::now();
@@ -100,7 +105,11 @@ pub fn train(
         importance.end_pass();
         report.particles.0 += trace(scene, settings, pass, Kind::Photon, &importance, &radiance);
         radiance.end_pass();
+        report.passes = pass + 1;
         progress((pass + 1) as f64 / settings.passes as f64);
+        if pass >= 1 && time_limit.is_some_and(|t| start.elapsed().as_secs_f64() >= t) {
+            break;
+        }
     }
     drop(importance);
     radiance.release_training_data();
