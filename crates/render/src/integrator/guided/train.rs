@@ -101,10 +101,25 @@ pub fn train(
     };
     let mut report = TrainingReport::default();
     for pass in 0..settings.passes {
+        let t0 = Instant::now();
         report.particles.1 += trace(scene, settings, pass, Kind::Importon, &radiance, &importance);
+        let t1 = Instant::now();
         importance.end_pass();
+        let t2 = Instant::now();
         report.particles.0 += trace(scene, settings, pass, Kind::Photon, &importance, &radiance);
+        let t3 = Instant::now();
         radiance.end_pass();
+        if std::env::var_os("PATHGUIDE_DEBUG").is_some() {
+            eprintln!(
+                "pass {pass}: importons {:.2}s, importance end_pass {:.2}s ({} records), photons {:.2}s, radiance end_pass {:.2}s ({} records)",
+                (t1 - t0).as_secs_f64(),
+                (t2 - t1).as_secs_f64(),
+                importance.records().len(),
+                (t3 - t2).as_secs_f64(),
+                t3.elapsed().as_secs_f64(),
+                radiance.records().len()
+            );
+        }
         report.passes = pass + 1;
         progress((pass + 1) as f64 / settings.passes as f64);
         if pass >= 1 && time_limit.is_some_and(|t| start.elapsed().as_secs_f64() >= t) {
