@@ -1,6 +1,7 @@
-//! The `path` integrator against the Mitsuba 3.9.1 references in `scenes/`.
+//! The `path`, `vorba` and `product` integrators against the Mitsuba 3.9.1 references in
+//! `scenes/`.
 //!
-//! For every scene of the test set:
+//! For every scene of the test set and every integrator:
 //! - the per-channel image mean lies within 3 standard errors of the reference's (our error from
 //!   the render's own per-pixel variance, the reference's from its two independent halves) and
 //!   never more than 2 % off;
@@ -9,12 +10,17 @@
 //!   channels of (I−R)²/(R²+0.01)) falls as 1/spp: relMSE(4N)/relMSE(N) ∈ [0.15, 0.40], so there
 //!   is no bias floor.
 //!
+//! The guided integrators train once per scene (cheap training: [`GUIDED_TRAINING`]) during the
+//! first render, which saves the cache; the later renders load it, so the convergence ratio is
+//! measured with one frozen cache. The guide only changes sampling densities, so a poorly
+//! trained cache must still give an unbiased image.
+//!
 //! Scenes and spp are chosen so the whole file runs in a few minutes on 2 cores.
 
 use std::path::PathBuf;
 
 use render::film::Image;
-use render::integrator::{self, Integrator, RenderOutput, RenderSettings};
+use render::integrator::{self, Integrator, Options, RenderOutput, RenderSettings};
 use render::metrics;
 use render::scene::Scene;
 
@@ -31,10 +37,82 @@ fn exr(name: &str, file: &str) -> Image {
     Image::read_exr(&scenes_dir().join(name).join(file)).unwrap_or_else(|e| panic!("{e}"))
 }
 
-fn render_path(scene: &Scene, spp: u32, seed: u64) -> RenderOutput {
-    let integrator = Integrator::new("path", Some(&scene.integrator.props), &vec![]).unwrap();
-    let settings = RenderSettings { spp, time_budget: None, seed, ..Default::default() };
-    integrator::render(scene, &integrator, &settings, &|_| {}).unwrap()
+/// Training options of the guided integrators in these tests: few passes and particles, so the
+/// cache is coarse (which must not matter for the image's expectation) and training takes about
+/// a second per scene.
+const GUIDED_TRAINING: &[(&str, &str)] = &[("passes", "4"), ("photons", "20000"), ("importons", "20000")];
+
+/// One integrator set up for one scene. Guided integrators train on their first render
+/// ([`Renderer::train_and_render`]) and load that frozen cache for every later one.
+struct Renderer<'a> {
+    scene: &'a Scene,
+    integrator: Integrator,
+    /// Where the guided integrators keep their trained cache.
+    cache: Option<PathBuf>,
+}
+
+impl<'a> Renderer<'a> {
+    /// `integrator` on `scene`; `tag` names the cache file (unique per test).
+    fn new(scene: &'a Scene, integrator: &str, tag: &str) -> Renderer<'a> {
+        let props = &scene.integrator.props;
+        // The scene's <integrator> is `path`; the guided integrators get its depth limits as
+        // options, so every integrator estimates the same (depth-limited) image as the reference.
+        let mut opts: Options = ["max_depth", "rr_depth"]
+            .iter()
+            .filter(|k| props.has(k))
+            .map(|k| (k.to_string(), props.int(k, 0).unwrap().to_string()))
+            .collect();
+        let cache = (integrator != "path").then(|| {
+            opts.extend(GUIDED_TRAINING.iter().map(|(k, v)| (k.to_string(), v.to_string())));
+            std::env::temp_dir().join(format!("pathguide-reference-{}-{tag}-{integrator}.cache", std::process::id()))
+        });
+        let integrator = Integrator::new(integrator, Some(props), &opts).unwrap_or_else(|e| panic!("{e}"));
+        Renderer { scene, integrator, cache }
+    }
+
+    fn run(&self, spp: u32, seed: u64, train: bool) -> RenderOutput {
+        let settings = RenderSettings {
+            spp,
+            time_budget: None,
+            seed,
+            save_guiding: self.cache.clone().filter(|_| train),
+            load_guiding: self.cache.clone().filter(|_| !train),
+            ..Default::default()
+        };
+        integrator::render(self.scene, &self.integrator, &settings, &|_| {}).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Train (guided integrators), save the cache and render.
+    fn train_and_render(&self, spp: u32, seed: u64) -> RenderOutput {
+        let out = self.run(spp, seed, true);
+        if self.cache.is_some() {
+            let g = self.integrator.guided().unwrap();
+            assert_eq!(out.training_passes, g.passes);
+            eprintln!(
+                "{}: trained in {:.2} s, {} records, {} bytes",
+                self.integrator.name(),
+                out.seconds_training,
+                out.cache_records,
+                out.guiding_memory_bytes
+            );
+        }
+        out
+    }
+
+    /// Render with the frozen cache saved by [`Renderer::train_and_render`].
+    fn render(&self, spp: u32, seed: u64) -> RenderOutput {
+        let out = self.run(spp, seed, false);
+        assert_eq!(out.training_passes, 0, "a loaded cache must not be retrained");
+        out
+    }
+}
+
+impl Drop for Renderer<'_> {
+    fn drop(&mut self) {
+        if let Some(c) = &self.cache {
+            let _ = std::fs::remove_file(c);
+        }
+    }
 }
 
 /// Two-sided normal p-value of z, via the regularised incomplete gamma: P(|Z| > z) = Q(1/2, z²/2).
@@ -49,7 +127,7 @@ struct Checks {
 
 const CHECKS: Checks = Checks { mean_sigmas: 3.0, mean_rel_tolerance: 0.02 };
 
-fn check_mean(name: &str, out: &RenderOutput) {
+fn check_mean(name: &str, label: &str, out: &RenderOutput) {
     let reference = exr(name, "reference.exr");
     let (a, b) = (exr(name, "reference-a.exr"), exr(name, "reference-b.exr"));
     let n = (out.image.width * out.image.height) as f64;
@@ -68,7 +146,7 @@ fn check_mean(name: &str, out: &RenderOutput) {
         let diff = mean[c] - ref_mean[c];
         let rel = diff / ref_mean[c];
         eprintln!(
-            "{name} channel {c}: mean {:.6} ref {:.6} rel {:+.4}% z {:.2}",
+            "{label} channel {c}: mean {:.6} ref {:.6} rel {:+.4}% z {:.2}",
             mean[c],
             ref_mean[c],
             rel * 100.0,
@@ -76,16 +154,16 @@ fn check_mean(name: &str, out: &RenderOutput) {
         );
         assert!(
             diff.abs() <= CHECKS.mean_sigmas * se,
-            "{name}: channel {c} mean {} vs reference {} is {:.2} standard errors off",
+            "{label}: channel {c} mean {} vs reference {} is {:.2} standard errors off",
             mean[c],
             ref_mean[c],
             diff / se
         );
-        assert!(rel.abs() <= CHECKS.mean_rel_tolerance, "{name}: channel {c} mean off by {:.3}%", rel * 100.0);
+        assert!(rel.abs() <= CHECKS.mean_rel_tolerance, "{label}: channel {c} mean off by {:.3}%", rel * 100.0);
     }
 }
 
-fn check_blocks(name: &str, out: &RenderOutput, block: u32) {
+fn check_blocks(name: &str, label: &str, out: &RenderOutput, block: u32) {
     let reference = exr(name, "reference.exr");
     let (a, b) = (exr(name, "reference-a.exr"), exr(name, "reference-b.exr"));
     // Per-sample variance seen by the reference: each half has `half_spp` samples per pixel, so
@@ -134,12 +212,12 @@ fn check_blocks(name: &str, out: &RenderOutput, block: u32) {
         }
     }
     eprintln!(
-        "{name}: worst block p = {:.3e} (threshold {:.3e}) at block ({}, {}) channel {}",
+        "{label}: worst block p = {:.3e} (threshold {:.3e}) at block ({}, {}) channel {}",
         worst.0, alpha, worst.1, worst.2, worst.3
     );
     assert!(
         worst.0 >= alpha,
-        "{name}: block ({}, {}) channel {} fails the z-test, p = {:.3e} < {:.3e}",
+        "{label}: block ({}, {}) channel {} fails the z-test, p = {:.3e} < {:.3e}",
         worst.1,
         worst.2,
         worst.3,
@@ -157,60 +235,143 @@ fn reference_half_spp(name: &str) -> f64 {
     digits.parse().unwrap()
 }
 
-fn check_convergence(name: &str, scene: &Scene, n: u32) {
+/// relMSE falls as 1/spp: `hi` has 4× the samples of `lo` (independent seeds, same cache).
+fn check_convergence(name: &str, label: &str, lo: &RenderOutput, hi: &RenderOutput) {
+    assert_eq!(hi.spp, 4 * lo.spp);
     let reference = exr(name, "reference.exr");
-    let lo = render_path(scene, n, 101);
-    let hi = render_path(scene, 4 * n, 202);
     let e_lo = metrics::relmse_trimmed(&lo.image, &reference).unwrap();
     let e_hi = metrics::relmse_trimmed(&hi.image, &reference).unwrap();
     let ratio = e_hi / e_lo;
-    eprintln!("{name}: trimmed relMSE {n} spp {e_lo:.4e}, {} spp {e_hi:.4e}, ratio {ratio:.3}", 4 * n);
+    let n = lo.spp;
+    eprintln!("{label}: trimmed relMSE {n} spp {e_lo:.4e}, {} spp {e_hi:.4e}, ratio {ratio:.3}", 4 * n);
     assert!(
         (0.15..=0.40).contains(&ratio),
-        "{name}: trimmed relMSE ratio {ratio:.3} for 4x spp is outside [0.15, 0.40]"
+        "{label}: trimmed relMSE ratio {ratio:.3} for 4x spp is outside [0.15, 0.40]"
     );
 }
 
-fn full_check(name: &str, spp_mean: u32, spp_convergence: u32) {
+/// All checks of `integrator` on scene `name`: the mean and block tests on one render of
+/// `spp_mean` samples (which trains the guided integrators), the convergence ratio between
+/// `spp_convergence` and 4× that with the frozen cache (the second is the first render when
+/// `spp_mean` is 4 × `spp_convergence`: its seed differs from the first's, so the two are
+/// independent).
+fn full_check(name: &str, integrator: &str, spp_mean: u32, spp_convergence: u32) {
     let scene = load(name);
-    let out = render_path(&scene, spp_mean, 7);
-    assert_eq!(out.nonfinite_samples, 0, "{name}: non-finite samples");
-    check_mean(name, &out);
-    check_blocks(name, &out, 8);
-    check_convergence(name, &scene, spp_convergence);
+    let renderer = Renderer::new(&scene, integrator, name);
+    let out = renderer.train_and_render(spp_mean, 7);
+    let label = format!("{name} [{integrator}]");
+    assert_eq!(out.nonfinite_samples, 0, "{label}: non-finite samples");
+    check_mean(name, &label, &out);
+    check_blocks(name, &label, &out, 8);
+    let lo = renderer.render(spp_convergence, 101);
+    let hi = if spp_mean == 4 * spp_convergence { out } else { renderer.render(4 * spp_convergence, 202) };
+    check_convergence(name, &label, &lo, &hi);
 }
 
 #[test]
 fn cbox_matches_mitsuba() {
-    full_check("cbox", 256, 8);
+    full_check("cbox", "path", 256, 8);
 }
 
 #[test]
 fn cbox_glossy_matches_mitsuba() {
-    full_check("cbox-glossy", 256, 8);
+    full_check("cbox-glossy", "path", 256, 8);
 }
 
 #[test]
 fn veach_mis_matches_mitsuba() {
-    full_check("veach-mis", 256, 8);
+    full_check("veach-mis", "path", 256, 8);
 }
 
 #[test]
 fn living_room_matches_mitsuba() {
-    full_check("living-room", 128, 8);
+    full_check("living-room", "path", 128, 8);
+}
+
+#[test]
+fn vorba_cbox_matches_mitsuba() {
+    full_check("cbox", "vorba", GUIDED_SPP, 8);
+}
+
+#[test]
+fn vorba_cbox_glossy_matches_mitsuba() {
+    full_check("cbox-glossy", "vorba", GUIDED_SPP, 8);
+}
+
+#[test]
+fn vorba_veach_mis_matches_mitsuba() {
+    full_check("veach-mis", "vorba", GUIDED_SPP, 8);
+}
+
+#[test]
+fn vorba_living_room_matches_mitsuba() {
+    full_check("living-room", "vorba", GUIDED_SPP, 8);
+}
+
+#[test]
+fn product_cbox_matches_mitsuba() {
+    full_check("cbox", "product", GUIDED_SPP, 8);
+}
+
+#[test]
+fn product_cbox_glossy_matches_mitsuba() {
+    full_check("cbox-glossy", "product", GUIDED_SPP, 8);
+}
+
+#[test]
+fn product_veach_mis_matches_mitsuba() {
+    full_check("veach-mis", "product", GUIDED_SPP, 8);
+}
+
+#[test]
+fn product_living_room_matches_mitsuba() {
+    full_check("living-room", "product", GUIDED_SPP, 8);
+}
+
+/// Samples per pixel of the guided integrators' mean and block tests: fewer than `path`'s, to
+/// keep the file's run time down (the thresholds are statistical, so fewer samples lower the
+/// tests' power, not their false-alarm rate), and 4 × 8 so that this render is also the 32-spp
+/// image of the convergence test.
+const GUIDED_SPP: u32 = 32;
+
+fn bit_identical(a: &Image, b: &Image) -> bool {
+    a.data.len() == b.data.len()
+        && a.data.iter().zip(&b.data).all(|(x, y)| x.to_array().map(f32::to_bits) == y.to_array().map(f32::to_bits))
 }
 
 #[test]
 fn same_seed_is_bit_identical_at_any_thread_count() {
     let scene = load("cbox-glossy");
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| render_path(&scene, 4, 3));
-    let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap().install(|| render_path(&scene, 4, 3));
-    assert!(one
-        .image
-        .data
-        .iter()
-        .zip(&two.image.data)
-        .all(|(a, b)| a.to_array().map(f32::to_bits) == b.to_array().map(f32::to_bits)));
-    let other = render_path(&scene, 4, 4);
+    let renderer = Renderer::new(&scene, "path", "determinism");
+    let pool = |n| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+    let one = pool(1).install(|| renderer.render(4, 3));
+    let two = pool(2).install(|| renderer.render(4, 3));
+    assert!(bit_identical(&one.image, &two.image));
+    let other = renderer.render(4, 4);
     assert_ne!(one.image, other.image, "a different seed must give a different image");
+}
+
+/// Training and rendering of the guided integrators: the same seeds give the same cache file
+/// and a bit-identical image at 1 and 2 threads (each pool trains its own cache).
+#[test]
+fn guided_same_seed_is_bit_identical_at_any_thread_count() {
+    let scene = load("cbox-glossy");
+    for integrator in ["vorba", "product"] {
+        let r1 = Renderer::new(&scene, integrator, "determinism-1");
+        let r2 = Renderer::new(&scene, integrator, "determinism-2");
+        let pool = |n| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+        let one = pool(1).install(|| r1.train_and_render(4, 3));
+        let two = pool(2).install(|| r2.train_and_render(4, 3));
+        let (c1, c2) = (r1.cache.as_ref().unwrap(), r2.cache.as_ref().unwrap());
+        let (b1, b2) = (std::fs::read(c1).unwrap(), std::fs::read(c2).unwrap());
+        assert!(!b1.is_empty() && b1 == b2, "{integrator}: the trained caches differ between 1 and 2 threads");
+        assert_eq!(one.cache_records, two.cache_records);
+        assert!(one.cache_records > 0, "{integrator}: training created no records");
+        assert!(bit_identical(&one.image, &two.image), "{integrator}: images differ between 1 and 2 threads");
+        // The loaded cache renders the same image as the freshly trained one.
+        let loaded = pool(2).install(|| r1.render(4, 3));
+        assert!(bit_identical(&one.image, &loaded.image), "{integrator}: a loaded cache renders differently");
+        let other = r1.render(4, 4);
+        assert_ne!(one.image, other.image, "{integrator}: a different seed must give a different image");
+    }
 }
