@@ -200,3 +200,181 @@ fn shipped_scenes_load() {
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// Cheap training options for the guided integrators.
+const CHEAP_TRAINING: [&str; 6] = ["--opt", "passes=2", "--opt", "photons=3000", "--opt", "importons=3000"];
+
+fn read_stats(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn guided_integrators_report_training_stats() {
+    let d = tmpdir("guided-stats");
+    let scene = write(&d, "small.xml", SMALL_SCENE);
+    for integrator in ["vorba", "product"] {
+        let stats = d.join(format!("{integrator}.json"));
+        let o = bin()
+            .args(["render", scene.to_str().unwrap(), "--integrator", integrator, "--spp", "4", "--quiet"])
+            .args(CHEAP_TRAINING)
+            .arg("-o")
+            .arg(d.join(format!("{integrator}.exr")))
+            .arg("--stats")
+            .arg(&stats)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{integrator}: {}", stderr(&o));
+        let s = read_stats(&stats);
+        assert_eq!(s["integrator"], integrator);
+        assert_eq!(s["training_passes"], 2, "{integrator}: {s}");
+        assert!(s["seconds_training"].as_f64().unwrap() > 0.0, "{integrator}: {s}");
+        assert!(s["cache_records"].as_u64().unwrap() > 0, "{integrator}: {s}");
+        assert!(s["guiding_memory_bytes"].as_u64().unwrap() > 0, "{integrator}: {s}");
+        assert_eq!(s["nonfinite_samples"], 0);
+        // The sphere (albedo 0.5) under a white sky, as for `path`.
+        let m = s["image_mean"].as_array().unwrap();
+        assert!(m.iter().all(|v| v.as_f64().unwrap() > 0.3 && v.as_f64().unwrap() <= 1.0), "{m:?}");
+    }
+    // `path` does not train.
+    let stats = d.join("path.json");
+    let o = bin()
+        .args(["render", scene.to_str().unwrap(), "--spp", "1", "--quiet", "-o"])
+        .arg(d.join("path.exr"))
+        .arg("--stats")
+        .arg(&stats)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = read_stats(&stats);
+    assert_eq!((s["training_passes"].as_u64(), s["cache_records"].as_u64()), (Some(0), Some(0)));
+}
+
+#[test]
+fn saved_guiding_cache_loads_with_other_settings() {
+    let d = tmpdir("guided-cache");
+    let scene = write(&d, "small.xml", SMALL_SCENE);
+    for integrator in ["vorba", "product"] {
+        let cache = d.join(format!("{integrator}.cache"));
+        let saved = d.join(format!("{integrator}-saved.json"));
+        let o = bin()
+            .args([
+                "render",
+                scene.to_str().unwrap(),
+                "--integrator",
+                integrator,
+                "--spp",
+                "2",
+                "--seed",
+                "1",
+                "--quiet",
+            ])
+            .args(CHEAP_TRAINING)
+            .arg("-o")
+            .arg(d.join("saved.exr"))
+            .arg("--save-guiding")
+            .arg(&cache)
+            .arg("--stats")
+            .arg(&saved)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{integrator}: {}", stderr(&o));
+        assert!(std::fs::metadata(&cache).map(|m| m.len() > 0).unwrap_or(false), "{integrator}: no cache written");
+        let saved = read_stats(&saved);
+        assert_eq!(saved["training_passes"], 2);
+
+        let loaded = d.join(format!("{integrator}-loaded.json"));
+        let out = d.join(format!("{integrator}-loaded.exr"));
+        let o = bin()
+            .args(["render", scene.to_str().unwrap(), "--integrator", integrator, "--quiet"])
+            .args(["--spp", "3", "--seed", "9", "--resolution", "20x16", "--threads", "1", "-o"])
+            .arg(&out)
+            .arg("--load-guiding")
+            .arg(&cache)
+            .arg("--stats")
+            .arg(&loaded)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{integrator}: {}", stderr(&o));
+        let s = read_stats(&loaded);
+        assert_eq!(s["training_passes"], 0, "{integrator}: a loaded cache is not retrained: {s}");
+        assert_eq!(s["cache_records"], saved["cache_records"], "{integrator}: {s}");
+        assert_eq!((s["spp"].as_u64(), s["seed"].as_u64()), (Some(3), Some(9)));
+        assert_eq!(s["nonfinite_samples"], 0);
+        let img = render::film::Image::read_exr(&out).unwrap();
+        assert_eq!((img.width, img.height), (20, 16));
+    }
+}
+
+#[test]
+fn bad_guiding_input_gives_one_line_errors() {
+    let d = tmpdir("guided-bad");
+    let scene = write(&d, "small.xml", SMALL_SCENE);
+    let s = scene.to_str().unwrap();
+    let run = |args: &[&str]| bin().args(args).arg("--quiet").current_dir(&d).output().unwrap();
+    let run_guided =
+        |args: &[&str]| bin().args(args).args(CHEAP_TRAINING).arg("--quiet").current_dir(&d).output().unwrap();
+
+    let o = run_guided(&["render", s, "--integrator", "vorba", "--spp", "1", "--save-guiding", "good.cache"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let good = std::fs::read(d.join("good.cache")).unwrap();
+    assert!(good.len() > 16);
+
+    // Truncated and corrupt caches.
+    std::fs::write(d.join("truncated.cache"), &good[..good.len() / 2]).unwrap();
+    let mut flipped = good.clone();
+    for b in flipped.iter_mut().take(16) {
+        *b ^= 0x5a;
+    }
+    std::fs::write(d.join("corrupt.cache"), &flipped).unwrap();
+    let mut payload = good.clone();
+    let mid = payload.len() / 2;
+    payload[mid] ^= 0x01;
+    std::fs::write(d.join("payload.cache"), &payload).unwrap();
+    let mut long = good.clone();
+    long.extend_from_slice(b"tail");
+    std::fs::write(d.join("long.cache"), &long).unwrap();
+    std::fs::write(d.join("empty.cache"), b"").unwrap();
+    for integrator in ["vorba", "product"] {
+        for file in ["truncated.cache", "corrupt.cache", "payload.cache", "long.cache", "empty.cache", "missing.cache"]
+        {
+            let o = run_guided(&["render", s, "--integrator", integrator, "--spp", "1", "--load-guiding", file]);
+            assert_one_line_error(&o, file);
+        }
+    }
+
+    // A cache trained on another scene (a larger sphere: other bounds).
+    let other =
+        write(&d, "other.xml", &SMALL_SCENE.replace("name=\"radius\" value=\"1\"", "name=\"radius\" value=\"1.7\""));
+    let o = run_guided(&[
+        "render",
+        other.to_str().unwrap(),
+        "--integrator",
+        "product",
+        "--spp",
+        "1",
+        "--load-guiding",
+        "good.cache",
+    ]);
+    assert_one_line_error(&o, "good.cache");
+
+    // Only guided integrators have a cache.
+    assert_one_line_error(&run(&["render", s, "--integrator", "path", "--save-guiding", "p.cache"]), "save-guiding");
+    assert!(!d.join("p.cache").exists());
+    assert_one_line_error(&run(&["render", s, "--integrator", "path", "--load-guiding", "good.cache"]), "load-guiding");
+
+    // Out-of-range training options.
+    for integrator in ["vorba", "product"] {
+        for (opt, name) in [
+            ("passes=-1", "passes"),
+            ("bsdf_fraction=2", "bsdf_fraction"),
+            ("bsdf_fraction=0", "bsdf_fraction"),
+            ("photons=-5", "photons"),
+            ("components=0", "components"),
+        ] {
+            let o = run(&["render", s, "--integrator", integrator, "--spp", "1", "--opt", opt, "-o", "bad.exr"]);
+            assert_one_line_error(&o, name);
+        }
+    }
+    // No output is left looking finished after a failure.
+    assert!(!d.join("bad.exr").exists() && !d.join("other.exr").exists());
+}
