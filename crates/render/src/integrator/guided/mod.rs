@@ -27,6 +27,9 @@
 //! | `fit_sweeps` | 10 | most sweeps of the batch EM fit of a new record (Vorba: 250; it stops earlier at a relative log-likelihood change below 1e−3). The refreshes of later passes continue the same statistics, so the first fit matters little: on cbox-glossy 8 and 250 sweeps gave the same relMSE (0.0178 vs 0.0180 trimmed at 32 spp) while training took 9.9 s instead of 22.7 s |
 //! | `max_training_fraction` | 0.3 | with `--time`: training stops after the pass that ends past this share of the budget (never before pass 2) |
 //!
+//! `PATHGUIDE_DEBUG=1` in the environment prints the time and record count of every training
+//! pass on stderr.
+//!
 //! The rendered image is unbiased for any trained field: the guide only changes the sampling
 //! density, and the estimator divides by the exact density of the procedure it runs.
 
