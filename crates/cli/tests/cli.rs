@@ -356,6 +356,24 @@ fn bad_guiding_input_gives_one_line_errors() {
         "good.cache",
     ]);
     assert_one_line_error(&o, "good.cache");
+    // Same bounds, other contents (a second sphere inside the first): refused by the scene's
+    // fingerprint.
+    let inner = SMALL_SCENE.replace(
+        "<emitter type=\"constant\">",
+        "<shape type=\"sphere\"><float name=\"radius\" value=\"0.5\"/><bsdf type=\"diffuse\"/></shape>\n    <emitter type=\"constant\">",
+    );
+    let same_bounds = write(&d, "same-bounds.xml", &inner);
+    let o = run_guided(&[
+        "render",
+        same_bounds.to_str().unwrap(),
+        "--integrator",
+        "vorba",
+        "--spp",
+        "1",
+        "--load-guiding",
+        "good.cache",
+    ]);
+    assert_one_line_error(&o, "another scene");
 
     // Only guided integrators have a cache.
     assert_one_line_error(&run(&["render", s, "--integrator", "path", "--save-guiding", "p.cache"]), "save-guiding");

@@ -128,7 +128,11 @@ pub struct Component {
 /// loop over all `N` lanes evaluates to the same density as a loop over the first
 /// [`Mixture::len`] ones. The log weights are kept beside the weights so that a component's
 /// whole term is one exponential (no subnormal products of small weights and small densities).
+///
+/// The layout is fixed (`repr(C)`, cache-line aligned) with the length first, so that a lookup
+/// that checks the length and reads the weights touches one cache line, not two.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(64))]
 pub struct Mixture<const N: usize> {
     pub(crate) len: usize,
     pub(crate) weight: [f32; N],

@@ -215,7 +215,7 @@ pub fn render(
                     let (field, lobes, done) = guided::train::train(scene, g, limit, &report)?;
                     training_passes = done.passes;
                     if let Some(file) = &settings.save_guiding {
-                        guided::save_field(&field, file)?;
+                        guided::save_field(&field, scene, file)?;
                     }
                     GuidingState::new(&field, g, lobes)
                 }

@@ -21,9 +21,11 @@
 //! | `components` | 8 | Gaussian components per radiance mixture (1..=16) |
 //! | `reduced_components` | 4 | components of the reduced radiance mixture for products (1..=4) |
 //! | `reduction_bound` | 0.001 | Runnalls KL bound below which components are merged further |
-//! | `bsdf_components` | 8 | most components per BSDF lobe mixture (1..=8) |
+//! | `bsdf_components` | 2 | most components per BSDF lobe mixture (1..=8; a table bin keeps the fewest within 0.01 nats of the best fit). On cbox-glossy 2 gave the same relMSE as 4 or 8 (5.46e−3, 5.49e−3, 5.61e−3 trimmed, 64 spp) for 70 % of the render time of 8: the product costs K_light × K_bsdf pairs per vertex |
 //! | `near_delta_roughness` | 0.05 | purely specular lobes smoother than this use BSDF sampling alone |
 //! | `training_seed` | 0 | seed of the training passes (independent of the render seed) |
+//! | `guide_direct` | false | the radiance field learns direct light too (photons deposit at their first hit); by default it learns the light NEE does not sample (see `train`) |
+//! | `record_size` | 0.02 | the unit of validity radii as a fraction of the scene's bounding-box diagonal (Vorba's `globalSizeMult`, 0.01 in his code); radii range over [0.1, 1] of it. With 1e5 photons per pass, 0.01 gave records of ~50 particles (undersampled) and 3.5× the records of 0.02; 0.02 gave lower relMSE (cbox-glossy vorba 6.29e−3 vs 6.90e−3 trimmed, 64 spp), a third of the memory and faster lookups |
 //! | `fit_sweeps` | 10 | most sweeps of the batch EM fit of a new record (Vorba: 250; it stops earlier at a relative log-likelihood change below 1e−3). The refreshes of later passes continue the same statistics, so the first fit matters little: on cbox-glossy 8 and 250 sweeps gave the same relMSE (0.0178 vs 0.0180 trimmed at 32 spp) while training took 9.9 s instead of 22.7 s |
 //! | `max_training_fraction` | 0.3 | with `--time`: training stops after the pass that ends past this share of the budget (never before pass 2) |
 //!
@@ -91,6 +93,10 @@ pub struct GuidedSettings {
     pub max_training_fraction: f32,
     /// Most sweeps of a new record's batch fit.
     pub fit_sweeps: u32,
+    /// Unit of the validity radii, as a fraction of the scene's diagonal.
+    pub record_size: f32,
+    /// The radiance field learns direct light too.
+    pub guide_direct: bool,
 }
 
 impl GuidedSettings {
@@ -109,7 +115,7 @@ impl GuidedSettings {
         let importons = int_in("importons", 100_000, 0, 1 << 32)? as u64;
         let components = int_in("components", 8, 1, guiding::MAX_COMPONENTS as i64)? as usize;
         let reduced_components = int_in("reduced_components", 4, 1, REDUCED_CAPACITY as i64)? as usize;
-        let bsdf_components = int_in("bsdf_components", 8, 1, guiding::MAX_LOBE_COMPONENTS as i64)? as usize;
+        let bsdf_components = int_in("bsdf_components", 2, 1, guiding::MAX_LOBE_COMPONENTS as i64)? as usize;
         let training_seed = int_in("training_seed", 0, 0, i64::MAX)? as u64;
         let fit_sweeps = int_in("fit_sweeps", 10, 1, 10_000)? as u32;
         let bsdf_fraction = props.float("bsdf_fraction", 0.5)?;
@@ -119,6 +125,10 @@ impl GuidedSettings {
         let reduction_bound = props.float("reduction_bound", 1e-3)?;
         if !(reduction_bound >= 0.0 && reduction_bound.is_finite()) {
             return Err(props.error("reduction_bound", "must be finite and non-negative"));
+        }
+        let record_size = props.float("record_size", 0.02)?;
+        if !(record_size > 0.0 && record_size <= 1.0) {
+            return Err(props.error("record_size", "must be in (0, 1]"));
         }
         let max_training_fraction = props.float("max_training_fraction", 0.3)?;
         if !(max_training_fraction > 0.0 && max_training_fraction <= 1.0) {
@@ -143,6 +153,8 @@ impl GuidedSettings {
             training_seed,
             max_training_fraction,
             fit_sweeps,
+            record_size,
+            guide_direct: props.bool("guide_direct", false)?,
         })
     }
 
@@ -151,6 +163,7 @@ impl GuidedSettings {
         let mut config = FieldConfig::default();
         config.em.components = self.components;
         config.em.max_sweeps = self.fit_sweeps;
+        config.size_mult = self.record_size;
         config.reduce_components = self.reduced_components;
         config.reduce_tau = self.reduction_bound;
         config.seed = self.training_seed;
@@ -203,27 +216,85 @@ impl GuidingState {
     }
 }
 
-/// Write a trained radiance field to `file` (the lobe tables are refitted on load: they depend
-/// only on the materials).
-pub fn save_field(field: &GuidingField, file: &Path) -> Result<()> {
-    field.save_file(file).map_err(|e| Error::in_file(file, format!("cannot save the guiding cache: {e}")))
+/// First bytes of a guiding cache file: the magic, then a format version.
+const CACHE_MAGIC: &[u8; 8] = b"PGCACHE\0";
+const CACHE_VERSION: u32 = 1;
+
+/// A fingerprint of the scene's geometry and materials layout (bounds, shape kinds, sizes and
+/// their material and emitter indices, the counts of materials and emitters), so that a cache
+/// trained on another scene is refused. It does not depend on the film, sampler or integrator:
+/// a cache serves other resolutions, seeds and sample counts.
+pub fn scene_fingerprint(scene: &Scene) -> u64 {
+    use crate::geometry::ShapeKind;
+    use crate::sampler::mix64;
+    let mut h = 0x5047_4341_4348_4531u64;
+    let mut put = |v: u64| h = mix64(h ^ v).wrapping_add(0x9e37_79b9_7f4a_7c15);
+    let b = train::scene_bounds(scene);
+    for v in b.min.iter().chain(&b.max) {
+        put(v.to_bits() as u64);
+    }
+    put(scene.shapes.len() as u64);
+    put(scene.bsdfs.len() as u64);
+    put(scene.emitters.len() as u64);
+    for shape in &scene.shapes {
+        let (kind, size) = match &shape.kind {
+            ShapeKind::Mesh(m) => (1u64, ((m.positions.len() as u64) << 32) | m.indices.len() as u64),
+            ShapeKind::Sphere { radius, .. } => (2, radius.to_bits() as u64),
+            _ => (3, 0),
+        };
+        put(kind);
+        put(size);
+        put(shape.bsdf as u64);
+        put(shape.emitter.map_or(u64::MAX, |e| e as u64));
+        put(shape.flip_normals as u64);
+    }
+    h
+}
+
+/// Write a trained radiance field to `file`, atomically (a temporary file, then a rename),
+/// tagged with the scene's fingerprint. The lobe tables are refitted on load: they depend only
+/// on the materials.
+pub fn save_field(field: &GuidingField, scene: &Scene, file: &Path) -> Result<()> {
+    let mut bytes = Vec::new();
+    bytes.extend_from_slice(CACHE_MAGIC);
+    bytes.extend_from_slice(&CACHE_VERSION.to_le_bytes());
+    bytes.extend_from_slice(&scene_fingerprint(scene).to_le_bytes());
+    bytes.extend_from_slice(&field.to_bytes());
+    let mut tmp = file.as_os_str().to_owned();
+    tmp.push(".partial");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, &bytes).and_then(|_| std::fs::rename(&tmp, file)).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::in_file(file, format!("cannot save the guiding cache: {e}"))
+    })
 }
 
 /// Read a radiance field saved by [`save_field`] for `scene` and freeze it for `settings`
-/// (fitting the lobe tables for `product`). A field trained on a scene with other bounds is
-/// refused.
+/// (fitting the lobe tables for `product`). A file that is not a guiding cache, is damaged, or
+/// was trained on another scene is refused.
 pub fn load_state(file: &Path, scene: &Scene, settings: &GuidedSettings) -> Result<GuidingState> {
-    let field = GuidingField::load_file(file)
-        .map_err(|e| Error::in_file(file, format!("cannot load the guiding cache: {e}")))?;
+    let err = |m: String| Error::in_file(file, format!("cannot load the guiding cache: {m}"));
+    let bytes = std::fs::read(file).map_err(|e| err(e.to_string()))?;
+    let header = CACHE_MAGIC.len() + 4 + 8;
+    if bytes.len() < header || &bytes[..8] != CACHE_MAGIC {
+        return Err(err("not a pathguide guiding cache (bad magic or truncated header)".into()));
+    }
+    let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+    if version != CACHE_VERSION {
+        return Err(err(format!("cache format version {version}, this build reads version {CACHE_VERSION}")));
+    }
+    let mut fp = [0u8; 8];
+    fp.copy_from_slice(&bytes[12..20]);
+    if u64::from_le_bytes(fp) != scene_fingerprint(scene) {
+        return Err(err("it was trained on another scene (geometry or materials differ)".into()));
+    }
+    let field = GuidingField::from_bytes(&bytes[header..]).map_err(|e| err(e.to_string()))?;
     let b = field.bounds();
     let expect = train::scene_bounds(scene);
     let tol = 1e-4 * expect.diagonal().max(1e-6);
     let same = (0..3).all(|i| (b.min[i] - expect.min[i]).abs() <= tol && (b.max[i] - expect.max[i]).abs() <= tol);
     if !same {
-        return Err(Error::in_file(
-            file,
-            "the guiding cache was trained on a scene with other bounds (not this scene)".to_string(),
-        ));
+        return Err(err("it was trained on a scene with other bounds".into()));
     }
     let lobes = match settings.kind {
         GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config())?,

@@ -2,7 +2,7 @@
 //! roulette) with every vertex sampled by [`GuidedBsdf`]. The MIS weights of next-event
 //! estimation and of emitters hit by chance use the combined density of the guided routine.
 
-use guiding::product;
+use guiding::{product_into, prune, ProductGmm};
 
 use super::lobes::specular_roughness;
 use super::train::frame_of;
@@ -16,13 +16,21 @@ use crate::sampler::Sampler;
 use crate::scene::Scene;
 use crate::spectrum::Rgb;
 
+/// Product components lighter than this fraction of the heaviest are dropped: the pruned
+/// mixture is sampled and evaluated exactly (unbiased), and costs a fraction of the full one.
+const PRUNE_WEIGHT: f32 = 1e-3;
+
+/// Products of at most this many components are not pruned (pruning costs more than it saves).
+const PRUNE_ABOVE: usize = 16;
+
 /// The guide of a camera-path vertex: none for delta or near-delta lobes and where the frozen
-/// radiance field has no valid record.
+/// radiance field has no valid record. A product is written into `buffer`.
 pub fn vertex_guide<'a>(
     scene: &Scene,
     settings: &GuidedSettings,
     state: &'a GuidingState,
     si: &SurfaceInteraction,
+    buffer: &'a mut ProductGmm,
 ) -> Guide<'a> {
     let bsdf_index = scene.shapes[si.shape as usize].bsdf;
     let bsdf = &scene.bsdfs[bsdf_index as usize];
@@ -40,10 +48,11 @@ pub fn vertex_guide<'a>(
     let frame = frame_of(&r.frame);
     if settings.kind == GuideKind::Product && state.lobes.has_table(bsdf_index) {
         if let Some(lobe) = state.lobes.lobe(bsdf_index, &si.sh, si.wi, &frame) {
-            if let Some(p) = product(r.mixture, &lobe) {
-                if p.log_mass.is_finite() && !p.mixture.is_empty() {
-                    return Guide::Product { frame, mixture: Box::new(p.mixture) };
+            if product_into(r.mixture, &lobe, buffer).is_some_and(|m| m.is_finite()) && !buffer.is_empty() {
+                if buffer.len() > PRUNE_ABOVE {
+                    prune(buffer, PRUNE_WEIGHT);
                 }
+                return Guide::Product { frame, mixture: buffer };
             }
         }
     }
@@ -71,6 +80,7 @@ pub fn radiance(
     let mut prev_pdf = 1.0f32;
     let mut prev_delta = true;
     let mode = TransportMode::Radiance;
+    let mut buffer = ProductGmm::new();
 
     loop {
         let si = scene.intersect(&ray);
@@ -116,7 +126,7 @@ pub fn radiance(
             uv: si.uv,
             shading: si.sh,
             wi: si.wi,
-            guide: vertex_guide(scene, settings, state, &si),
+            guide: vertex_guide(scene, settings, state, &si, &mut buffer),
             bsdf_fraction: settings.bsdf_fraction,
         };
 

@@ -184,7 +184,7 @@ fn radiance_mixture(shading: &Frame, wi: Vec3, record: &Frame) -> Gmm {
     .expect("a valid mixture")
 }
 
-/// The product guide as the integrator builds it: the reduced radiance mixture (as a record
+/// The product guide as the integrator builds it (the mixture is leaked: tests only): the reduced radiance mixture (as a record
 /// keeps it, at most 4 components, bound 1e-3) times the material's lobe in the record chart.
 fn product_guide(bsdf: usize, shading: &Frame, wi: Vec3, record: &Frame, radiance: &Gmm) -> Guide<'static> {
     let (reduced, _) = reduce(radiance, 4, 1e-3);
@@ -194,7 +194,7 @@ fn product_guide(bsdf: usize, shading: &Frame, wi: Vec3, record: &Frame, radianc
         .unwrap_or_else(|| panic!("material {bsdf} wi {wi}: no lobe"));
     let p = product(&reduced, &lobe).unwrap_or_else(|| panic!("material {bsdf} wi {wi}: no product"));
     assert!(p.log_mass.is_finite() && !p.mixture.is_empty(), "material {bsdf} wi {wi}: degenerate product");
-    Guide::Product { frame: *record, mixture: Box::new(p.mixture) }
+    Guide::Product { frame: *record, mixture: Box::leak(Box::new(p.mixture)) }
 }
 
 fn vertex<'a>(bsdf: &'a Bsdf, shading: Frame, wi: Vec3, guide: Guide<'a>, bsdf_fraction: f32) -> GuidedBsdf<'a> {
@@ -512,7 +512,7 @@ fn no_nan_or_inf_on_adversarial_input() {
                                 guides.push((
                                     "product",
                                     k,
-                                    Guide::Product { frame: record, mixture: Box::new(p.mixture) },
+                                    Guide::Product { frame: record, mixture: Box::leak(Box::new(p.mixture)) },
                                 ));
                             }
                         }

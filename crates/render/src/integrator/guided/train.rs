@@ -14,6 +14,13 @@
 //!    (importance transport), depositing their flux in the *radiance* field the same way.
 //! 4. The radiance field ends its pass.
 //!
+//! By default photons deposit from their second vertex on: the light arriving straight from
+//! an emitter is what next-event estimation samples, and a guide that also learns it sends
+//! many of its samples to the lights, where NEE (combined by MIS) already does well, and too
+//! few to the indirect light it exists for. Photons that reach a surface through delta
+//! scattering (glass, mirrors) are not direct light for NEE, and deposit there. With
+//! `guide_direct = true` every hit deposits (Vorba's original setting).
+//!
 //! Paths end at `max_depth` (as rendering) and by Russian roulette from `rr_depth` on, on the
 //! throughput relative to the starting weight (Mitsuba's rule), which also implements the lower
 //! bound of Vorba's weight window; particles above the window are not split (a guide's training
@@ -220,7 +227,10 @@ fn walk(
         let bsdf_flags = bsdf.flags();
         let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
         let smooth = bsdf_flags & flags::SMOOTH != 0;
-        if smooth {
+        // A photon's first hit is direct light, which next-event estimation samples: unless
+        // `guide_direct`, the radiance field learns the rest (see the module docs).
+        let direct = kind == Kind::Photon && depth == 0;
+        if smooth && (settings.guide_direct || !direct) {
             let w = luminance(throughput);
             if w > 0.0 && w.is_finite() {
                 batch.push(Particle {

@@ -41,7 +41,7 @@ pub enum Guide<'a> {
         /// The chart's frame (world).
         frame: Frame,
         /// The normalised product mixture in the Lambert disk of `frame`.
-        mixture: Box<ProductGmm>,
+        mixture: &'a ProductGmm,
     },
 }
 
