@@ -217,6 +217,9 @@ fn guided_integrators_report_training_stats() {
         let o = bin()
             .args(["render", scene.to_str().unwrap(), "--integrator", integrator, "--spp", "4", "--quiet"])
             .args(CHEAP_TRAINING)
+            // The sphere sees the sky directly only: photons deposit at first hits only if the
+            // field learns direct light too.
+            .args(["--opt", "guide_direct=true"])
             .arg("-o")
             .arg(d.join(format!("{integrator}.exr")))
             .arg("--stats")

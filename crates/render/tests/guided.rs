@@ -133,7 +133,9 @@ fn furnace_sphere_reflects_its_albedo() {
     let s = scene(&xml);
     let path = render(&s, "path", &[], 16, 1);
     for g in GUIDED {
-        let out = render(&s, g, &[], 16, 2);
+        // The sphere sees the sky directly only: the field learns something only if it learns
+        // direct light too (photons deposit at their first hit).
+        let out = render(&s, g, &[("guide_direct", "true")], 16, 2);
         assert!(out.cache_records > 0, "{g}: training created no records");
         assert_same_mean(&format!("furnace [{g}]"), &out, &path);
         for (c, (m, se)) in mean_se(&out).into_iter().enumerate() {
