@@ -7,8 +7,8 @@
 
 use crate::bsdf::{flags, TransportMode};
 use crate::error::Result;
-use crate::geometry::Ray;
-use crate::math::Vec3;
+use crate::geometry::{Ray, SurfaceInteraction};
+use crate::math::{Vec2, Vec3};
 use crate::sampler::Sampler;
 use crate::scene::properties::Properties;
 use crate::scene::Scene;
@@ -63,6 +63,103 @@ pub fn mis_weight(pdf_a: f32, pdf_b: f32) -> f32 {
     }
 }
 
+/// Emission found by `ray` (the area light at its hit `si`, or the environment when it
+/// escaped), times `throughput` and the MIS weight against emitter sampling at the previous
+/// vertex `prev_p`, which sampled `ray.d` with density `prev_pdf` (`prev_delta`: by a delta lobe
+/// or the camera, weight 1).
+pub fn emission(
+    scene: &Scene,
+    ray: &Ray,
+    si: Option<&SurfaceInteraction>,
+    throughput: Rgb,
+    prev_p: Vec3,
+    prev_pdf: f32,
+    prev_delta: bool,
+) -> Rgb {
+    let mut result = Rgb::ZERO;
+    match si {
+        Some(si) => {
+            if let Some(em) = scene.shapes[si.shape as usize].emitter {
+                let le = scene.emitters[em as usize].eval_surface(si.uv, si.sh.n, -ray.d);
+                if le != Rgb::ZERO {
+                    let mis = if prev_delta {
+                        1.0
+                    } else {
+                        mis_weight(prev_pdf, scene.pdf_emitter_direction(em, prev_p, si.p, si.ng, ray.d))
+                    };
+                    result += throughput * le * mis;
+                }
+            }
+        }
+        None => {
+            for &em in &scene.environment {
+                let le = scene.emitters[em as usize].eval_environment(ray.d);
+                if le != Rgb::ZERO {
+                    let mis = if prev_delta {
+                        1.0
+                    } else {
+                        let em_pdf = scene.pdf_emitter_direction(em, prev_p, Vec3::ZERO, Vec3::ZERO, ray.d);
+                        mis_weight(prev_pdf, em_pdf)
+                    };
+                    result += throughput * le * mis;
+                }
+            }
+        }
+    }
+    result
+}
+
+/// Next-event estimation at `si` from the uniforms `u_sel`, `u_em`: one emitter sample and its
+/// shadow ray, times `throughput` and the MIS weight against the vertex's own sampling;
+/// `eval_pdf(d)` gives f·|cos| and that sampling density for the world direction `d`.
+pub fn next_event(
+    scene: &Scene,
+    si: &SurfaceInteraction,
+    throughput: Rgb,
+    u_sel: f32,
+    u_em: Vec2,
+    eval_pdf: impl Fn(Vec3) -> (Rgb, f32),
+) -> Rgb {
+    let Some((es, _)) = scene.sample_emitter_direction(si.p, u_sel, u_em) else { return Rgb::ZERO };
+    if !(es.pdf > 0.0) || es.weight == Rgb::ZERO {
+        return Rgb::ZERO;
+    }
+    let shadow = if es.dist.is_finite() { si.spawn_ray_to(es.p) } else { si.spawn_ray(es.d) };
+    if scene.occluded(&shadow) {
+        return Rgb::ZERO;
+    }
+    let (f, pdf) = eval_pdf(es.d);
+    if f == Rgb::ZERO {
+        return Rgb::ZERO;
+    }
+    let mis = if es.is_delta { 1.0 } else { mis_weight(es.pdf, pdf) };
+    throughput * f * es.weight * mis
+}
+
+/// Mitsuba's Russian roulette: once `depth` ≥ `rr_depth`, the path survives with probability
+/// q = min(max(β)·η², 0.95) and β is divided by q. `false` when the path ends (also for a
+/// throughput that is zero or not finite).
+pub fn russian_roulette(
+    settings: &PathSettings,
+    depth: i32,
+    eta: f32,
+    throughput: &mut Rgb,
+    sampler: &mut Sampler,
+) -> bool {
+    let tmax = throughput.max_element();
+    if !(tmax > 0.0) || !tmax.is_finite() {
+        return false;
+    }
+    if depth >= settings.rr_depth {
+        let q = (tmax * eta * eta).min(0.95);
+        if sampler.next_1d() >= q {
+            return false;
+        }
+        *throughput /= q;
+    }
+    true
+}
+
 /// Radiance along a camera ray.
 pub fn radiance(scene: &Scene, settings: &PathSettings, mut ray: Ray, sampler: &mut Sampler) -> Rgb {
     let mut result = Rgb::ZERO;
@@ -80,39 +177,8 @@ pub fn radiance(scene: &Scene, settings: &PathSettings, mut ray: Ray, sampler: &
 
     loop {
         let si = scene.intersect(&ray);
-        // Emission found by the ray (area light or environment).
         if !(settings.hide_emitters && depth == 0) {
-            match &si {
-                Some(si) => {
-                    if let Some(em) = scene.shapes[si.shape as usize].emitter {
-                        let w = -ray.d;
-                        let le = scene.emitters[em as usize].eval_surface(si.uv, si.sh.n, w);
-                        if le != Rgb::ZERO {
-                            let mis = if prev_bsdf_delta {
-                                1.0
-                            } else {
-                                let em_pdf = scene.pdf_emitter_direction(em, prev_p, si.p, si.ng, ray.d);
-                                mis_weight(prev_bsdf_pdf, em_pdf)
-                            };
-                            result += throughput * le * mis;
-                        }
-                    }
-                }
-                None => {
-                    for &em in &scene.environment {
-                        let le = scene.emitters[em as usize].eval_environment(ray.d);
-                        if le != Rgb::ZERO {
-                            let mis = if prev_bsdf_delta {
-                                1.0
-                            } else {
-                                let em_pdf = scene.pdf_emitter_direction(em, prev_p, Vec3::ZERO, Vec3::ZERO, ray.d);
-                                mis_weight(prev_bsdf_pdf, em_pdf)
-                            };
-                            result += throughput * le * mis;
-                        }
-                    }
-                }
-            }
+            result += emission(scene, &ray, si.as_ref(), throughput, prev_p, prev_bsdf_pdf, prev_bsdf_delta);
         }
         let Some(si) = si else { break };
         if settings.max_depth >= 0 && depth + 1 >= settings.max_depth {
@@ -125,19 +191,8 @@ pub fn radiance(scene: &Scene, settings: &PathSettings, mut ray: Ray, sampler: &
         let u_sel = sampler.next_1d();
         let u_em = sampler.next_2d();
         if bsdf_flags & flags::SMOOTH != 0 {
-            if let Some((es, _)) = scene.sample_emitter_direction(si.p, u_sel, u_em) {
-                if es.pdf > 0.0 && es.weight != Rgb::ZERO {
-                    let shadow = if es.dist.is_finite() { si.spawn_ray_to(es.p) } else { si.spawn_ray(es.d) };
-                    if !scene.occluded(&shadow) {
-                        let wo = si.to_local(es.d);
-                        let (f, bsdf_pdf) = bsdf.eval_pdf(mode, si.uv, si.wi, wo);
-                        if f != Rgb::ZERO {
-                            let mis = if es.is_delta { 1.0 } else { mis_weight(es.pdf, bsdf_pdf) };
-                            result += throughput * f * es.weight * mis;
-                        }
-                    }
-                }
-            }
+            result +=
+                next_event(scene, &si, throughput, u_sel, u_em, |d| bsdf.eval_pdf(mode, si.uv, si.wi, si.to_local(d)));
         }
 
         // BSDF sampling.
@@ -153,17 +208,8 @@ pub fn radiance(scene: &Scene, settings: &PathSettings, mut ray: Ray, sampler: &
         prev_bsdf_delta = bs.lobe & flags::DELTA != 0;
         depth += 1;
 
-        // Russian roulette (Mitsuba: once depth ≥ rr_depth, keep with q = min(max(β)·η², 0.95)).
-        let tmax = throughput.max_element();
-        if !(tmax > 0.0) || !tmax.is_finite() {
+        if !russian_roulette(settings, depth, eta, &mut throughput, sampler) {
             break;
-        }
-        if depth >= settings.rr_depth {
-            let q = (tmax * eta * eta).min(0.95);
-            if sampler.next_1d() >= q {
-                break;
-            }
-            throughput /= q;
         }
     }
     result

@@ -130,13 +130,18 @@ impl MaterialLobes {
 
     /// Number of distinct tables.
     pub fn len(&self) -> usize {
-        let mut seen: Vec<*const BsdfTable> = Vec::new();
+        self.distinct().len()
+    }
+
+    /// Each table once (materials and sides may share one).
+    fn distinct(&self) -> Vec<&Arc<BsdfTable>> {
+        let mut seen: Vec<&Arc<BsdfTable>> = Vec::new();
         for t in self.tables.iter().flatten().flatten() {
-            if !seen.contains(&Arc::as_ptr(t)) {
-                seen.push(Arc::as_ptr(t));
+            if !seen.iter().any(|s| Arc::ptr_eq(s, t)) {
+                seen.push(t);
             }
         }
-        seen.len()
+        seen
     }
 
     /// Whether no material has a table.
@@ -146,16 +151,7 @@ impl MaterialLobes {
 
     /// Bytes held by the tables (approximate: the mixtures).
     pub fn memory_bytes(&self) -> usize {
-        let mut seen: Vec<*const BsdfTable> = Vec::new();
-        let mut bytes = 0;
-        for t in self.tables.iter().flatten().flatten() {
-            let p = Arc::as_ptr(t);
-            if !seen.contains(&p) {
-                seen.push(p);
-                bytes += std::mem::size_of_val(t.bins());
-            }
-        }
-        bytes
+        self.distinct().iter().map(|t| std::mem::size_of_val(t.bins())).sum()
     }
 
     /// Whether material `bsdf` has a table for either side.

@@ -158,6 +158,14 @@ impl GuidedSettings {
         })
     }
 
+    /// Whether a vertex of `bsdf` at `uv` with direction `wi` (shading frame) is guided: it has
+    /// a non-delta lobe, and is not a purely specular lobe smoother than `near_delta_roughness`.
+    #[inline]
+    pub fn guides(&self, bsdf: &crate::bsdf::Bsdf, uv: crate::math::Vec2, wi: crate::math::Vec3) -> bool {
+        bsdf.flags() & crate::bsdf::flags::SMOOTH != 0
+            && lobes::specular_roughness(bsdf, uv, wi) >= self.near_delta_roughness
+    }
+
     /// The guiding library's field configuration for these settings.
     pub fn field_config(&self) -> FieldConfig {
         let mut config = FieldConfig::default();

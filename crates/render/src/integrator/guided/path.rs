@@ -4,14 +4,12 @@
 
 use guiding::{product_into, prune, ProductGmm};
 
-use super::lobes::specular_roughness;
 use super::train::frame_of;
 use super::vertex::{Guide, GuidedBsdf};
 use super::{GuideKind, GuidedSettings, GuidingState};
 use crate::bsdf::{flags, TransportMode};
 use crate::geometry::{Ray, SurfaceInteraction};
-use crate::integrator::path::mis_weight;
-use crate::math::Vec3;
+use crate::integrator::path::{emission, next_event, russian_roulette};
 use crate::sampler::Sampler;
 use crate::scene::Scene;
 use crate::spectrum::Rgb;
@@ -34,7 +32,7 @@ pub fn vertex_guide<'a>(
 ) -> Guide<'a> {
     let bsdf_index = scene.shapes[si.shape as usize].bsdf;
     let bsdf = &scene.bsdfs[bsdf_index as usize];
-    if bsdf.flags() & flags::SMOOTH == 0 || specular_roughness(bsdf, si.uv, si.wi) < settings.near_delta_roughness {
+    if !settings.guides(bsdf, si.uv, si.wi) {
         return Guide::None;
     }
     let n = (if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n }).to_array();
@@ -85,35 +83,7 @@ pub fn radiance(
     loop {
         let si = scene.intersect(&ray);
         if !(ps.hide_emitters && depth == 0) {
-            match &si {
-                Some(si) => {
-                    if let Some(em) = scene.shapes[si.shape as usize].emitter {
-                        let le = scene.emitters[em as usize].eval_surface(si.uv, si.sh.n, -ray.d);
-                        if le != Rgb::ZERO {
-                            let mis = if prev_delta {
-                                1.0
-                            } else {
-                                mis_weight(prev_pdf, scene.pdf_emitter_direction(em, prev_p, si.p, si.ng, ray.d))
-                            };
-                            result += throughput * le * mis;
-                        }
-                    }
-                }
-                None => {
-                    for &em in &scene.environment {
-                        let le = scene.emitters[em as usize].eval_environment(ray.d);
-                        if le != Rgb::ZERO {
-                            let mis = if prev_delta {
-                                1.0
-                            } else {
-                                let em_pdf = scene.pdf_emitter_direction(em, prev_p, Vec3::ZERO, Vec3::ZERO, ray.d);
-                                mis_weight(prev_pdf, em_pdf)
-                            };
-                            result += throughput * le * mis;
-                        }
-                    }
-                }
-            }
+            result += emission(scene, &ray, si.as_ref(), throughput, prev_p, prev_pdf, prev_delta);
         }
         let Some(si) = si else { break };
         if ps.max_depth >= 0 && depth + 1 >= ps.max_depth {
@@ -134,18 +104,7 @@ pub fn radiance(
         let u_sel = sampler.next_1d();
         let u_em = sampler.next_2d();
         if bsdf.flags() & flags::SMOOTH != 0 {
-            if let Some((es, _)) = scene.sample_emitter_direction(si.p, u_sel, u_em) {
-                if es.pdf > 0.0 && es.weight != Rgb::ZERO {
-                    let shadow = if es.dist.is_finite() { si.spawn_ray_to(es.p) } else { si.spawn_ray(es.d) };
-                    if !scene.occluded(&shadow) {
-                        let (f, pdf) = gb.eval_pdf(es.d);
-                        if f != Rgb::ZERO {
-                            let mis = if es.is_delta { 1.0 } else { mis_weight(es.pdf, pdf) };
-                            result += throughput * f * es.weight * mis;
-                        }
-                    }
-                }
-            }
+            result += next_event(scene, &si, throughput, u_sel, u_em, |d| gb.eval_pdf(d));
         }
 
         // Guided direction sampling.
@@ -161,16 +120,8 @@ pub fn radiance(
         prev_delta = s.delta;
         depth += 1;
 
-        let tmax = throughput.max_element();
-        if !(tmax > 0.0) || !tmax.is_finite() {
+        if !russian_roulette(ps, depth, eta, &mut throughput, sampler) {
             break;
-        }
-        if depth >= ps.rr_depth {
-            let q = (tmax * eta * eta).min(0.95);
-            if sampler.next_1d() >= q {
-                break;
-            }
-            throughput /= q;
         }
     }
     result

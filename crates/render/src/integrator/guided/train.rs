@@ -242,7 +242,7 @@ fn walk(
                 });
             }
         }
-        let guide = if smooth && super::lobes::specular_roughness(bsdf, si.uv, si.wi) >= settings.near_delta_roughness {
+        let guide = if settings.guides(bsdf, si.uv, si.wi) {
             match guide_field.query_or_create(si.p.to_array(), n.to_array()) {
                 Some(r) => Guide::Radiance { frame: frame_of(r.record.frame()), mixture: r.record.mixture() },
                 None => Guide::None,
