@@ -1,5 +1,6 @@
 //! `pathguide`: render Mitsuba 3 scenes with path guiding, and compare images.
 
+mod bench;
 mod compare;
 mod render_cmd;
 
@@ -19,6 +20,9 @@ struct Cli {
 enum Command {
     /// Render a scene to OUT.exr (float32 linear RGB) and a tone-mapped OUT.png.
     Render(Box<render_cmd::RenderArgs>),
+    /// Render scenes with several integrators at equal time or samples; write results.json and an
+    /// HTML report (images, error maps, convergence plots, tables).
+    Bench(Box<bench::BenchArgs>),
     /// Compare an image with a reference: relMSE, trimmed relMSE, MSE, MAPE, mean ratios.
     Compare(compare::CompareArgs),
 }
@@ -41,6 +45,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Render(a) => render_cmd::run(*a),
         Command::Compare(a) => compare::run(a),
+        Command::Bench(a) => bench::run(*a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -17,7 +17,7 @@ const MAX_SPP: u32 = 1 << 24;
 pub struct RenderArgs {
     /// The Mitsuba 3 scene (XML).
     scene: PathBuf,
-    /// Integrator: path, vorba or product (default: the scene's, else path).
+    /// Integrator: path, vorba, product or ppg (default: the scene's, else path).
     #[arg(long)]
     integrator: Option<String>,
     /// Samples per pixel (default: the scene's sampler sample_count).

@@ -12,6 +12,11 @@ pub const RELMSE_EPSILON: f64 = 0.01;
 /// Fraction of the largest per-value errors the trimmed relMSE drops.
 pub const TRIM_FRACTION: f64 = 0.001;
 
+/// The definitions, in words, to print next to every number.
+pub const RELMSE_DEFINITION: &str = "relMSE = mean over pixels and channels of (I−R)²/(R²+0.01), I the render and R \
+the reference; trimmed relMSE = the same mean with the largest 0.1 % of the per-value errors dropped (Ruppert et al. \
+2020). Lower is better. Speed-up = relMSE(path)/relMSE(method) at the same scene and budget.";
+
 /// The metrics `pathguide compare` prints.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Comparison {

@@ -62,7 +62,7 @@ impl<'a> Renderer<'a> {
             .filter(|k| props.has(k))
             .map(|k| (k.to_string(), props.int(k, 0).unwrap().to_string()))
             .collect();
-        let cache = (integrator != "path").then(|| {
+        let cache = (integrator != "path" && integrator != "ppg").then(|| {
             opts.extend(GUIDED_TRAINING.iter().map(|(k, v)| (k.to_string(), v.to_string())));
             std::env::temp_dir().join(format!("pathguide-reference-{}-{tag}-{integrator}.cache", std::process::id()))
         });
@@ -85,7 +85,7 @@ impl<'a> Renderer<'a> {
     /// Train (guided integrators), save the cache and render.
     fn train_and_render(&self, spp: u32, seed: u64) -> RenderOutput {
         let out = self.run(spp, seed, true);
-        if self.cache.is_some() {
+        if self.cache.is_some() && self.integrator.guided().is_some() {
             let g = self.integrator.guided().unwrap();
             assert_eq!(out.training_passes, g.passes);
             eprintln!(
@@ -326,6 +326,64 @@ fn product_veach_mis_matches_mitsuba() {
 #[test]
 fn product_living_room_matches_mitsuba() {
     full_check("living-room", "product", GUIDED_SPP, 8);
+}
+
+/// `ppg` learns while it renders, and its image holds only the last iteration's samples. The
+/// convergence test compares two budgets whose last iterations differ by exactly 4× in samples
+/// (found from the integrator's own schedule: 8 passes of 4 spp give a last iteration of 5
+/// passes); the larger also runs the mean and block tests. The larger budget also trains longer,
+/// which can only lower its error further, so a bias floor still shows as a ratio above 0.40.
+fn full_check_ppg(name: &str) {
+    use render::integrator::ppg::spp_schedule;
+    let last = |passes: u32| *spp_schedule(passes).last().unwrap();
+    let lo_passes = 8;
+    let hi_passes = (lo_passes..1000).find(|&t| last(t) == 4 * last(lo_passes)).unwrap();
+    let scene = load(name);
+    let renderer = Renderer::new(&scene, "ppg", name);
+    let label = format!("{name} [ppg]");
+    let hi = renderer.run(4 * hi_passes, 7, false);
+    assert_eq!(hi.nonfinite_samples, 0, "{label}: non-finite samples");
+    assert!(hi.training_passes >= 3, "{label}: {} training iterations", hi.training_passes);
+    eprintln!("{label}: {} spp kept of {}, {} leaves, {} bytes", hi.spp, 4 * hi_passes, hi.cache_records, hi.guiding_memory_bytes);
+    check_mean(name, &label, &hi);
+    check_blocks(name, &label, &hi, 8);
+    let lo = renderer.run(4 * lo_passes, 101, false);
+    check_convergence(name, &label, &lo, &hi);
+}
+
+#[test]
+fn ppg_cbox_matches_mitsuba() {
+    full_check_ppg("cbox");
+}
+
+#[test]
+fn ppg_cbox_glossy_matches_mitsuba() {
+    full_check_ppg("cbox-glossy");
+}
+
+#[test]
+fn ppg_veach_mis_matches_mitsuba() {
+    full_check_ppg("veach-mis");
+}
+
+#[test]
+fn ppg_living_room_matches_mitsuba() {
+    full_check_ppg("living-room");
+}
+
+/// `ppg` trains and renders the same image at 1 and 2 threads.
+#[test]
+fn ppg_same_seed_is_bit_identical_at_any_thread_count() {
+    let scene = load("cbox-glossy");
+    let renderer = Renderer::new(&scene, "ppg", "determinism");
+    let pool = |n| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+    let one = pool(1).install(|| renderer.run(32, 3, false));
+    let two = pool(2).install(|| renderer.run(32, 3, false));
+    assert!(one.training_passes > 0);
+    assert_eq!(one.cache_records, two.cache_records);
+    assert!(bit_identical(&one.image, &two.image), "ppg: images differ between 1 and 2 threads");
+    let other = renderer.run(32, 4, false);
+    assert_ne!(one.image, other.image, "ppg: a different seed must give a different image");
 }
 
 /// Samples per pixel of the guided integrators' mean and block tests: fewer than `path`'s, to

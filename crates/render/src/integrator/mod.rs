@@ -6,10 +6,11 @@
 
 pub mod guided;
 pub mod path;
+pub mod ppg;
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
@@ -22,6 +23,7 @@ use crate::scene::Scene;
 use crate::spectrum::{is_finite, Rgb};
 use guided::{GuideKind, GuidedSettings, GuidingState};
 use path::PathSettings;
+use ppg::PpgSettings;
 
 /// `--opt key=value` style overrides of integrator parameters.
 pub type Options = Vec<(String, String)>;
@@ -34,10 +36,13 @@ pub enum Integrator {
     /// Guided path tracing: `vorba` (learnt radiance mixtures) or `product` (their product with
     /// the BSDF's lobe mixtures), after photon/importon training.
     Guided(GuidedSettings),
+    /// Practical path guiding (Müller et al. 2017): SD-tree learnt from the camera paths of
+    /// iterations that double their samples.
+    Ppg(PpgSettings),
 }
 
 /// Names of the integrators `Integrator::new` accepts.
-pub const INTEGRATORS: &[&str] = &["path", "vorba", "product"];
+pub const INTEGRATORS: &[&str] = &["path", "vorba", "product", "ppg"];
 
 impl Integrator {
     /// Build the integrator `name` from the scene's `<integrator>` properties (used only when
@@ -53,6 +58,7 @@ impl Integrator {
             "path" => Integrator::Path(PathSettings::from_props(&props)?),
             "vorba" => Integrator::Guided(GuidedSettings::from_props(GuideKind::Vorba, &props)?),
             "product" => Integrator::Guided(GuidedSettings::from_props(GuideKind::Product, &props)?),
+            "ppg" => Integrator::Ppg(PpgSettings::from_props(&props)?),
             other => {
                 return Err(Error::msg(format!("unknown integrator '{other}' (available: {})", INTEGRATORS.join(", "))))
             }
@@ -69,6 +75,7 @@ impl Integrator {
                 GuideKind::Vorba => "vorba",
                 GuideKind::Product => "product",
             },
+            Integrator::Ppg(_) => "ppg",
         }
     }
 
@@ -76,7 +83,7 @@ impl Integrator {
     pub fn guided(&self) -> Option<&GuidedSettings> {
         match self {
             Integrator::Guided(g) => Some(g),
-            Integrator::Path(_) => None,
+            Integrator::Path(_) | Integrator::Ppg(_) => None,
         }
     }
 
@@ -92,6 +99,8 @@ impl Integrator {
                 Some(state) => guided::path::radiance(scene, g, state, ray, sampler),
                 None => Rgb::ZERO,
             },
+            // ppg renders through its own driver (`ppg::render`).
+            Integrator::Ppg(_) => Rgb::ZERO,
         }
     }
 }
@@ -174,14 +183,33 @@ pub struct RenderOutput {
     pub cache_records: u64,
     /// Training passes run (0 when the field was loaded or the integrator does not train).
     pub training_passes: u32,
-    /// Image after each pass with the time it was reached (for convergence plots): (seconds, spp).
+    /// After each pass of the kept image: (seconds since the start, samples per pixel so far).
     pub passes: Vec<(f64, u32)>,
 }
+
+/// The image as it stood after a pass, for convergence plots.
+pub struct Snapshot<'a> {
+    /// Seconds since the render started (time spent in observers excluded).
+    pub seconds: f64,
+    /// Samples per pixel of `image`.
+    pub spp: u32,
+    /// The image (of the current iteration, for `ppg`).
+    pub image: &'a Image,
+    /// Whether `image` will be discarded (an earlier `ppg` iteration).
+    pub training: bool,
+}
+
+/// Receives snapshots; the time it takes is not counted in the render's budget or times.
+pub type Observer<'a> = &'a mut dyn FnMut(&Snapshot);
 
 const TILE: u32 = 16;
 
 /// Share of the progress bar given to training in sample-count mode.
 const TRAINING_SHARE: f64 = 0.25;
+
+/// Snapshots are offered to an observer when the sample count has grown by this factor since the
+/// last one (evenly spaced points on a log axis), and after the last pass.
+const SNAPSHOT_GROWTH: f64 = 1.25;
 
 /// Render `scene` with `integrator`. `progress` receives the fraction done (0..1).
 pub fn render(
@@ -190,10 +218,27 @@ pub fn render(
     settings: &RenderSettings,
     progress: &(dyn Fn(f64) + Sync),
 ) -> Result<RenderOutput> {
+    render_observed(scene, integrator, settings, progress, None)
+}
+
+/// [`render`], offering the image to `observer` after passes (see [`Snapshot`]).
+pub fn render_observed(
+    scene: &Scene,
+    integrator: &Integrator,
+    settings: &RenderSettings,
+    progress: &(dyn Fn(f64) + Sync),
+    observer: Option<Observer>,
+) -> Result<RenderOutput> {
     if settings.time_budget.is_none() && settings.spp == 0 {
         return Err(Error::msg("spp must be at least 1"));
     }
-    let start = Instant::now();
+    if let Integrator::Ppg(p) = integrator {
+        if settings.load_guiding.is_some() || settings.save_guiding.is_some() {
+            return Err(Error::msg("ppg learns while it renders: --save-guiding and --load-guiding do not apply"));
+        }
+        return ppg::render::render(scene, p, settings, progress, observer);
+    }
+    let mut clock = Clock::new();
     // Guided integrators: train (or load) first; the time budget counts the training.
     let mut training_passes = 0;
     let state = match integrator.guided() {
@@ -207,6 +252,7 @@ pub fn render(
                     guided::load_state(file, scene, g)?
                 }
                 None => {
+                    let start = clock.start;
                     let report = |f: f64| match settings.time_budget {
                         Some(b) => progress((start.elapsed().as_secs_f64() / b).min(1.0)),
                         None => progress(TRAINING_SHARE * f),
@@ -223,17 +269,14 @@ pub fn render(
             Some(state)
         }
     };
-    let seconds_training = start.elapsed().as_secs_f64();
-    let (w, h) = (scene.film.width, scene.film.height);
+    let seconds_training = clock.seconds();
+    let trained_here = integrator.guided().is_some() && settings.load_guiding.is_none();
     let mut film = Film::new(&scene.film);
-    let tiles: Vec<(u32, u32, u32, u32)> = (0..h.div_ceil(TILE))
-        .flat_map(|ty| (0..w.div_ceil(TILE)).map(move |tx| (tx * TILE, ty * TILE)))
-        .map(|(x0, y0)| (x0, y0, TILE.min(w - x0), TILE.min(h - y0)))
-        .collect();
+    let tiles = tiles(scene);
     let nonfinite = AtomicU64::new(0);
     let mut done_spp = 0u32;
     let mut passes = Vec::new();
-    let filter = scene.film.filter;
+    let mut snapshots = Snapshots::new(observer);
     let target_spp = settings.spp;
     let mut pass_spp = if settings.spp_per_pass > 0 {
         settings.spp_per_pass
@@ -248,62 +291,40 @@ pub fn render(
             None => pass_spp.min(target_spp - done_spp),
             Some(_) => pass_spp,
         };
-        let pass_start = Instant::now();
-        let s0 = done_spp as u64;
-        let buffers: Vec<TileBuffer> = tiles
-            .par_iter()
-            .map(|&(x0, y0, tw, th)| {
-                let mut tile = TileBuffer::new(x0, y0, tw, th, &filter);
-                let mut bad = 0u64;
-                for y in y0..y0 + th {
-                    for x in x0..x0 + tw {
-                        let pixel = (y as u64) * w as u64 + x as u64;
-                        for s in s0..s0 + this_pass as u64 {
-                            let mut sampler = Sampler::for_pixel_sample(settings.seed, pixel, s);
-                            let pos = Vec2::new(x as f32, y as f32) + sampler.next_2d();
-                            let mut l = integrator.sample(scene, state.as_ref(), pos, &mut sampler);
-                            if !is_finite(l) {
-                                bad += 1;
-                                l = Rgb::ZERO;
-                            }
-                            tile.add(&filter, pos, l);
-                        }
-                    }
-                }
-                if bad > 0 {
-                    nonfinite.fetch_add(bad, Ordering::Relaxed);
-                }
-                tile
-            })
-            .collect();
-        for b in &buffers {
+        let pass_start = clock.seconds();
+        let buffers = render_pass(
+            scene,
+            &tiles,
+            settings.seed,
+            done_spp as u64..(done_spp + this_pass) as u64,
+            &nonfinite,
+            || (),
+            |pos, sampler, _| integrator.sample(scene, state.as_ref(), pos, sampler),
+        );
+        for (b, ()) in &buffers {
             film.merge(b);
         }
         done_spp += this_pass;
-        let elapsed = start.elapsed().as_secs_f64();
+        let elapsed = clock.seconds();
         passes.push((elapsed, done_spp));
-        match settings.time_budget {
+        let last = match settings.time_budget {
             None => {
                 let f = done_spp as f64 / target_spp as f64;
-                progress(if integrator.guided().is_some() && settings.load_guiding.is_none() {
-                    TRAINING_SHARE + (1.0 - TRAINING_SHARE) * f
-                } else {
-                    f
-                });
-                if done_spp >= target_spp {
-                    break;
-                }
+                progress(if trained_here { TRAINING_SHARE + (1.0 - TRAINING_SHARE) * f } else { f });
+                done_spp >= target_spp
             }
             Some(budget) => {
                 progress((elapsed / budget).min(1.0));
-                let per_spp = pass_start.elapsed().as_secs_f64() / this_pass as f64;
+                let per_spp = (elapsed - pass_start) / this_pass as f64;
                 let left = budget - elapsed;
-                if left < per_spp {
-                    break;
-                }
                 // Next pass: about a tenth of what is left, never past the budget.
                 pass_spp = ((left * 0.1 / per_spp) as u32).clamp(1, (left / per_spp).max(1.0) as u32);
+                left < per_spp
             }
+        };
+        snapshots.offer(&mut clock, &film, done_spp, false, last);
+        if last {
+            break;
         }
     }
     Ok(RenderOutput {
@@ -311,11 +332,120 @@ pub fn render(
         variance: film.develop_variance(),
         spp: done_spp,
         seconds_training,
-        seconds_rendering: start.elapsed().as_secs_f64() - seconds_training,
+        seconds_rendering: clock.seconds() - seconds_training,
         nonfinite_samples: nonfinite.load(Ordering::Relaxed),
         guiding_memory_bytes: state.as_ref().map_or(0, |s| s.memory_bytes()),
         cache_records: state.as_ref().map_or(0, |s| s.records()),
         training_passes,
         passes,
     })
+}
+
+/// Wall-clock time of a render, without the time spent in observers.
+pub(crate) struct Clock {
+    start: Instant,
+    paused: Duration,
+}
+
+impl Clock {
+    pub(crate) fn new() -> Clock {
+        Clock { start: Instant::now(), paused: Duration::ZERO }
+    }
+
+    /// Seconds counted so far.
+    pub(crate) fn seconds(&self) -> f64 {
+        self.start.elapsed().saturating_sub(self.paused).as_secs_f64()
+    }
+
+    /// Run `f` without counting its time.
+    fn paused<T>(&mut self, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let r = f();
+        self.paused += t.elapsed();
+        r
+    }
+}
+
+/// Offers snapshots to an observer at log-spaced sample counts.
+pub(crate) struct Snapshots<'a> {
+    observer: Option<Observer<'a>>,
+    next_spp: u32,
+}
+
+impl<'a> Snapshots<'a> {
+    pub(crate) fn new(observer: Option<Observer<'a>>) -> Snapshots<'a> {
+        Snapshots { observer, next_spp: 0 }
+    }
+
+    /// Start counting again (a new `ppg` iteration restarts the image).
+    pub(crate) fn restart(&mut self) {
+        self.next_spp = 0;
+    }
+
+    /// Offer the film after a pass (always when `last`).
+    pub(crate) fn offer(&mut self, clock: &mut Clock, film: &Film, spp: u32, training: bool, last: bool) {
+        let Some(observer) = self.observer.as_mut() else { return };
+        if !(last || spp >= self.next_spp) {
+            return;
+        }
+        self.next_spp = ((spp as f64 * SNAPSHOT_GROWTH).ceil() as u32).max(spp + 1);
+        let seconds = clock.seconds();
+        clock.paused(|| {
+            let image = film.develop();
+            observer(&Snapshot { seconds, spp, image: &image, training });
+        });
+    }
+}
+
+/// The image's tiles: (x0, y0, width, height).
+pub(crate) fn tiles(scene: &Scene) -> Vec<(u32, u32, u32, u32)> {
+    let (w, h) = (scene.film.width, scene.film.height);
+    (0..h.div_ceil(TILE))
+        .flat_map(|ty| (0..w.div_ceil(TILE)).map(move |tx| (tx * TILE, ty * TILE)))
+        .map(|(x0, y0)| (x0, y0, TILE.min(w - x0), TILE.min(h - y0)))
+        .collect()
+}
+
+/// Render the samples `samples` of every pixel of `tiles` in parallel: `sample(film position,
+/// sampler, tile-local state)` gives a sample's radiance. Returns each tile's film and local state
+/// in tile order (so merging them in order does not depend on the thread count). Non-finite
+/// radiance is counted in `nonfinite` and replaced by zero.
+pub(crate) fn render_pass<L: Send>(
+    scene: &Scene,
+    tiles: &[(u32, u32, u32, u32)],
+    seed: u64,
+    samples: std::ops::Range<u64>,
+    nonfinite: &AtomicU64,
+    local: impl Fn() -> L + Sync,
+    sample: impl Fn(Vec2, &mut Sampler, &mut L) -> Rgb + Sync,
+) -> Vec<(TileBuffer, L)> {
+    let filter = scene.film.filter;
+    let w = scene.film.width;
+    tiles
+        .par_iter()
+        .map(|&(x0, y0, tw, th)| {
+            let mut tile = TileBuffer::new(x0, y0, tw, th, &filter);
+            let mut state = local();
+            let mut bad = 0u64;
+            for y in y0..y0 + th {
+                for x in x0..x0 + tw {
+                    let pixel = (y as u64) * w as u64 + x as u64;
+                    for s in samples.clone() {
+                        let mut sampler = Sampler::for_pixel_sample(seed, pixel, s);
+                        let pos = Vec2::new(x as f32, y as f32) + sampler.next_2d();
+                        let mut l = sample(pos, &mut sampler, &mut state);
+                        if !is_finite(l) {
+                            bad += 1;
+                            l = Rgb::ZERO;
+                        }
+                        tile.add(&filter, pos, l);
+                    }
+                }
+            }
+            if bad > 0 {
+                nonfinite.fetch_add(bad, Ordering::Relaxed);
+            }
+            (tile, state)
+        })
+        .collect()
 }

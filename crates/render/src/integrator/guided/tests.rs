@@ -21,6 +21,7 @@
 use std::sync::{Arc, OnceLock};
 
 use chi2::{test_directions, Config, Uniform};
+use guiding::sdtree::{DTree, DirectionalFilter, FractionLoss, SdRecord, SdTree};
 use guiding::{product, reduce, Chart, Component, Gmm, LambertDisk, Mixture};
 
 use super::lobes::{LobeConfig, MaterialLobes};
@@ -318,6 +319,70 @@ fn chi2_product_guide_fifth_bsdf() {
     chi2_product(0.2);
 }
 
+/// A quadtree as `ppg` learns it, leaked (tests only): four iterations of splats concentrated
+/// around the mirror direction of `wi`, around a second direction on the other side of the
+/// surface, and a uniform floor, each refined with ρ = 0.01 from the previous one.
+fn tree_guide(shading: &Frame, wi: Vec3) -> &'static DTree {
+    let mut tree = SdTree::new([-1.0; 3], [1.0; 3]);
+    let (leaf, _) = tree.leaf_at([0.0; 3]);
+    let targets = [mirror_world(shading, wi), shading.to_world(flipz(dir(50.0, 200.0)))];
+    let mut rng = Uniform::new(0x7ee5);
+    for _ in 0..4 {
+        // A spatial threshold no leaf reaches: one leaf.
+        tree.refine_and_reset(1e30, 20, 0.01);
+        let mut splats = Vec::new();
+        for i in 0..30_000 {
+            let jitter = Vec3::new(rng.next_f32() - 0.5, rng.next_f32() - 0.5, rng.next_f32() - 0.5);
+            let d = match i % 3 {
+                0 => (targets[0] + 0.2 * jitter).normalize(),
+                1 => (targets[1] + 0.5 * jitter).normalize(),
+                _ => (jitter + Vec3::splat(1e-3)).normalize(),
+            };
+            let radiance = if i % 3 == 2 { 0.05 } else { 1.0 };
+            splats.push(SdRecord {
+                leaf,
+                d: d.to_array(),
+                radiance,
+                wo_pdf: 1.0,
+                bsdf_pdf: 0.0,
+                dtree_pdf: 0.0,
+                product: 0.0,
+                weight: 1.0,
+            });
+        }
+        tree.record(&splats, DirectionalFilter::Nearest, FractionLoss::None);
+        tree.build();
+    }
+    let tree: &'static SdTree = Box::leak(Box::new(tree));
+    let sampling = tree.sampling(leaf);
+    assert!(sampling.depth() >= 4 && sampling.mean() > 0.0, "the test tree learnt nothing");
+    sampling
+}
+
+fn chi2_tree(bsdf_fraction: f32) {
+    let fx = fixture();
+    let cases = cases();
+    let n = count_wis(&cases);
+    let shading = shading_frame();
+    for case in &cases {
+        for &wi in &case.wis {
+            let guide = Guide::Tree { tree: tree_guide(&shading, wi) };
+            let gb = vertex(&fx.bsdfs[case.bsdf], shading, wi, guide, bsdf_fraction);
+            chi2_vertex(&format!("{} (quadtree guide)", case.name), &gb, n);
+        }
+    }
+}
+
+#[test]
+fn chi2_tree_guide_half_bsdf() {
+    chi2_tree(0.5);
+}
+
+#[test]
+fn chi2_tree_guide_fifth_bsdf() {
+    chi2_tree(0.2);
+}
+
 #[test]
 fn only_glossy_materials_have_lobes() {
     let fx = fixture();
@@ -350,6 +415,7 @@ fn with_guides(case: &Case, wi: Vec3, mut run: impl FnMut(&str, Guide, f32)) {
     run("none", Guide::None, 1.0);
     for c in [0.5, 0.2] {
         run("radiance", Guide::Radiance { frame: record, mixture: &radiance }, c);
+        run("quadtree", Guide::Tree { tree: tree_guide(&shading, wi) }, c);
         if fixture().lobes.has_table(case.bsdf as u32) {
             run("product", product_guide(case.bsdf, &shading, wi, &record, &radiance), c);
         }

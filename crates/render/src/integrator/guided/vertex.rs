@@ -10,13 +10,15 @@
 //! chart count as failed samples (zero contribution), and the guide densities are those of the
 //! untruncated mixtures, so the estimator stays unbiased.
 
+use guiding::sdtree::DTree;
 use guiding::{Gmm, LambertDisk, Mixture, ProductGmm};
 
 use crate::bsdf::{flags, Bsdf, TransportMode};
 use crate::math::{Frame, Vec2, Vec3};
 use crate::spectrum::Rgb;
 
-/// What guides a vertex, in a chart of its own frame (z = the record's normal).
+/// What guides a vertex: a mixture in a chart of its own frame (z = the record's normal), or a
+/// quadtree over the world sphere.
 #[derive(Clone, Debug)]
 pub enum Guide<'a> {
     /// No guide: BSDF sampling alone.
@@ -43,6 +45,11 @@ pub enum Guide<'a> {
         /// The normalised product mixture in the Lambert disk of `frame`.
         mixture: &'a ProductGmm,
     },
+    /// A quadtree over the world sphere (`ppg`, Müller et al. 2017): no frame, world directions.
+    Tree {
+        /// The leaf's sampling tree.
+        tree: &'a DTree,
+    },
 }
 
 impl Guide<'_> {
@@ -60,6 +67,7 @@ impl Guide<'_> {
             Guide::Radiance { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
             Guide::Reduced { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
             Guide::Product { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
+            Guide::Tree { tree } => tree.pdf(d.to_array()),
         }
     }
 
@@ -68,6 +76,10 @@ impl Guide<'_> {
     pub fn sample(&self, u: [f32; 3]) -> Option<Vec3> {
         let (frame, local) = match self {
             Guide::None => return None,
+            Guide::Tree { tree } => {
+                let d = Vec3::from(tree.sample(u));
+                return d.is_finite().then_some(d);
+            }
             Guide::Radiance { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
             Guide::Reduced { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
             Guide::Product { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
