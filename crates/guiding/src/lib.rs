@@ -17,6 +17,9 @@
 //!   validity radii, progressive refresh, lock-free lookups; and the [`FrozenField`] rendering
 //!   reads (the lookup structure and one mixture per record, nothing of training).
 //! * [`persist`]: saving and loading a trained field (versioned, checksummed binary format).
+//! * [`sdtree`]: the SD-tree of Müller et al. 2017 (Practical Path Guiding): a spatial binary
+//!   tree ([`SdTree`]) of directional quadtrees over the sphere ([`DTree`]) with the learnt BSDF
+//!   sampling fraction ([`Adam`]).
 
 // Structure-of-arrays code indexes several arrays in lockstep.
 #![allow(clippy::needless_range_loop)]
@@ -30,6 +33,7 @@ pub mod persist;
 pub mod product;
 pub mod reduce;
 mod rng;
+pub mod sdtree;
 
 pub use bsdf_table::{
     BinFit, BsdfTable, Lobe, LobeGmm, MixtureLerp, TableConfig, TableError, TableSource, TableStore,
@@ -45,3 +49,4 @@ pub use gmm::{Component, Gmm, Mixture, MAX_COMPONENTS};
 pub use persist::PersistError;
 pub use product::{product, product_into, prune, Product, ProductGmm, PRODUCT_CAPACITY};
 pub use reduce::{reduce, ReduceInfo};
+pub use sdtree::{Adam, DTree, DirectionalFilter, FractionLoss, SdRecord, SdTree};
