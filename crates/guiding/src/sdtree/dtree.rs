@@ -137,11 +137,13 @@ impl DTree {
     /// is the same distribution and keeps the sampler a function of three numbers. The sphere is
     /// sampled uniformly when the tree holds no energy.
     pub fn sample(&self, u: [f32; 3]) -> [f32; 3] {
-        let (u1, u2) = ((u[1] as f64).clamp(0.0, ONE_MINUS_EPS), (u[2] as f64).clamp(0.0, ONE_MINUS_EPS));
+        // Out-of-range numbers are clamped into [0, 1), NaN taken as 0.
+        let unit = |v: f32| if v.is_nan() { 0.0 } else { (v as f64).clamp(0.0, ONE_MINUS_EPS) };
+        let (u1, u2) = (unit(u[1]), unit(u[2]));
         if !(self.mean() > 0.0) {
             return canonical_to_dir([u1, u2]);
         }
-        let mut s = (u[0] as f64).clamp(0.0, ONE_MINUS_EPS);
+        let mut s = unit(u[0]);
         let mut origin = [0.0f64; 2];
         let mut size = 1.0f64;
         let mut node = 0usize;
@@ -264,6 +266,10 @@ impl DTree {
             return;
         }
         let value = irradiance as f64 * weight as f64;
+        // Deviation: an estimate beyond f32 range would make the sums infinite and the pdf NaN.
+        if !((value as f32).is_finite()) {
+            return;
+        }
         match filter {
             DirectionalFilter::Nearest => {
                 let mut q = p;
@@ -606,16 +612,18 @@ mod tests {
 
     #[test]
     fn sdtree_dtree_samples_are_unit_and_finite() {
-        let t = deep_tree();
         let mut rng = Uniform::new(3);
         let edge = [0.0, 1.0 - f32::EPSILON / 2.0];
         let mut us: Vec<[f32; 3]> = (0..8).map(|i| [edge[i & 1], edge[i >> 1 & 1], edge[i >> 2 & 1]]).collect();
-        us.extend((0..100_000).map(|_| [rng.next_f32(), rng.next_f32(), rng.next_f32()]));
-        for u in us {
-            let d = t.sample(u);
-            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            assert!(d.iter().all(|v| v.is_finite()) && (l - 1.0).abs() < 1e-5, "{u:?} -> {d:?}");
-            assert!(t.pdf(d) > 0.0, "sampled {d:?} where the pdf is 0");
+        us.extend([[f32::NAN; 3], [-1.0, 2.0, f32::INFINITY], [1.0, 1.0, 1.0]]);
+        us.extend((0..50_000).map(|_| [rng.next_f32(), rng.next_f32(), rng.next_f32()]));
+        for t in [DTree::new(), refined_tree(), deep_tree(), deeper_tree()] {
+            for &u in &us {
+                let d = t.sample(u);
+                let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                assert!(d.iter().all(|v| v.is_finite()) && (l - 1.0).abs() < 1e-5, "{u:?} -> {d:?}");
+                assert!(t.pdf(d) > 0.0, "depth {}: sampled {d:?} where the pdf is 0", t.depth());
+            }
         }
     }
 
