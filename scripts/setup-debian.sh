@@ -8,6 +8,7 @@ need=()
 dpkg -s libembree-dev >/dev/null 2>&1 || need+=(libembree-dev)
 command -v cc >/dev/null 2>&1 || need+=(build-essential)
 command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
+command -v chromium >/dev/null 2>&1 || need+=(chromium)
 
 if [ ${#need[@]} -gt 0 ]; then
     echo "pathguide setup: installing Debian packages: ${need[*]}" >&2

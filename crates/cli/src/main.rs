@@ -2,6 +2,7 @@
 
 mod compare;
 mod render_cmd;
+mod report;
 
 use std::process::ExitCode;
 
@@ -21,6 +22,9 @@ enum Command {
     Render(Box<render_cmd::RenderArgs>),
     /// Compare an image with a reference: relMSE, trimmed relMSE, MSE, MAPE, mean ratios.
     Compare(compare::CompareArgs),
+    /// Turn a bench directory's results.json into DIR/index.html (images, relMSE maps, plots,
+    /// tables) and, with --markdown, a Markdown report.
+    Report(report::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -41,6 +45,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Render(a) => render_cmd::run(*a),
         Command::Compare(a) => compare::run(a),
+        Command::Report(a) => report::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
