@@ -50,14 +50,20 @@ pub fn sibling(rel: &str, suffix: &str) -> String {
     format!("{stem}{suffix}")
 }
 
-/// The `q`-quantile (q in [0, 1]) of `values`, interpolating linearly between order statistics
-/// (NumPy's default). Non-finite values must be removed first. `None` for no values.
-pub fn percentile(values: &[f64], q: f64) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
+/// `values` in ascending order.
+fn sorted(values: &[f64]) -> Vec<f64> {
     let mut v = values.to_vec();
     v.sort_unstable_by(|a, b| a.total_cmp(b));
+    v
+}
+
+/// The `q`-quantile (q in [0, 1]) of `v`, sorted ascending, interpolating linearly between
+/// order statistics (NumPy's default). Non-finite values must be removed first. `None` for no
+/// values.
+fn percentile_of_sorted(v: &[f64], q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
     let x = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
     let i = x.floor() as usize;
     let j = (i + 1).min(v.len() - 1);
@@ -68,8 +74,9 @@ pub fn percentile(values: &[f64], q: f64) -> Option<f64> {
 /// from the 1st to the 99.9th percentile, at least 0.1 decades wide, at most 12.
 pub fn map_range(errors: &[f64]) -> [f64; 2] {
     let finite: Vec<f64> = errors.iter().copied().filter(|e| e.is_finite()).collect();
-    let lo = percentile(&finite, MAP_RANGE_PERCENTILES.0).unwrap_or(0.0);
-    let hi = percentile(&finite, MAP_RANGE_PERCENTILES.1).unwrap_or(0.0);
+    let finite = sorted(&finite);
+    let lo = percentile_of_sorted(&finite, MAP_RANGE_PERCENTILES.0).unwrap_or(0.0);
+    let hi = percentile_of_sorted(&finite, MAP_RANGE_PERCENTILES.1).unwrap_or(0.0);
     let hi_l = if hi > 0.0 { hi.log10() } else { -6.0 };
     let lo_l = if lo > 0.0 { lo.log10() } else { hi_l - 3.0 };
     let lo_l = lo_l.max(hi_l - 12.0);
@@ -104,8 +111,9 @@ pub fn pixel_relmse(test: &Image, reference: &Image) -> render::Result<Vec<f64>>
 /// in view do not count as overexposure.
 pub fn scene_exposure(img: &Image) -> f64 {
     let lum: Vec<f64> = img.data.iter().map(|p| luminance(*p) as f64).filter(|l| l.is_finite() && *l >= 0.0).collect();
+    let lum = sorted(&lum);
     let half_stops = |ev: f64| (ev * 2.0).round() / 2.0;
-    match (percentile(&lum, 0.5), percentile(&lum, 0.99)) {
+    match (percentile_of_sorted(&lum, 0.5), percentile_of_sorted(&lum, 0.99)) {
         (Some(median), _) if median > 1.0 => half_stops((0.18 / median).log2()),
         (_, Some(p)) if p > 0.0 && p < 0.125 => half_stops(-p.log2()),
         _ => 0.0,
@@ -231,6 +239,7 @@ mod tests {
 
     #[test]
     fn percentile_interpolates_order_statistics() {
+        let percentile = |v: &[f64], q: f64| percentile_of_sorted(&sorted(v), q);
         let v = [5.0, 1.0, 4.0, 2.0, 3.0];
         assert_eq!(percentile(&v, 0.0), Some(1.0));
         assert_eq!(percentile(&v, 1.0), Some(5.0));

@@ -90,8 +90,9 @@ pub fn render_markdown(results: &BenchResults, analysis: Option<&str>) -> String
         format!("- machine: {}", md_escape(&m.machine)),
         format!("- renderer: {}", md_escape(&m.version)),
         format!(
-            "- settings: {} threads, seed {}, budget {budget_words}; integrators: {}",
+            "- settings: {} thread{}, seed {}, budget {budget_words}; integrators: {}",
             m.threads,
+            if m.threads == 1 { "" } else { "s" },
             m.seed,
             md_escape(&m.integrators.join(", "))
         ),
@@ -170,7 +171,9 @@ pub fn render_markdown(results: &BenchResults, analysis: Option<&str>) -> String
         }
     }
 
+    // `out` ends with an empty line: one blank line before the Analysis heading.
     let mut text = out.join("\n");
+    text.push('\n');
     match analysis {
         Some(a) => text.push_str(a),
         None => text.push_str(&format!("{ANALYSIS_HEADING}\n\n{ANALYSIS_PLACEHOLDER}\n")),
@@ -216,7 +219,10 @@ mod tests {
 
         write_markdown(&r, &out).unwrap();
         let first = std::fs::read_to_string(&out).unwrap();
-        assert!(first.ends_with("## Analysis\n\n(written by hand after the run)\n"), "{first}");
+        assert!(
+            first.ends_with("| cbox | 2.00× | 0.50× |\n\n## Analysis\n\n(written by hand after the run)\n"),
+            "{first}"
+        );
         assert!(first.contains(&r.meta.command));
         assert!(
             first.contains("| vorba | 128 | 2.50 | 10.00 | 5.000e-04 | 4.500e-04 | 2.00× | 2.20× | 2.175 | 4919 | 0 |")
@@ -231,7 +237,7 @@ mod tests {
         r.scenes[0].runs[1].relmse = Some(7.0e-4);
         write_markdown(&r, &out).unwrap();
         let second = std::fs::read_to_string(&out).unwrap();
-        assert!(second.ends_with(analysis), "{second}");
+        assert!(second.ends_with(&format!("|\n\n{analysis}")), "{second}");
         assert_eq!(second.matches("## Analysis").count(), 1);
         assert!(second.contains("7.000e-04") && !second.contains("| 5.000e-04 |"));
         std::fs::remove_dir_all(&dir).unwrap();

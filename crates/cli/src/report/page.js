@@ -85,7 +85,7 @@
       ["machine", m.machine],
       ["date", m.finished + "  (started " + m.started + ")"],
       ["budget", budgetText(m)],
-      ["settings", m.threads + " threads, seed " + m.seed],
+      ["settings", m.threads + (m.threads === 1 ? " thread" : " threads") + ", seed " + m.seed],
       ["integrators", m.integrators.join(", ")],
       ["relMSE", m.relmse_definition],
     ];
@@ -273,7 +273,7 @@
         }
       }
       const abItem = this.items[shown];
-      this.abBadge.textContent = (this.showB ? "B: " : "A: ") + abItem.label +
+      this.abBadge.textContent = !abItem ? "no images" : (this.showB ? "B: " : "A: ") + abItem.label +
         (this.mode === "map" && !abItem.map ? " (image: no error map)" : this.mode === "map" ? " — relMSE map" : "");
       this.abBadge.className = "badge " + (this.showB ? "b" : "a");
       this.zoomReadout.textContent = Math.round(this.zoom * 100) + " %";
