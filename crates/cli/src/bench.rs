@@ -240,7 +240,7 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
                 .collect();
             let integ = Integrator::new(name, Some(&scene.integrator.props), &options)
                 .map_err(|e| if e.location.file.is_none() { e.with_file(path) } else { e })?;
-            let opt_strings = options.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            let opt_strings: Vec<String> = options.iter().map(|(k, v)| format!("{k}={v}")).collect();
             integrators.push((integ, opt_strings));
         }
         loaded.push((scene, reference, integrators));

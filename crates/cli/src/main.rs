@@ -3,6 +3,7 @@
 mod bench;
 mod compare;
 mod render_cmd;
+mod report;
 
 use std::process::ExitCode;
 
@@ -25,6 +26,9 @@ enum Command {
     Bench(Box<bench::BenchArgs>),
     /// Compare an image with a reference: relMSE, trimmed relMSE, MSE, MAPE, mean ratios.
     Compare(compare::CompareArgs),
+    /// Turn a bench directory's results.json into DIR/index.html (images, relMSE maps, plots,
+    /// tables) and, with --markdown, a Markdown report.
+    Report(report::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +50,7 @@ fn main() -> ExitCode {
         Command::Render(a) => render_cmd::run(*a),
         Command::Compare(a) => compare::run(a),
         Command::Bench(a) => bench::run(*a),
+        Command::Report(a) => report::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
