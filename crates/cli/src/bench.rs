@@ -136,10 +136,16 @@ fn utc_now() -> String {
 fn machine(threads: usize) -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|m| m.trim().to_string()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease").map(|s| s.trim().to_string()).unwrap_or_default();
+    let kernel =
+        std::fs::read_to_string("/proc/sys/kernel/osrelease").map(|s| s.trim().to_string()).unwrap_or_default();
     format!("{cores} × {cpu}, {} {kernel}, {threads} render threads", std::env::consts::OS)
 }
 
@@ -238,8 +244,13 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
                 .filter(|(i, _, _)| i.as_deref().is_none_or(|i| i == name))
                 .map(|(_, k, v)| (k.clone(), v.clone()))
                 .collect();
-            let integ = Integrator::new(name, Some(&scene.integrator.props), &options)
-                .map_err(|e| if e.location.file.is_none() { e.with_file(path) } else { e })?;
+            let integ = Integrator::new(name, Some(&scene.integrator.props), &options).map_err(|e| {
+                if e.location.file.is_none() {
+                    e.with_file(path)
+                } else {
+                    e
+                }
+            })?;
             let opt_strings: Vec<String> = options.iter().map(|(k, v)| format!("{k}={v}")).collect();
             integrators.push((integ, opt_strings));
         }
@@ -305,11 +316,17 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
                 }
                 if let Some(r) = reference {
                     if let (Ok(e), Ok(t)) = (metrics::relmse(s.image, r), metrics::relmse_trimmed(s.image, r)) {
-                        convergence.push(ConvergencePoint { seconds: s.seconds, spp: s.spp, relmse: e, relmse_trimmed: t });
+                        convergence.push(ConvergencePoint {
+                            seconds: s.seconds,
+                            spp: s.spp,
+                            relmse: e,
+                            relmse_trimmed: t,
+                        });
                     }
                 }
             };
-            let out = pool.install(|| integrator::render_observed(scene, integ, &settings, &progress, Some(&mut observe)))?;
+            let out =
+                pool.install(|| integrator::render_observed(scene, integ, &settings, &progress, Some(&mut observe)))?;
             if let Some(pb) = &bar {
                 pb.finish_and_clear();
             }

@@ -344,7 +344,13 @@ fn full_check_ppg(name: &str) {
     let hi = renderer.run(4 * hi_passes, 7, false);
     assert_eq!(hi.nonfinite_samples, 0, "{label}: non-finite samples");
     assert!(hi.training_passes >= 3, "{label}: {} training iterations", hi.training_passes);
-    eprintln!("{label}: {} spp kept of {}, {} leaves, {} bytes", hi.spp, 4 * hi_passes, hi.cache_records, hi.guiding_memory_bytes);
+    eprintln!(
+        "{label}: {} spp kept of {}, {} leaves, {} bytes",
+        hi.spp,
+        4 * hi_passes,
+        hi.cache_records,
+        hi.guiding_memory_bytes
+    );
     check_mean(name, &label, &hi);
     check_blocks(name, &label, &hi, 8);
     let lo = renderer.run(4 * lo_passes, 101, false);

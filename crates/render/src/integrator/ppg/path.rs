@@ -101,11 +101,8 @@ pub fn radiance(
         // The authors guide every BSDF with a non-delta component.
         let (leaf, leaf_size) = if smooth { state.tree.leaf_at(si.p.to_array()) } else { (0, [0.0; 3]) };
         let guide = if smooth && state.built { Guide::Tree { tree: state.tree.sampling(leaf) } } else { Guide::None };
-        let bsdf_fraction = if learn_fraction && state.built {
-            state.tree.bsdf_fraction(leaf)
-        } else {
-            settings.bsdf_fraction
-        };
+        let bsdf_fraction =
+            if learn_fraction && state.built { state.tree.bsdf_fraction(leaf) } else { settings.bsdf_fraction };
         let gb = GuidedBsdf { bsdf, mode, uv: si.uv, shading: si.sh, wi: si.wi, guide, bsdf_fraction };
 
         let u_sel = sampler.next_1d();
@@ -124,11 +121,8 @@ pub fn radiance(
         throughput *= s.weight;
         eta *= s.eta;
         if state.training && !s.delta && smooth && n_vertices < MAX_VERTICES {
-            let (bsdf_pdf, dtree_pdf) = if learn_fraction {
-                (bsdf.pdf(mode, si.uv, si.wi, s.wo), gb.guide.pdf(s.d))
-            } else {
-                (0.0, 0.0)
-            };
+            let (bsdf_pdf, dtree_pdf) =
+                if learn_fraction { (bsdf.pdf(mode, si.uv, si.wi, s.wo), gb.guide.pdf(s.d)) } else { (0.0, 0.0) };
             vertices[n_vertices] = Some(Vertex {
                 p: si.p,
                 leaf,
