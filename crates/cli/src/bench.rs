@@ -309,20 +309,27 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
                 }
             };
             let mut convergence = Vec::new();
+            // ppg marks the snapshots of an iteration as training until it knows the iteration
+            // is the last one (its image is kept); they are held back and kept if it is.
+            let mut pending: Vec<ConvergencePoint> = Vec::new();
             let mut observe = |s: &Snapshot| {
-                // Discarded ppg iterations are training, not points of the kept image's curve.
-                if s.training {
+                let Some(r) = reference else { return };
+                let (Ok(e), Ok(t)) = (metrics::relmse(s.image, r), metrics::relmse_trimmed(s.image, r)) else {
                     return;
-                }
-                if let Some(r) = reference {
-                    if let (Ok(e), Ok(t)) = (metrics::relmse(s.image, r), metrics::relmse_trimmed(s.image, r)) {
-                        convergence.push(ConvergencePoint {
-                            seconds: s.seconds,
-                            spp: s.spp,
-                            relmse: e,
-                            relmse_trimmed: t,
-                        });
+                };
+                let point = ConvergencePoint { seconds: s.seconds, spp: s.spp, relmse: e, relmse_trimmed: t };
+                if s.training {
+                    // A smaller sample count starts a new iteration: the held points were discarded.
+                    if pending.last().is_some_and(|p| p.spp >= s.spp) {
+                        pending.clear();
                     }
+                    pending.push(point);
+                } else {
+                    if pending.last().is_some_and(|p| p.spp < s.spp) {
+                        convergence.append(&mut pending);
+                    }
+                    pending.clear();
+                    convergence.push(point);
                 }
             };
             let out =
@@ -377,7 +384,7 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
     save(&a.out, &results)?;
     report::write_report(&a.out, &results).map_err(Error::msg)?;
     if let Some(md) = &a.markdown {
-        report::write_markdown(&results, md).map_err(Error::msg)?;
+        report::write_markdown(std::slice::from_ref(&results), md).map_err(Error::msg)?;
     }
     if !a.quiet {
         eprintln!("pathguide: report in {}", a.out.join("index.html").display());

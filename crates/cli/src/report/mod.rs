@@ -130,9 +130,11 @@ pub struct ConvergencePoint {
 /// Arguments of `report`.
 #[derive(Args, Debug)]
 pub struct ReportArgs {
-    /// The bench output directory: reads DIR/results.json, writes DIR/index.html and PNGs.
-    pub dir: PathBuf,
-    /// Also write a Markdown report to FILE (an existing `## Analysis` section is kept).
+    /// Bench output directories: reads each DIR/results.json, writes DIR/index.html and PNGs.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Also write one Markdown report of all DIRs (e.g. one per budget) to FILE (an existing
+    /// `## Analysis` section is kept).
     #[arg(long, value_name = "FILE")]
     pub markdown: Option<PathBuf>,
 }
@@ -159,11 +161,15 @@ pub fn write_report(dir: &Path, results: &BenchResults) -> Result<(), String> {
 
 /// `pathguide report`.
 pub fn run(args: ReportArgs) -> render::Result<()> {
-    let results = read_results(&args.dir).map_err(render::Error::msg)?;
-    write_report(&args.dir, &results).map_err(render::Error::msg)?;
-    println!("wrote {}", args.dir.join(INDEX_FILE).display());
+    let mut all = Vec::with_capacity(args.dirs.len());
+    for dir in &args.dirs {
+        let results = read_results(dir).map_err(render::Error::msg)?;
+        write_report(dir, &results).map_err(render::Error::msg)?;
+        println!("wrote {}", dir.join(INDEX_FILE).display());
+        all.push(results);
+    }
     if let Some(md) = &args.markdown {
-        write_markdown(&results, md).map_err(render::Error::msg)?;
+        write_markdown(&all, md).map_err(render::Error::msg)?;
         println!("wrote {}", md.display());
     }
     Ok(())

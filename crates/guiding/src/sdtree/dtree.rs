@@ -137,16 +137,34 @@ impl DTree {
     /// is the same distribution and keeps the sampler a function of three numbers. The sphere is
     /// sampled uniformly when the tree holds no energy.
     pub fn sample(&self, u: [f32; 3]) -> [f32; 3] {
+        self.sample_descent(u).0
+    }
+
+    /// [`sample`](DTree::sample) and the [`pdf`](DTree::pdf) of the returned direction, from the
+    /// same descent (bit-identical to calling `pdf`, for half the work).
+    pub fn sample_with_pdf(&self, u: [f32; 3]) -> ([f32; 3], f32) {
+        match self.sample_descent(u) {
+            (d, Some(density)) => (d, (density * INV_4PI) as f32),
+            (d, None) => (d, self.pdf(d)),
+        }
+    }
+
+    /// The sampled direction and, when the descent determined it exactly, the square density of
+    /// its leaf (computed as [`pdf`](DTree::pdf) does).
+    fn sample_descent(&self, u: [f32; 3]) -> ([f32; 3], Option<f64>) {
         // Out-of-range numbers are clamped into [0, 1), NaN taken as 0.
         let unit = |v: f32| if v.is_nan() { 0.0 } else { (v as f64).clamp(0.0, ONE_MINUS_EPS) };
         let (u1, u2) = (unit(u[1]), unit(u[2]));
         if !(self.mean() > 0.0) {
-            return canonical_to_dir([u1, u2]);
+            return (canonical_to_dir([u1, u2]), Some(1.0));
         }
         let mut s = unit(u[0]);
         let mut origin = [0.0f64; 2];
         let mut size = 1.0f64;
         let mut node = 0usize;
+        // The product of the chosen quadrants' 4·sum/total, as `pdf` multiplies them; None once
+        // the descent left the regular path (a broken node).
+        let mut density = Some(1.0f64);
         loop {
             let n = &self.nodes[node];
             let q = n.sum.map(|v| v as f64);
@@ -155,6 +173,7 @@ impl DTree {
             // Only a numerically broken node lands here (PPG: "numerical instabilities"):
             // uniform in the node's square.
             if !(total > 0.0) {
+                density = None;
                 break;
             }
             let mut index = 0usize;
@@ -182,6 +201,8 @@ impl DTree {
             if index & 2 != 0 {
                 origin[1] += size;
             }
+            let chosen = n.sum[index] as f64;
+            density = density.filter(|_| chosen > 0.0).map(|d| d * (4.0 * chosen / n.total()));
             let c = n.child[index];
             if c == 0 {
                 break;
@@ -196,7 +217,7 @@ impl DTree {
         const MARGIN: f64 = 1e-6;
         let hi = [origin[0] + size, origin[1] + size];
         if (0..2).all(|i| p[i] - origin[i] >= MARGIN && hi[i] - p[i] >= MARGIN) {
-            return canonical_to_dir(p);
+            return (canonical_to_dir(p), density);
         }
         let inside = |c: [f64; 2]| (0..2).all(|i| c[i] >= origin[i] && (c[i] < hi[i] || hi[i] == 1.0));
         let centre = [origin[0] + 0.5 * size, origin[1] + 0.5 * size];
@@ -204,11 +225,11 @@ impl DTree {
             let q = [p[0] + t * (centre[0] - p[0]), p[1] + t * (centre[1] - p[1])];
             let d = canonical_to_dir(q);
             if inside(dir_to_canonical(d)) {
-                return d;
+                return (d, None);
             }
         }
         // Only a leaf narrower than f32 directions can resolve gets here.
-        canonical_to_dir(centre)
+        (canonical_to_dir(centre), None)
     }
 
     /// Number of quadtree nodes.
@@ -623,6 +644,10 @@ mod tests {
                 let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
                 assert!(d.iter().all(|v| v.is_finite()) && (l - 1.0).abs() < 1e-5, "{u:?} -> {d:?}");
                 assert!(t.pdf(d) > 0.0, "depth {}: sampled {d:?} where the pdf is 0", t.depth());
+                // The fused variant returns the same direction and exactly the pdf's value.
+                let (d2, pdf) = t.sample_with_pdf(u);
+                assert_eq!(d2, d, "{u:?}");
+                assert_eq!(pdf.to_bits(), t.pdf(d).to_bits(), "depth {}: {u:?} -> {d:?}", t.depth());
             }
         }
     }

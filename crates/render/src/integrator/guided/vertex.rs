@@ -71,6 +71,20 @@ impl Guide<'_> {
         }
     }
 
+    /// [`Guide::sample`] with the guide's density at the direction when it comes for free
+    /// (the quadtree's descent), else `None` for it.
+    #[inline]
+    pub fn sample_with_pdf(&self, u: [f32; 3]) -> Option<(Vec3, Option<f32>)> {
+        match self {
+            Guide::Tree { tree } => {
+                let (d, pdf) = tree.sample_with_pdf(u);
+                let d = Vec3::from(d);
+                d.is_finite().then_some((d, Some(pdf)))
+            }
+            _ => self.sample(u).map(|d| (d, None)),
+        }
+    }
+
     /// A world direction from the guide, or `None` (no guide, or a sample outside the chart).
     #[inline]
     pub fn sample(&self, u: [f32; 3]) -> Option<Vec3> {
@@ -158,18 +172,31 @@ impl GuidedBsdf<'_> {
             let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, bs.wo);
             self.finish(d, bs.wo, f, bsdf_pdf, bs.eta)
         } else {
-            let d = self.guide.sample([u1, u2.x, u2.y])?;
+            let (d, guide_pdf) = self.guide.sample_with_pdf([u1, u2.x, u2.y])?;
             let wo = self.shading.to_local(d);
             let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, wo);
             // η only steers Russian roulette (any value keeps it unbiased); guide directions lie
             // on the record's side, nearly always a reflection, so 1.
-            self.finish(d, wo, f, bsdf_pdf, 1.0)
+            self.finish_with(d, wo, f, bsdf_pdf, 1.0, guide_pdf)
         }
     }
 
     fn finish(&self, d: Vec3, wo: Vec3, f: Rgb, bsdf_pdf: f32, eta: f32) -> Option<GuidedSample> {
+        self.finish_with(d, wo, f, bsdf_pdf, eta, None)
+    }
+
+    /// The sample at `d`; `guide_pdf` is the guide's density there when already known.
+    fn finish_with(
+        &self,
+        d: Vec3,
+        wo: Vec3,
+        f: Rgb,
+        bsdf_pdf: f32,
+        eta: f32,
+        guide_pdf: Option<f32>,
+    ) -> Option<GuidedSample> {
         let c = self.c();
-        let pdf = c * bsdf_pdf + (1.0 - c) * self.guide.pdf(d);
+        let pdf = c * bsdf_pdf + (1.0 - c) * guide_pdf.unwrap_or_else(|| self.guide.pdf(d));
         if !(pdf > 0.0) || !pdf.is_finite() || f == Rgb::ZERO {
             return None;
         }
