@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Install what pathguide needs on Debian (bookworm or later), saying what it installs.
-# Idempotent: does nothing when everything is present.
+# Idempotent: does nothing when everything is present. With --tests, also what the test suite
+# needs (Chromium, for the bench report's browser tests).
 set -euo pipefail
 
 need=()
@@ -8,7 +9,9 @@ need=()
 dpkg -s libembree-dev >/dev/null 2>&1 || need+=(libembree-dev)
 command -v cc >/dev/null 2>&1 || need+=(build-essential)
 command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
-command -v chromium >/dev/null 2>&1 || need+=(chromium)
+if [ "${1:-}" = "--tests" ]; then
+    command -v chromium >/dev/null 2>&1 || need+=(chromium)
+fi
 
 if [ ${#need[@]} -gt 0 ]; then
     echo "pathguide setup: installing Debian packages: ${need[*]}" >&2

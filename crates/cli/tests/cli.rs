@@ -399,3 +399,96 @@ fn bad_guiding_input_gives_one_line_errors() {
     // No output is left looking finished after a failure.
     assert!(!d.join("bad.exr").exists() && !d.join("other.exr").exists());
 }
+
+/// `bench`: every integrator on every scene, results.json with the documented fields, speed-ups
+/// against path computed from the runs' own errors, and the HTML page.
+#[test]
+fn bench_writes_results_and_report() {
+    let dir = tmpdir("bench");
+    let scene = write(&dir, "sphere.xml", SMALL_SCENE);
+    // A reference: path at many samples (its own noise is far below the 8-spp renders').
+    let reference = dir.join("reference.exr");
+    let o = bin()
+        .args(["render", scene.to_str().unwrap(), "--spp", "256", "--quiet", "-o", reference.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.join("out");
+    let o = bin()
+        .args(["bench", scene.to_str().unwrap(), "--integrators", "path,ppg,vorba", "--spp", "8", "--quiet"])
+        .args(["--reference", reference.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--opt", "vorba:passes=1", "--opt", "vorba:photons=2000", "--opt", "vorba:importons=2000"])
+        .args(["--markdown", dir.join("RESULTS.md").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results["meta"]["mode"], "spp");
+    assert_eq!(results["meta"]["budget"], 8.0);
+    let scenes = results["scenes"].as_array().unwrap();
+    assert_eq!(scenes.len(), 1);
+    assert_eq!(scenes[0]["name"], "sphere");
+    let runs = scenes[0]["runs"].as_array().unwrap();
+    let names: Vec<&str> = runs.iter().map(|r| r["integrator"].as_str().unwrap()).collect();
+    assert_eq!(names, ["path", "ppg", "vorba"]);
+    let path_err = runs[0]["relmse"].as_f64().unwrap();
+    for r in runs {
+        assert!(out.join(r["exr"].as_str().unwrap()).is_file(), "{r}");
+        let e = r["relmse"].as_f64().unwrap();
+        assert!(e > 0.0 && r["relmse_trimmed"].as_f64().unwrap() <= e, "{r}");
+        let s = r["speedup"].as_f64().unwrap();
+        assert!((s - path_err / e).abs() <= 1e-9 * s, "{r}");
+        assert!(!r["convergence"].as_array().unwrap().is_empty(), "{r}");
+    }
+    assert_eq!(runs[2]["opts"], serde_json::json!(["passes=1", "photons=2000", "importons=2000"]));
+    assert!(out.join("index.html").is_file() && out.join("sphere/ppg-relmse.png").is_file());
+    let md = std::fs::read_to_string(dir.join("RESULTS.md")).unwrap();
+    assert!(md.contains("| ppg |") && md.contains("## Analysis"), "{md}");
+}
+
+#[test]
+fn bad_bench_input_gives_one_line_errors() {
+    let dir = tmpdir("bench-bad");
+    let scene = write(&dir, "sphere.xml", SMALL_SCENE);
+    let s = scene.to_str().unwrap();
+    let out = dir.join("out");
+    let o = out.to_str().unwrap();
+    assert_one_line_error(
+        &bin().args(["bench", s, "--integrators", "path,nope", "--spp", "1", "--out", o]).output().unwrap(),
+        "nope",
+    );
+    assert_one_line_error(
+        &bin().args(["bench", s, s, "--spp", "1", "--reference", s, "--out", o]).output().unwrap(),
+        "--reference",
+    );
+    // A reference of another size.
+    let small = write(&dir, "small.xml", &SMALL_SCENE.replace("value=\"32\"", "value=\"16\""));
+    let r = dir.join("small.exr");
+    assert!(bin()
+        .args(["render", small.to_str().unwrap(), "--spp", "1", "--quiet", "-o", r.to_str().unwrap()])
+        .status()
+        .unwrap()
+        .success());
+    assert_one_line_error(
+        &bin().args(["bench", s, "--spp", "1", "--reference", r.to_str().unwrap(), "--out", o]).output().unwrap(),
+        "small.exr",
+    );
+    assert_one_line_error(&bin().args(["bench", s, "--out", o]).output().unwrap(), "required");
+    assert_one_line_error(&bin().args(["bench", s, "--time", "-3", "--out", o]).output().unwrap(), "--time");
+    assert_one_line_error(
+        &bin().args(["bench", s, "--spp", "1", "--opt", "nope:x=1", "--out", o]).output().unwrap(),
+        "nope",
+    );
+    // ppg learns while it renders: no caches.
+    assert_one_line_error(
+        &bin()
+            .args(["render", s, "--integrator", "ppg", "--spp", "4", "--quiet", "--save-guiding"])
+            .arg(dir.join("x.cache"))
+            .arg("-o")
+            .arg(dir.join("x.exr"))
+            .output()
+            .unwrap(),
+        "ppg",
+    );
+}

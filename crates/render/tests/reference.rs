@@ -377,6 +377,34 @@ fn ppg_living_room_matches_mitsuba() {
     full_check_ppg("living-room");
 }
 
+/// `ppg`'s options that change what it learns: the BSDF fraction learnt by Adam (both losses)
+/// and the box and stochastic splatting filters. The image's expectation must not change.
+#[test]
+fn ppg_learnt_fraction_and_filters_match_mitsuba() {
+    let name = "cbox-glossy";
+    let scene = load(name);
+    let props = &scene.integrator.props;
+    for extra in [
+        [("bsdf_fraction_loss", "kl"), ("spatial_filter", "box"), ("directional_filter", "box")],
+        [("bsdf_fraction_loss", "var"), ("spatial_filter", "stochastic"), ("directional_filter", "nearest")],
+    ] {
+        let mut opts: Options = ["max_depth", "rr_depth"]
+            .iter()
+            .filter(|k| props.has(k))
+            .map(|k| (k.to_string(), props.int(k, 0).unwrap().to_string()))
+            .collect();
+        opts.extend(extra.iter().map(|(k, v)| (k.to_string(), v.to_string())));
+        let integrator = Integrator::new("ppg", Some(props), &opts).unwrap_or_else(|e| panic!("{e}"));
+        let settings = RenderSettings { spp: 108, seed: 17, ..Default::default() };
+        let out = integrator::render(&scene, &integrator, &settings, &|_| {}).unwrap_or_else(|e| panic!("{e}"));
+        let label = format!("{name} [ppg {extra:?}]");
+        assert_eq!(out.nonfinite_samples, 0, "{label}: non-finite samples");
+        assert!(out.training_passes >= 3, "{label}");
+        check_mean(name, &label, &out);
+        check_blocks(name, &label, &out, 8);
+    }
+}
+
 /// `ppg` trains and renders the same image at 1 and 2 threads.
 #[test]
 fn ppg_same_seed_is_bit_identical_at_any_thread_count() {
