@@ -14,6 +14,7 @@ use render::metrics;
 use render::scene::Scene;
 use render::Error;
 
+use crate::render_cmd::{check_budget, parse_kv, thread_pool};
 use crate::report::{self, BenchResults, ConvergencePoint, Meta, RunResult, SceneResult};
 
 /// The integrator speed-ups are measured against.
@@ -60,13 +61,6 @@ pub struct BenchArgs {
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
-}
-
-fn parse_kv(s: &str, what: &str) -> render::Result<(String, String)> {
-    match s.split_once('=') {
-        Some((k, v)) if !k.trim().is_empty() => Ok((k.trim().to_string(), v.trim().to_string())),
-        _ => Err(Error::msg(format!("{what} '{s}' is not of the form key=value"))),
-    }
 }
 
 /// `--opt` strings split into (integrator or None for all, key, value).
@@ -173,21 +167,7 @@ fn fill_speedups(scene: &mut SceneResult) {
 }
 
 pub fn run(a: BenchArgs) -> render::Result<()> {
-    if let Some(spp) = a.spp {
-        if !(1..=1 << 24).contains(&spp) {
-            return Err(Error::msg(format!("--spp must be between 1 and {}, got {spp}", 1 << 24)));
-        }
-    }
-    if let Some(t) = a.time {
-        if !(t > 0.0 && t.is_finite() && t < 1e7) {
-            return Err(Error::msg(format!("--time must be a positive number of seconds, got {t}")));
-        }
-    }
-    if let Some(t) = a.threads {
-        if t == 0 || t > 4096 {
-            return Err(Error::msg(format!("--threads must be between 1 and 4096, got {t}")));
-        }
-    }
+    check_budget(a.spp, a.time, a.threads)?;
     for name in &a.integrators {
         if !INTEGRATORS.contains(&name.as_str()) {
             return Err(Error::msg(format!("unknown integrator '{name}' (available: {})", INTEGRATORS.join(", "))));
@@ -202,13 +182,7 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
     }
     let defines = a.define.iter().map(|d| parse_kv(d, "-D")).collect::<render::Result<Vec<_>>>()?;
     let opts = parse_opts(&a.opt)?;
-    let pool = {
-        let mut b = rayon::ThreadPoolBuilder::new();
-        if let Some(t) = a.threads {
-            b = b.num_threads(t);
-        }
-        b.build().map_err(|e| Error::msg(format!("cannot start worker threads: {e}")))?
-    };
+    let pool = thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
     std::fs::create_dir_all(&a.out).map_err(|e| Error::in_file(&a.out, format!("cannot create: {e}")))?;
 

@@ -61,7 +61,7 @@ pub struct RenderArgs {
     load_guiding: Option<PathBuf>,
 }
 
-fn parse_kv(s: &str, what: &str) -> render::Result<(String, String)> {
+pub(crate) fn parse_kv(s: &str, what: &str) -> render::Result<(String, String)> {
     match s.split_once('=') {
         Some((k, v)) if !k.trim().is_empty() => Ok((k.trim().to_string(), v.trim().to_string())),
         _ => Err(Error::msg(format!("{what} '{s}' is not of the form key=value"))),
@@ -94,23 +94,38 @@ fn default_output(scene: &Path) -> PathBuf {
     PathBuf::from(format!("{name}.exr"))
 }
 
-pub fn run(a: RenderArgs) -> render::Result<()> {
-    let t0 = Instant::now();
-    if let Some(spp) = a.spp {
+/// The checks `render` and `bench` share on `--spp`, `--time` and `--threads`.
+pub(crate) fn check_budget(spp: Option<i64>, time: Option<f64>, threads: Option<usize>) -> render::Result<()> {
+    if let Some(spp) = spp {
         if spp < 1 || spp > MAX_SPP as i64 {
             return Err(Error::msg(format!("--spp must be between 1 and {MAX_SPP}, got {spp}")));
         }
     }
-    if let Some(t) = a.time {
+    if let Some(t) = time {
         if !(t > 0.0 && t.is_finite() && t < 1e7) {
             return Err(Error::msg(format!("--time must be a positive number of seconds, got {t}")));
         }
     }
-    if let Some(t) = a.threads {
+    if let Some(t) = threads {
         if t == 0 || t > 4096 {
             return Err(Error::msg(format!("--threads must be between 1 and 4096, got {t}")));
         }
     }
+    Ok(())
+}
+
+/// The worker threads: `threads` of them, or one per core.
+pub(crate) fn thread_pool(threads: Option<usize>) -> render::Result<rayon::ThreadPool> {
+    let mut b = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = threads {
+        b = b.num_threads(t);
+    }
+    b.build().map_err(|e| Error::msg(format!("cannot start worker threads: {e}")))
+}
+
+pub fn run(a: RenderArgs) -> render::Result<()> {
+    let t0 = Instant::now();
+    check_budget(a.spp, a.time, a.threads)?;
     let defines = a.define.iter().map(|d| parse_kv(d, "-D")).collect::<render::Result<Vec<_>>>()?;
     let mut options = a.opt.iter().map(|d| parse_kv(d, "--opt")).collect::<render::Result<Vec<_>>>()?;
     if let Some(d) = a.max_depth {
@@ -123,13 +138,7 @@ pub fn run(a: RenderArgs) -> render::Result<()> {
         return Err(Error::msg(format!("output '{}' must end in .exr", output.display())));
     }
 
-    let pool = {
-        let mut b = rayon::ThreadPoolBuilder::new();
-        if let Some(t) = a.threads {
-            b = b.num_threads(t);
-        }
-        b.build().map_err(|e| Error::msg(format!("cannot start worker threads: {e}")))?
-    };
+    let pool = thread_pool(a.threads)?;
     let threads = pool.current_num_threads();
 
     let mut scene = Scene::load(&a.scene, &defines)?;

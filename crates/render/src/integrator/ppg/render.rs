@@ -52,6 +52,24 @@ pub fn render(
     let mut last_variance_at_end = f64::INFINITY;
     let mut splats: Vec<SdRecord> = Vec::new();
     let mut iteration = 0u32;
+    // One pass of `spp_per_pass` samples from `first` on; splats come back per tile (empty
+    // unless `training`).
+    let run_pass = |tree: &SdTree, built: bool, training: bool, first: u64| {
+        let state = TreeState { tree, built, training };
+        let (w, h) = (scene.film.width as f32, scene.film.height as f32);
+        render_pass(
+            scene,
+            &tiles,
+            rs.seed,
+            first..first + spp_per_pass as u64,
+            &nonfinite,
+            Vec::new,
+            |pos, sampler, out: &mut Vec<SdRecord>| {
+                let ray = scene.camera.generate_ray(Vec2::new(pos.x / w, pos.y / h));
+                radiance(scene, settings, &state, ray, sampler, out)
+            },
+        )
+    };
     loop {
         let iteration_start = clock.seconds();
         let (planned, mut last_iteration) = match &schedule {
@@ -70,20 +88,7 @@ pub fn render(
         snapshots.restart();
         loop {
             let pass_start = clock.seconds();
-            let state = TreeState { tree: &tree, built, training: !last_iteration };
-            let buffers = render_pass(
-                scene,
-                &tiles,
-                rs.seed,
-                sample_index..sample_index + spp_per_pass as u64,
-                &nonfinite,
-                Vec::new,
-                |pos, sampler, out: &mut Vec<SdRecord>| {
-                    let (w, h) = (scene.film.width as f32, scene.film.height as f32);
-                    let ray = scene.camera.generate_ray(Vec2::new(pos.x / w, pos.y / h));
-                    radiance(scene, settings, &state, ray, sampler, out)
-                },
-            );
+            let buffers = run_pass(&tree, built, !last_iteration, sample_index);
             splats.clear();
             for (b, records) in &buffers {
                 film.merge(b);
@@ -136,21 +141,8 @@ pub fn render(
                     last_iteration = true;
                     loop {
                         let pass_start = clock.seconds();
-                        let state = TreeState { tree: &tree, built, training: false };
-                        let buffers = render_pass(
-                            scene,
-                            &tiles,
-                            rs.seed,
-                            sample_index..sample_index + spp_per_pass as u64,
-                            &nonfinite,
-                            || (),
-                            |pos, sampler, _| {
-                                let (w, h) = (scene.film.width as f32, scene.film.height as f32);
-                                let ray = scene.camera.generate_ray(Vec2::new(pos.x / w, pos.y / h));
-                                radiance(scene, settings, &state, ray, sampler, &mut Vec::new())
-                            },
-                        );
-                        for (b, ()) in &buffers {
+                        let buffers = run_pass(&tree, built, false, sample_index);
+                        for (b, _) in &buffers {
                             film.merge(b);
                         }
                         sample_index += spp_per_pass as u64;
