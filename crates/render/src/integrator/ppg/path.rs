@@ -34,7 +34,7 @@ pub struct TreeState<'a> {
     pub training: bool,
 }
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Default)]
 struct Vertex {
     p: Vec3,
     leaf: u32,
@@ -65,12 +65,12 @@ pub fn radiance(
     if ps.max_depth == 0 {
         return result;
     }
-    let mut vertices = [None::<Vertex>; MAX_VERTICES];
+    let mut vertices = [Vertex::default(); MAX_VERTICES];
     let mut n_vertices = 0usize;
-    let found = |l: Rgb, result: &mut Rgb, vertices: &mut [Option<Vertex>], n: usize| {
+    let found = |l: Rgb, result: &mut Rgb, vertices: &mut [Vertex], n: usize| {
         *result += l;
         if state.training {
-            for v in vertices[..n].iter_mut().flatten() {
+            for v in &mut vertices[..n] {
                 v.radiance += l;
             }
         }
@@ -123,7 +123,7 @@ pub fn radiance(
         if state.training && !s.delta && smooth && n_vertices < MAX_VERTICES {
             let (bsdf_pdf, dtree_pdf) =
                 if learn_fraction { (bsdf.pdf(mode, si.uv, si.wi, s.wo), gb.guide.pdf(s.d)) } else { (0.0, 0.0) };
-            vertices[n_vertices] = Some(Vertex {
+            vertices[n_vertices] = Vertex {
                 p: si.p,
                 leaf,
                 leaf_size,
@@ -134,7 +134,7 @@ pub fn radiance(
                 wo_pdf: s.pdf,
                 bsdf_pdf,
                 dtree_pdf,
-            });
+            };
             n_vertices += 1;
         }
         ray = si.spawn_ray(s.d);
@@ -148,7 +148,7 @@ pub fn radiance(
         }
     }
     if state.training {
-        for v in vertices[..n_vertices].iter().flatten() {
+        for v in &vertices[..n_vertices] {
             splat(settings, state.tree, v, sampler, splats);
         }
     }

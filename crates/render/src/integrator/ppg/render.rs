@@ -112,51 +112,30 @@ pub fn render(
                 }
                 Some(budget) => {
                     progress((now / budget).min(1.0));
-                    let out_of_time = budget - now < per_pass;
-                    if out_of_time {
+                    if budget - now < per_pass {
                         // The budget ends inside this iteration: its image is the result.
                         last_iteration = true;
+                        true
+                    } else if !last_iteration && passes_this >= planned {
+                        // The authors' automatic sample combination: keep this iteration's image
+                        // and render into it to the end of the budget when the next iteration could
+                        // not finish, or when the extrapolated variance at the end stops falling.
+                        let seconds_iteration = now - iteration_start;
+                        let remaining = budget - now;
+                        let variance_at_end = seconds_iteration * mean_variance(&film, spp) / remaining.max(1e-9);
+                        let extend = remaining < 2.0 * seconds_iteration
+                            || (sample_index > TRUSTED_SPP as u64 && variance_at_end > last_variance_at_end);
+                        last_variance_at_end = variance_at_end;
+                        last_iteration = settings.automatic_combination && extend;
+                        !last_iteration
+                    } else {
+                        false
                     }
-                    out_of_time || (!last_iteration && passes_this >= planned)
                 }
             };
             snapshots.offer(&mut clock, &film, spp, !last_iteration, end && last_iteration);
             if end {
                 break;
-            }
-        }
-        if !last_iteration {
-            if let Some(budget) = rs.time_budget {
-                // The authors' automatic sample combination: keep this iteration's image and render
-                // into it to the end of the budget when the next iteration could not finish, or when
-                // the extrapolated variance at the end stops falling.
-                let now = clock.seconds();
-                let seconds_iteration = now - iteration_start;
-                let remaining = budget - now;
-                let variance_at_end = seconds_iteration * mean_variance(&film, spp) / remaining.max(1e-9);
-                let extend = remaining < 2.0 * seconds_iteration
-                    || (sample_index > TRUSTED_SPP as u64 && variance_at_end > last_variance_at_end);
-                last_variance_at_end = variance_at_end;
-                if settings.automatic_combination && extend && remaining > 0.0 {
-                    last_iteration = true;
-                    loop {
-                        let pass_start = clock.seconds();
-                        let buffers = run_pass(&tree, built, false, sample_index);
-                        for (b, _) in &buffers {
-                            film.merge(b);
-                        }
-                        sample_index += spp_per_pass as u64;
-                        spp += spp_per_pass;
-                        let now = clock.seconds();
-                        passes.push((now, spp));
-                        progress((now / budget).min(1.0));
-                        let end = budget - now < now - pass_start;
-                        snapshots.offer(&mut clock, &film, spp, false, end);
-                        if end {
-                            break;
-                        }
-                    }
-                }
             }
         }
         if last_iteration {
