@@ -277,10 +277,9 @@ pub fn save_field(field: &GuidingField, scene: &Scene, file: &Path) -> Result<()
     })
 }
 
-/// Read a radiance field saved by [`save_field`] for `scene` and freeze it for `settings`
-/// (fitting the lobe tables for `product`). A file that is not a guiding cache, is damaged, or
-/// was trained on another scene is refused.
-pub fn load_state(file: &Path, scene: &Scene, settings: &GuidedSettings) -> Result<GuidingState> {
+/// Read a radiance field saved by [`save_field`] for `scene`. A file that is not a guiding
+/// cache, is damaged, or was trained on another scene is refused.
+pub fn load_field(file: &Path, scene: &Scene) -> Result<GuidingField> {
     let err = |m: String| Error::in_file(file, format!("cannot load the guiding cache: {m}"));
     let bytes = std::fs::read(file).map_err(|e| err(e.to_string()))?;
     let header = CACHE_MAGIC.len() + 4 + 8;
@@ -304,9 +303,19 @@ pub fn load_state(file: &Path, scene: &Scene, settings: &GuidedSettings) -> Resu
     if !same {
         return Err(err("it was trained on a scene with other bounds".into()));
     }
-    let lobes = match settings.kind {
-        GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config())?,
-        GuideKind::Vorba => MaterialLobes::default(),
-    };
-    Ok(GuidingState::new(&field, settings, lobes))
+    Ok(field)
+}
+
+/// [`load_field`], frozen for `settings` (fitting the lobe tables for `product`).
+pub fn load_state(file: &Path, scene: &Scene, settings: &GuidedSettings) -> Result<GuidingState> {
+    let field = load_field(file, scene)?;
+    Ok(GuidingState::new(&field, settings, lobes_for(scene, settings)?))
+}
+
+/// The lobe tables `settings` renders with: fitted for `product`, none for `vorba`.
+pub fn lobes_for(scene: &Scene, settings: &GuidedSettings) -> Result<MaterialLobes> {
+    match settings.kind {
+        GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config()),
+        GuideKind::Vorba => Ok(MaterialLobes::default()),
+    }
 }

@@ -32,6 +32,18 @@ pub fn render(
     progress: &(dyn Fn(f64) + Sync),
     observer: Option<Observer>,
 ) -> Result<RenderOutput> {
+    render_keeping_tree(scene, settings, rs, progress, observer).map(|(out, _)| out)
+}
+
+/// [`render`], also returning the SD-tree whose sampling trees guided the kept iteration (what
+/// `pathguide inspect` shows).
+pub fn render_keeping_tree(
+    scene: &Scene,
+    settings: &PpgSettings,
+    rs: &RenderSettings,
+    progress: &(dyn Fn(f64) + Sync),
+    observer: Option<Observer>,
+) -> Result<(RenderOutput, SdTree)> {
     let mut clock = Clock::new();
     let bounds = scene_bounds(scene);
     let mut tree = SdTree::new(bounds.min, bounds.max);
@@ -139,7 +151,7 @@ pub fn render(
             }
         }
         if last_iteration {
-            return Ok(RenderOutput {
+            let out = RenderOutput {
                 image: film.develop(),
                 variance: film.develop_variance(),
                 spp,
@@ -150,7 +162,8 @@ pub fn render(
                 cache_records: tree.leaf_count() as u64,
                 training_passes: iteration,
                 passes,
-            });
+            };
+            return Ok((out, tree));
         }
         tree.build();
         built = true;
