@@ -142,6 +142,19 @@ impl Camera {
         Ray { o, d, tmax: (self.far_clip - self.near_clip) * inv_z }
     }
 
+    /// The film position in [0,1]² (x right, y down) at which the point `p` appears, the
+    /// inverse of [`Camera::generate_ray`], with its distance along the view axis; `None` for a
+    /// point behind the camera.
+    pub fn project(&self, p: Vec3) -> Option<(Vec2, f32)> {
+        let local = self.to_world.inverse().transform_point3(p);
+        if !(local.z > 0.0) || !local.is_finite() {
+            return None;
+        }
+        let x = local.x / local.z / self.tan_half_x;
+        let y = local.y / local.z * self.aspect / self.tan_half_x;
+        Some((Vec2::new(0.5 * (1.0 - x) + self.offset.x, 0.5 * (1.0 - y) + self.offset.y), local.z))
+    }
+
     /// Camera position.
     pub fn origin(&self) -> Vec3 {
         self.origin
@@ -151,6 +164,18 @@ impl Camera {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn project_inverts_generate_ray() {
+        let mut cam = Camera::look_at(Vec3::new(1.0, 2.0, 3.0), Vec3::ZERO, Vec3::Y, 50.0, 64, 48);
+        cam.offset = Vec2::new(0.1, -0.05);
+        for &(fx, fy, t) in &[(0.5, 0.5, 1.0), (0.1, 0.9, 2.5), (0.93, 0.02, 0.3)] {
+            let ray = cam.generate_ray(Vec2::new(fx, fy));
+            let (f, _) = cam.project(ray.o + ray.d * t).unwrap();
+            assert!((f.x - fx).abs() < 1e-4 && (f.y - fy).abs() < 1e-4, "{f:?} vs ({fx}, {fy})");
+        }
+        assert!(cam.project(cam.origin() - (Vec3::ZERO - cam.origin())).is_none());
+    }
 
     #[test]
     fn fov_axes_agree_with_their_definitions() {

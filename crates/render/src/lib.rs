@@ -9,6 +9,7 @@ pub mod emitter;
 pub mod error;
 pub mod film;
 pub mod geometry;
+pub mod inspect;
 pub mod integrator;
 pub mod math;
 pub mod metrics;

@@ -128,6 +128,28 @@ impl SdTree {
         (node.index, size.map(|v| v as f32))
     }
 
+    /// The box (min, max corners) of every leaf, indexed by leaf id.
+    pub fn leaf_boxes(&self) -> Vec<([f32; 3], [f32; 3])> {
+        let mut boxes = vec![([0.0f32; 3], [0.0f32; 3]); self.leaves.len()];
+        let mut stack = vec![(0usize, self.min, [self.side; 3])];
+        while let Some((i, lo, size)) = stack.pop() {
+            let node = self.nodes[i];
+            if node.is_leaf {
+                let hi: [f64; 3] = std::array::from_fn(|k| lo[k] + size[k]);
+                boxes[node.index as usize] = (lo.map(|v| v as f32), hi.map(|v| v as f32));
+                continue;
+            }
+            let a = node.axis as usize;
+            let mut half = size;
+            half[a] *= 0.5;
+            let mut upper = lo;
+            upper[a] += half[a];
+            stack.push((node.index as usize, lo, half));
+            stack.push((node.index as usize + 1, upper, half));
+        }
+        boxes
+    }
+
     /// Box spatial filter (PPG's `EBox`): calls `f(leaf, weight)` for each leaf overlapping the
     /// box of size `size` centred at `p`, with weight = overlap volume / box volume (so the
     /// weights sum to 1 when the box lies inside the scene box, less when it sticks out).
