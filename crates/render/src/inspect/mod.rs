@@ -12,3 +12,664 @@
 pub mod field;
 
 pub use field::{CacheRecord, LearntField};
+#[cfg(test)]
+mod tests;
+pub mod truth;
+pub mod views;
+
+use guiding::{LambertDisk, ProductGmm};
+use rayon::prelude::*;
+
+use crate::bsdf::{flags, TransportMode};
+use crate::error::{Error, Result};
+use crate::geometry::SurfaceInteraction;
+use crate::integrator::guided::lobes::MaterialLobes;
+use crate::integrator::guided::path::vertex_guide;
+use crate::integrator::guided::train::frame_of;
+use crate::integrator::guided::vertex::{Guide, GuidedBsdf};
+use crate::integrator::guided::{GuideKind, GuidedSettings, GuidingState};
+use crate::integrator::path::PathSettings;
+use crate::math::{Frame, Vec2, Vec3};
+use crate::sampler::Sampler;
+use crate::scene::Scene;
+use crate::spectrum::luminance;
+use truth::{Quantity, Truth};
+pub use views::View;
+
+/// Most delta bounces followed from the camera before giving up.
+const MAX_DELTA_BOUNCES: u32 = 32;
+
+/// The vertex the inspector looks at.
+#[derive(Clone, Copy, Debug)]
+pub struct InspectVertex {
+    /// The pixel it is seen through.
+    pub pixel: (u32, u32),
+    /// The surface point.
+    pub si: SurfaceInteraction,
+    /// Bounces before it (0: seen directly; more after delta reflections or refractions).
+    pub depth: u32,
+    /// Index of its material.
+    pub bsdf: u32,
+    /// The pictures' frame (world): the shading frame turned to the side the camera path
+    /// arrives from, kept right-handed (s, ±t, ±n).
+    pub frame: Frame,
+}
+
+impl InspectVertex {
+    /// The normal on the arriving side (the frame's z).
+    pub fn normal(&self) -> Vec3 {
+        self.frame.n
+    }
+}
+
+/// The first non-delta vertex seen through the centre of `pixel`, following delta lobes (each
+/// chosen with the BSDF's own probabilities from a sampler seeded by `seed`) for at most
+/// `max_depth` segments (−1: no limit).
+pub fn find_vertex(scene: &Scene, pixel: (u32, u32), max_depth: i32, seed: u64) -> Result<InspectVertex> {
+    let (w, h) = (scene.film.width, scene.film.height);
+    if pixel.0 >= w || pixel.1 >= h {
+        return Err(Error::msg(format!("pixel ({}, {}) is outside the {w}×{h} image", pixel.0, pixel.1)));
+    }
+    let mut ray =
+        scene.camera.generate_ray(Vec2::new((pixel.0 as f32 + 0.5) / w as f32, (pixel.1 as f32 + 0.5) / h as f32));
+    let mut sampler = Sampler::for_pixel_sample(seed, pixel.1 as u64 * w as u64 + pixel.0 as u64, 0);
+    for depth in 0..MAX_DELTA_BOUNCES {
+        if max_depth >= 0 && depth as i32 + 1 >= max_depth {
+            return Err(Error::msg(format!(
+                "pixel ({}, {}): the path reaches max_depth before a non-delta surface",
+                pixel.0, pixel.1
+            )));
+        }
+        let Some(si) = scene.intersect(&ray) else {
+            return Err(Error::msg(format!(
+                "pixel ({}, {}) sees no surface{}",
+                pixel.0,
+                pixel.1,
+                if depth > 0 { " after its delta bounces" } else { "" }
+            )));
+        };
+        let bsdf_index = scene.shapes[si.shape as usize].bsdf;
+        let bsdf = &scene.bsdfs[bsdf_index as usize];
+        if bsdf.flags() & flags::SMOOTH != 0 {
+            let frame = if si.wi.z >= 0.0 { si.sh } else { Frame { s: si.sh.s, t: -si.sh.t, n: -si.sh.n } };
+            return Ok(InspectVertex { pixel, si, depth, bsdf: bsdf_index, frame });
+        }
+        let u1 = sampler.next_1d();
+        let u2 = sampler.next_2d();
+        let Some(bs) = bsdf.sample(TransportMode::Radiance, si.uv, si.wi, u1, u2) else {
+            return Err(Error::msg(format!(
+                "pixel ({}, {}): the path is absorbed at a delta surface",
+                pixel.0, pixel.1
+            )));
+        };
+        ray = si.spawn_ray(si.sh.to_world(bs.wo));
+    }
+    Err(Error::msg(format!("pixel ({}, {}): more than {MAX_DELTA_BOUNCES} delta bounces", pixel.0, pixel.1)))
+}
+
+/// How finely and how long the inspector looks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InspectSettings {
+    /// Pixels per side of the disk view.
+    pub disk_size: u32,
+    /// Columns and rows of the latitude-longitude view.
+    pub latlong: (u32, u32),
+    /// Brute-force path samples per direction pixel.
+    pub truth_spp: u32,
+    /// Seed of the brute force (and of the delta bounces followed).
+    pub seed: u64,
+}
+
+impl Default for InspectSettings {
+    fn default() -> Self {
+        InspectSettings { disk_size: 64, latlong: (128, 64), truth_spp: 256, seed: 0 }
+    }
+}
+
+/// One pictured distribution over a view.
+#[derive(Clone, Debug)]
+pub struct Map {
+    /// Short name (`learnt`, `bsdf_mixture`, `bsdf`, `product`, `sampling`, `truth_radiance`,
+    /// `truth_product`, `truth_full`).
+    pub name: &'static str,
+    /// What it shows, for a picture's title.
+    pub title: String,
+    /// The view.
+    pub view: View,
+    /// Density per steradian (every map integrates to 1 over the sphere, or less where it has
+    /// no mass), row-major; NaN outside the view's domain.
+    pub values: Vec<f32>,
+}
+
+/// The weighted Pearson correlation of two maps over one view.
+#[derive(Clone, Debug)]
+pub struct Correlation {
+    /// The first map's name.
+    pub a: &'static str,
+    /// The second map's name.
+    pub b: &'static str,
+    /// The view (`disk`: equal-area pixels of the hemisphere; `latlong`: the sphere, pixels
+    /// weighted by their solid angle).
+    pub view: View,
+    /// The correlation in [−1, 1] (NaN when a map is constant).
+    pub value: f64,
+}
+
+/// What the inspector found at one pixel.
+#[derive(Clone, Debug)]
+pub struct Inspection {
+    /// The vertex.
+    pub vertex: InspectVertex,
+    /// The record (or `ppg` leaf) its guide came from, if any.
+    pub record: Option<CacheRecord>,
+    /// Its index among [`LearntField::records`].
+    pub record_index: Option<u32>,
+    /// The probability of BSDF sampling at the vertex (1 where it is not guided).
+    pub bsdf_fraction: f32,
+    /// How the vertex is sampled, in words.
+    pub guide: String,
+    /// The maps, for both views (disk first).
+    pub maps: Vec<Map>,
+    /// Agreement of the learnt maps with the truth, and of the truth's halves with each other.
+    pub correlations: Vec<Correlation>,
+    /// Brute-force samples per direction pixel.
+    pub truth_spp: u32,
+    /// Which truth the learnt field is meant to match, in words.
+    pub target: String,
+    /// Remarks (no record here, diffuse material, …).
+    pub notes: Vec<String>,
+}
+
+impl Inspection {
+    /// The map `name` over `view`.
+    pub fn map(&self, name: &str, view: &str) -> Option<&Map> {
+        self.maps.iter().find(|m| m.name == name && m.view.name() == view)
+    }
+
+    /// The correlation of maps `a` and `b` over `view`.
+    pub fn correlation(&self, a: &str, b: &str, view: &str) -> Option<f64> {
+        self.correlations.iter().find(|c| c.a == a && c.b == b && c.view.name() == view).map(|c| c.value)
+    }
+}
+
+/// The distributions a field gives a vertex, as functions of the world direction.
+struct Densities<'a> {
+    learnt: Box<dyn Fn(Vec3) -> f32 + Sync + 'a>,
+    bsdf_mixture: Option<Box<dyn Fn(Vec3) -> f32 + Sync + 'a>>,
+    product: Option<Box<dyn Fn(Vec3) -> f32 + Sync + 'a>>,
+    sampling: Box<dyn Fn(Vec3) -> f32 + Sync + 'a>,
+    /// Whether `bsdf_mixture` is a fitted lobe (not the constant of a diffuse material).
+    lobe_table: bool,
+}
+
+/// Look at the vertex seen through `pixel` with the learnt `field`: see the module docs.
+pub fn inspect(
+    scene: &Scene,
+    field: &LearntField,
+    pixel: (u32, u32),
+    settings: &InspectSettings,
+) -> Result<Inspection> {
+    if settings.disk_size == 0 || settings.latlong.0 == 0 || settings.latlong.1 == 0 || settings.truth_spp == 0 {
+        return Err(Error::msg("the inspector's view sizes and truth samples must be positive"));
+    }
+    let path_settings: PathSettings = match field {
+        LearntField::Guided { settings, .. } => settings.path.clone(),
+        LearntField::Ppg { settings, .. } => settings.path.clone(),
+    };
+    let vertex = find_vertex(scene, pixel, path_settings.max_depth, settings.seed)?;
+    let si = vertex.si;
+    let bsdf = &scene.bsdfs[vertex.bsdf as usize];
+    let p = si.p.to_array();
+    let n = vertex.normal().to_array();
+    let mut notes = Vec::new();
+    let views = [
+        View::Disk { size: settings.disk_size },
+        View::LatLong { width: settings.latlong.0, height: settings.latlong.1 },
+    ];
+
+    // Buffers the product guides are written into; they outlive the closures that read them.
+    let mut product_buffer = ProductGmm::new();
+    let mut sampling_buffer = ProductGmm::new();
+    let product_state_owned;
+    let (densities, record, record_index, bsdf_fraction, guide, target, truth_radiance, truth_product) = match field {
+        LearntField::Guided { settings: g, field: trained, state } => {
+            let found = trained.lookup(p, n);
+            let record = found.map(|r| CacheRecord { position: r.position(), normal: r.normal(), radius: r.radius() });
+            let record_index = found.map(|r| r.index);
+            let learnt: Box<dyn Fn(Vec3) -> f32 + Sync> = match found {
+                Some(r) => Box::new(move |d: Vec3| r.pdf(d.to_array())),
+                None => {
+                    notes.push("no valid record covers this point: nothing learnt here".into());
+                    Box::new(|_| 0.0)
+                }
+            };
+            // What `product` samples here (built for `vorba` too, to show what it would do).
+            let product_settings = GuidedSettings { kind: GuideKind::Product, ..g.clone() };
+            let product_state: &GuidingState = if g.kind == GuideKind::Product {
+                state
+            } else {
+                product_state_owned = GuidingState::new(
+                    trained,
+                    &product_settings,
+                    MaterialLobes::build(&scene.bsdfs, &product_settings.lobe_config())?,
+                );
+                &product_state_owned
+            };
+            let lobe_table = product_state.lobes.has_table(vertex.bsdf);
+            let product_guide = vertex_guide(scene, &product_settings, product_state, &si, &mut product_buffer);
+            let bsdf_mixture: Option<Box<dyn Fn(Vec3) -> f32 + Sync>> = match found {
+                Some(r) if product_state.lobes.has_table(vertex.bsdf) => {
+                    let record_frame = frame_of(r.frame());
+                    match product_state.lobes.lobe(vertex.bsdf, &si.sh, si.wi, &record_frame) {
+                        Some(lobe) => Some(Box::new(move |d: Vec3| {
+                            lobe.pdf_dir(&LambertDisk, record_frame.to_local(d).to_array())
+                        })),
+                        None => None,
+                    }
+                }
+                Some(_) => {
+                    notes.push("the material has no glossy lobe table: f is taken as constant (the product is the radiance mixture)".into());
+                    let nn = vertex.normal();
+                    Some(Box::new(
+                        move |d: Vec3| if d.dot(nn) > 0.0 { 1.0 / (2.0 * std::f32::consts::PI) } else { 0.0 },
+                    ))
+                }
+                None => None,
+            };
+            let product: Option<Box<dyn Fn(Vec3) -> f32 + Sync>> = match product_guide {
+                Guide::None => None,
+                guide => Some(Box::new(move |d: Vec3| guide.pdf(d))),
+            };
+            let sampling_guide = vertex_guide(scene, g, state, &si, &mut sampling_buffer);
+            let guided = sampling_guide.is_some();
+            let c = if guided { g.bsdf_fraction } else { 1.0 };
+            let words = match (&sampling_guide, g.kind) {
+                (Guide::None, _) if !g.guides(bsdf, si.uv, si.wi) => {
+                    "BSDF sampling only (delta or near-delta lobe)".to_string()
+                }
+                (Guide::None, _) => "BSDF sampling only (no record)".to_string(),
+                (Guide::Radiance { .. }, _) => format!("{c} BSDF + {} learnt radiance mixture", 1.0 - c),
+                (Guide::Reduced { .. }, _) => {
+                    format!("{c} BSDF + {} reduced radiance mixture (diffuse: f constant)", 1.0 - c)
+                }
+                (Guide::Product { .. }, _) => {
+                    format!("{c} BSDF + {} product of reduced radiance and BSDF mixtures", 1.0 - c)
+                }
+                (Guide::Tree { .. }, _) => String::new(),
+            };
+            let gb = GuidedBsdf {
+                bsdf,
+                mode: TransportMode::Radiance,
+                uv: si.uv,
+                shading: si.sh,
+                wi: si.wi,
+                guide: sampling_guide,
+                bsdf_fraction: g.bsdf_fraction,
+            };
+            let sampling: Box<dyn Fn(Vec3) -> f32 + Sync> = Box::new(move |d: Vec3| gb.pdf(d));
+            let (tr, tp, target) = if g.guide_direct {
+                (Quantity::RadianceCos, Quantity::Product, "L_i·cos (guide_direct=true: direct light included)")
+            } else {
+                (
+                    Quantity::IndirectCos,
+                    Quantity::IndirectProduct,
+                    "indirect L_i·cos (guide_direct=false: NEE samples the emitters seen directly)",
+                )
+            };
+            (
+                Densities { learnt, bsdf_mixture, product, sampling, lobe_table },
+                record,
+                record_index,
+                c,
+                words,
+                target.to_string(),
+                tr,
+                tp,
+            )
+        }
+        LearntField::Ppg { settings: ps, tree } => {
+            let (leaf, _) = tree.leaf_at(p);
+            let boxes = tree.leaf_boxes();
+            let (lo, hi) = boxes[leaf as usize];
+            let record = Some(CacheRecord {
+                position: ((Vec3::from(lo) + Vec3::from(hi)) * 0.5).to_array(),
+                normal: [0.0; 3],
+                radius: (Vec3::from(hi) - Vec3::from(lo)).length() * 0.5,
+            });
+            let dtree = tree.sampling(leaf);
+            let learnt: Box<dyn Fn(Vec3) -> f32 + Sync> = Box::new(move |d: Vec3| dtree.pdf(d.to_array()));
+            let c = if ps.fraction_loss != guiding::FractionLoss::None {
+                tree.bsdf_fraction(leaf)
+            } else {
+                ps.bsdf_fraction
+            };
+            let gb = GuidedBsdf {
+                bsdf,
+                mode: TransportMode::Radiance,
+                uv: si.uv,
+                shading: si.sh,
+                wi: si.wi,
+                guide: Guide::Tree { tree: dtree },
+                bsdf_fraction: c,
+            };
+            let sampling: Box<dyn Fn(Vec3) -> f32 + Sync> = Box::new(move |d: Vec3| gb.pdf(d));
+            (
+                Densities { learnt, bsdf_mixture: None, product: None, sampling, lobe_table: false },
+                record,
+                Some(leaf),
+                c,
+                format!("{c} BSDF + {} quadtree of leaf {leaf}", 1.0 - c),
+                "indirect L_i (ppg splats the radiance found after a vertex; its direct part is MIS-weighted against NEE)".to_string(),
+                Quantity::Indirect,
+                Quantity::IndirectProduct,
+            )
+        }
+    };
+
+    let has_lobe_table = densities.lobe_table;
+    let mut maps = Vec::new();
+    let mut correlations = Vec::new();
+    // The truth is normalised over the whole sphere (the lat-long view), so that both views
+    // show the same density.
+    let truths: Vec<Truth> = views
+        .iter()
+        .map(|&v| truth::brute_force(scene, &vertex, v, settings.truth_spp, settings.seed, &path_settings))
+        .collect();
+    let ll = &truths[1];
+    let sphere_integral = |values: &[f64]| -> f64 {
+        let view = ll.view;
+        (0..view.height())
+            .flat_map(|y| (0..view.width()).map(move |x| (x, y)))
+            .map(|(x, y)| values[(y * view.width() + x) as usize] * view.solid_angle(x, y))
+            .sum()
+    };
+    let norm = |q: Quantity| {
+        let total = sphere_integral(&ll.mean[q as usize]);
+        if total > 0.0 {
+            1.0 / total
+        } else {
+            0.0
+        }
+    };
+    let (k_radiance, k_product, k_full) = (norm(truth_radiance), norm(truth_product), norm(Quantity::Product));
+    if k_radiance == 0.0 {
+        notes.push(format!("the brute force found no light of the target kind ({target}) at this vertex"));
+    }
+    // The exact BSDF (f without the cosine, as the lobe mixtures fit it), normalised likewise.
+    let f_of = |d: Vec3| {
+        let wo = si.sh.to_local(d);
+        let f = luminance(bsdf.eval(TransportMode::Radiance, si.uv, si.wi, wo));
+        let cos = wo.z.abs();
+        if cos > 1e-4 {
+            f / cos
+        } else {
+            0.0
+        }
+    };
+    let f_ll = analytic(ll.view, &vertex, &f_of);
+    let f_total = sphere_integral(&f_ll.iter().map(|&v| if v.is_nan() { 0.0 } else { v as f64 }).collect::<Vec<_>>());
+    let k_f = if f_total > 0.0 { 1.0 / f_total } else { 0.0 };
+
+    for truth in &truths {
+        let view = truth.view;
+        let scaled = |values: &[f64], k: f64| -> Vec<f32> {
+            (0..view.len())
+                .map(|i| {
+                    let (x, y) = ((i as u32) % view.width(), (i as u32) / view.width());
+                    if view.inside(x, y) {
+                        (values[i] * k) as f32
+                    } else {
+                        f32::NAN
+                    }
+                })
+                .collect()
+        };
+        let learnt_title = match field {
+            LearntField::Ppg { .. } => "learnt radiance (quadtree)",
+            _ => "learnt radiance (mixture)",
+        };
+        maps.push(Map {
+            name: "learnt",
+            title: learnt_title.into(),
+            view,
+            values: analytic(view, &vertex, &densities.learnt),
+        });
+        if let Some(m) = &densities.bsdf_mixture {
+            maps.push(Map {
+                name: "bsdf_mixture",
+                title: "BSDF mixture".into(),
+                view,
+                values: analytic(view, &vertex, m),
+            });
+        }
+        let f_map = if view == ll.view { f_ll.clone() } else { analytic(view, &vertex, &f_of) };
+        maps.push(Map {
+            name: "bsdf",
+            title: "BSDF f (exact)".into(),
+            view,
+            values: f_map.iter().map(|v| v * k_f as f32).collect(),
+        });
+        if let Some(m) = &densities.product {
+            let title = if field.name() == "product" {
+                "product (reduced)"
+            } else {
+                "product (reduced; what `product` samples)"
+            };
+            maps.push(Map { name: "product", title: title.into(), view, values: analytic(view, &vertex, m) });
+        }
+        maps.push(Map {
+            name: "sampling",
+            title: format!("{} sampling density", field.name()),
+            view,
+            values: analytic(view, &vertex, &densities.sampling),
+        });
+        let radiance_title = match truth_radiance {
+            Quantity::IndirectCos => "truth: indirect L_i cos",
+            Quantity::Indirect => "truth: indirect L_i",
+            _ => "truth: L_i cos",
+        };
+        maps.push(Map {
+            name: "truth_radiance",
+            title: radiance_title.into(),
+            view,
+            values: scaled(&truth.mean[truth_radiance as usize], k_radiance),
+        });
+        let product_title =
+            if truth_product == Quantity::Product { "truth: L_i f cos" } else { "truth: indirect L_i f cos" };
+        maps.push(Map {
+            name: "truth_product",
+            title: product_title.into(),
+            view,
+            values: scaled(&truth.mean[truth_product as usize], k_product),
+        });
+        maps.push(Map {
+            name: "truth_full",
+            title: "truth: L_i f cos (all light)".into(),
+            view,
+            values: scaled(&truth.mean[Quantity::Product as usize], k_full),
+        });
+
+        let find = |name: &str| maps.iter().find(|m| m.name == name && m.view == view).map(|m| m.values.clone());
+        let mut pair = |a: &'static str, b: &'static str, va: &[f32], vb: &[f32]| {
+            correlations.push(Correlation { a, b, view, value: correlation(view, va, vb) });
+        };
+        let (learnt, truth_r, truth_p, truth_f, sampling) =
+            (find("learnt"), find("truth_radiance"), find("truth_product"), find("truth_full"), find("sampling"));
+        if let (Some(a), Some(b)) = (&learnt, &truth_r) {
+            pair("learnt", "truth_radiance", a, b);
+        }
+        if let (Some(a), Some(b)) = (find("product"), &truth_p) {
+            pair("product", "truth_product", &a, b);
+        }
+        if has_lobe_table {
+            if let (Some(a), Some(b)) = (find("bsdf_mixture"), find("bsdf")) {
+                pair("bsdf_mixture", "bsdf", &a, &b);
+            }
+        }
+        if let (Some(a), Some(b)) = (&sampling, &truth_f) {
+            pair("sampling", "truth_full", a, b);
+        }
+        // The truth's own noise: its two halves against each other.
+        let half = |h: usize, q: Quantity, k: f64| scaled(&truth.halves[h][q as usize], k);
+        pair(
+            "truth_radiance_a",
+            "truth_radiance_b",
+            &half(0, truth_radiance, k_radiance),
+            &half(1, truth_radiance, k_radiance),
+        );
+        pair(
+            "truth_product_a",
+            "truth_product_b",
+            &half(0, truth_product, k_product),
+            &half(1, truth_product, k_product),
+        );
+        if truth.nonfinite > 0 {
+            notes.push(format!(
+                "{} brute-force samples in the {} view were not finite (dropped)",
+                truth.nonfinite,
+                view.name()
+            ));
+        }
+    }
+
+    Ok(Inspection {
+        vertex,
+        record,
+        record_index,
+        bsdf_fraction,
+        guide,
+        maps,
+        correlations,
+        truth_spp: settings.truth_spp,
+        target,
+        notes,
+    })
+}
+
+/// A density evaluated at the centre of every pixel of `view` (NaN outside its domain).
+fn analytic(view: View, vertex: &InspectVertex, density: &(dyn Fn(Vec3) -> f32 + Sync)) -> Vec<f32> {
+    (0..view.len())
+        .into_par_iter()
+        .map(|i| {
+            let (x, y) = ((i as u32) % view.width(), (i as u32) / view.width());
+            match view.direction(x, y, 0.5, 0.5) {
+                Some(local) => {
+                    let v = density(vertex.frame.to_world(local));
+                    if v.is_finite() {
+                        v
+                    } else {
+                        0.0
+                    }
+                }
+                None => f32::NAN,
+            }
+        })
+        .collect()
+}
+
+/// Pearson correlation of two maps over the pixels inside `view`, weighted by solid angle.
+pub fn correlation(view: View, a: &[f32], b: &[f32]) -> f64 {
+    let mut sw = 0.0;
+    let (mut ma, mut mb) = (0.0, 0.0);
+    let mut items = Vec::with_capacity(a.len());
+    for y in 0..view.height() {
+        for x in 0..view.width() {
+            let i = (y * view.width() + x) as usize;
+            let w = view.solid_angle(x, y);
+            let (va, vb) = (a[i] as f64, b[i] as f64);
+            if w > 0.0 && va.is_finite() && vb.is_finite() {
+                sw += w;
+                ma += w * va;
+                mb += w * vb;
+                items.push((w, va, vb));
+            }
+        }
+    }
+    if !(sw > 0.0) {
+        return f64::NAN;
+    }
+    ma /= sw;
+    mb /= sw;
+    let (mut cab, mut caa, mut cbb) = (0.0, 0.0, 0.0);
+    for (w, va, vb) in items {
+        cab += w * (va - ma) * (vb - mb);
+        caa += w * (va - ma) * (va - ma);
+        cbb += w * (vb - mb) * (vb - mb);
+    }
+    cab / (caa * cbb).sqrt()
+}
+
+/// A record of the spatial cache as the camera sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProjectedRecord {
+    /// Index among [`LearntField::records`].
+    pub index: u32,
+    /// Raster position of its centre (pixels, x right, y down).
+    pub x: f32,
+    /// See `x`.
+    pub y: f32,
+    /// Its validity radius in pixels at its depth.
+    pub radius: f32,
+}
+
+/// The spatial cache over the image: the records whose centre the camera sees, and per pixel
+/// which record (or `ppg` leaf) the surface seen through its centre would use.
+#[derive(Clone, Debug)]
+pub struct CacheView {
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Visible records (`vorba`, `product`; empty for `ppg`, whose leaves are boxes).
+    pub records: Vec<ProjectedRecord>,
+    /// Per pixel, row-major: the record or leaf index its surface looks up, `u32::MAX` for
+    /// none (no surface, or no record valid there).
+    pub lookup: Vec<u32>,
+}
+
+/// The [`CacheView`] of `field` for `scene`'s camera.
+pub fn cache_view(scene: &Scene, field: &LearntField) -> CacheView {
+    let (w, h) = (scene.film.width, scene.film.height);
+    let primary = |fx: f32, fy: f32| scene.intersect(&scene.camera.generate_ray(Vec2::new(fx, fy)));
+    let lookup: Vec<u32> = (0..w as usize * h as usize)
+        .into_par_iter()
+        .map(|i| {
+            let (x, y) = ((i as u32) % w, (i as u32) / w);
+            let Some(si) = primary((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32) else { return u32::MAX };
+            let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+            match field {
+                LearntField::Guided { field, .. } => {
+                    field.lookup(si.p.to_array(), n.to_array()).map_or(u32::MAX, |r| r.index)
+                }
+                LearntField::Ppg { tree, .. } => tree.leaf_at(si.p.to_array()).0,
+            }
+        })
+        .collect();
+    let records = match field {
+        LearntField::Ppg { .. } => Vec::new(),
+        LearntField::Guided { .. } => field
+            .records()
+            .par_iter()
+            .enumerate()
+            .filter_map(|(i, r)| {
+                let c = Vec3::from(r.position);
+                let (f, _) = scene.camera.project(c)?;
+                if !(0.0..=1.0).contains(&f.x) || !(0.0..=1.0).contains(&f.y) {
+                    return None;
+                }
+                // Visible when the surface seen through the centre's projection lies inside the
+                // record's sphere.
+                let si = primary(f.x, f.y)?;
+                if (si.p - c).length() > r.radius {
+                    return None;
+                }
+                let to_camera = (scene.camera.origin() - c).normalize();
+                let side = to_camera.any_orthonormal_vector();
+                let (g, _) = scene.camera.project(c + side * r.radius)?;
+                let radius = ((g.x - f.x) * w as f32).hypot((g.y - f.y) * h as f32);
+                Some(ProjectedRecord { index: i as u32, x: f.x * w as f32, y: f.y * h as f32, radius })
+            })
+            .collect(),
+    };
+    CacheView { width: w, height: h, records, lookup }
+}

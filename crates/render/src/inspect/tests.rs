@@ -1,0 +1,126 @@
+//! The inspector against the brute-force truth on a simple scene: a floor lit by one small area
+//! light off to the side, with a red wall that adds indirect light.
+
+use std::path::Path;
+
+use super::*;
+use crate::integrator::{Integrator, RenderSettings};
+
+/// The scene; `$floor` is the floor's BSDF element.
+fn scene(floor: &str) -> Scene {
+    let xml = r#"<scene version="3.0.0">
+  <integrator type="path"><integer name="max_depth" value="6"/></integrator>
+  <sensor type="perspective">
+    <float name="fov" value="45"/>
+    <transform name="to_world"><lookat origin="0, -3, 3" target="0, 0, 0" up="0, 0, 1"/></transform>
+    <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="32"/></film>
+  </sensor>
+  <shape type="rectangle">
+    <transform name="to_world"><scale value="4"/></transform>
+    FLOOR
+  </shape>
+  <shape type="rectangle">
+    <transform name="to_world"><scale value="2"/><rotate y="1" angle="90"/><translate x="-2" z="2"/></transform>
+    <bsdf type="diffuse"><rgb name="reflectance" value="0.8, 0.1, 0.1"/></bsdf>
+  </shape>
+  <shape type="rectangle">
+    <transform name="to_world"><scale value="0.4"/><rotate x="1" angle="180"/><translate x="0.3" y="1.6" z="2"/></transform>
+    <emitter type="area"><rgb name="radiance" value="40"/></emitter>
+  </shape>
+</scene>"#
+        .replace("FLOOR", floor);
+    Scene::load_from_str(&xml, Path::new("."), &[]).expect("test scene")
+}
+
+const DIFFUSE: &str = r#"<bsdf type="diffuse"><rgb name="reflectance" value="0.7"/></bsdf>"#;
+const GLOSSY: &str =
+    r#"<bsdf type="roughconductor"><string name="material" value="Al"/><float name="alpha" value="0.15"/></bsdf>"#;
+
+fn trained(scene: &Scene, integrator: &str, options: &[(&str, &str)]) -> LearntField {
+    let options: Vec<(String, String)> = options.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+    let integrator = Integrator::new(integrator, Some(&scene.integrator.props), &options).expect("integrator");
+    let settings = RenderSettings { spp: 64, ..RenderSettings::default() };
+    LearntField::train(scene, &integrator, &settings, &|_| ()).expect("training")
+}
+
+/// The learnt map with every direction mirrored through the normal's axis, (x, y, z) → (−x, −y, z):
+/// the same shape in the wrong place, as a frame bug would give.
+fn mirrored(view: View, values: &[f32]) -> Vec<f32> {
+    (0..view.len())
+        .map(|i| {
+            let (x, y) = ((i as u32) % view.width(), (i as u32) / view.width());
+            match view.direction(x, y, 0.5, 0.5) {
+                Some(d) => view
+                    .pixel_of(Vec3::new(-d.x, -d.y, d.z))
+                    .map_or(0.0, |(mx, my)| values[(my * view.width() + mx) as usize]),
+                None => f32::NAN,
+            }
+        })
+        .collect()
+}
+
+fn print(ins: &Inspection) {
+    for c in &ins.correlations {
+        eprintln!("{:>6} {:>18} vs {:<18} {:.3}", c.view.name(), c.a, c.b, c.value);
+    }
+}
+
+#[test]
+fn learnt_radiance_agrees_with_the_brute_force() {
+    let scene = scene(DIFFUSE);
+    let field = trained(
+        &scene,
+        "vorba",
+        &[("guide_direct", "true"), ("passes", "6"), ("photons", "50000"), ("importons", "20000")],
+    );
+    let ins =
+        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }).unwrap();
+    print(&ins);
+    assert!(ins.record.is_some(), "the floor's centre has a record");
+    let disk = View::Disk { size: 64 };
+    let learnt = ins.map("learnt", "disk").unwrap();
+    let truth = ins.map("truth_radiance", "disk").unwrap();
+    let r = ins.correlation("learnt", "truth_radiance", "disk").unwrap();
+    let noise = ins.correlation("truth_radiance_a", "truth_radiance_b", "disk").unwrap();
+    // What a broken guide would score: the BSDF's cosine alone (nothing learnt), and the learnt
+    // lobe in the mirrored direction (a frame bug).
+    let cosine: Vec<f32> = (0..disk.len())
+        .map(|i| disk.direction((i as u32) % 64, (i as u32) / 64, 0.5, 0.5).map_or(f32::NAN, |d| d.z))
+        .collect();
+    let r_cos = correlation(disk, &cosine, &truth.values);
+    let r_mirror = correlation(disk, &mirrored(disk, &learnt.values), &truth.values);
+    eprintln!("learnt {r:.3}, truth halves {noise:.3}, cosine {r_cos:.3}, mirrored {r_mirror:.3}");
+    assert!(noise > 0.95, "the truth is too noisy to judge against: {noise}");
+    assert!(r > BOUND, "learnt vs truth {r} <= {BOUND}");
+    assert!(
+        r_cos < BOUND && r_mirror < BOUND,
+        "the bound does not separate failures: cosine {r_cos}, mirrored {r_mirror}"
+    );
+}
+
+const BOUND: f64 = 0.7;
+
+#[test]
+fn product_agrees_with_the_brute_force_on_a_glossy_floor() {
+    let scene = scene(GLOSSY);
+    let field = trained(
+        &scene,
+        "product",
+        &[("guide_direct", "true"), ("passes", "6"), ("photons", "50000"), ("importons", "20000")],
+    );
+    let ins =
+        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }).unwrap();
+    print(&ins);
+    let disk = View::Disk { size: 64 };
+    let truth = &ins.map("truth_product", "disk").unwrap().values;
+    let r = ins.correlation("product", "truth_product", "disk").unwrap();
+    let noise = ins.correlation("truth_product_a", "truth_product_b", "disk").unwrap();
+    // Either factor alone is what the product must improve on.
+    let r_light = correlation(disk, &ins.map("learnt", "disk").unwrap().values, truth);
+    let r_bsdf = correlation(disk, &ins.map("bsdf_mixture", "disk").unwrap().values, truth);
+    let r_lobe = ins.correlation("bsdf_mixture", "bsdf", "disk").unwrap();
+    eprintln!("product {r:.3}, truth halves {noise:.3}, radiance alone {r_light:.3}, BSDF mixture alone {r_bsdf:.3}, mixture vs exact BSDF {r_lobe:.3}");
+    assert!(noise > 0.95, "the truth is too noisy to judge against: {noise}");
+    assert!(r > BOUND, "product vs truth {r} <= {BOUND}");
+    assert!(r > r_light && r > r_bsdf, "the product is no better than one factor: {r} vs {r_light}, {r_bsdf}");
+}
