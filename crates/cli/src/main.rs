@@ -2,6 +2,7 @@
 
 mod bench;
 mod compare;
+mod inspect;
 mod render_cmd;
 mod report;
 
@@ -24,6 +25,9 @@ enum Command {
     /// Render scenes with several integrators at equal time or samples; write results.json and an
     /// HTML report (images, error maps, convergence plots, tables).
     Bench(Box<bench::BenchArgs>),
+    /// Show what a guided integrator learnt at one pixel: pictures of the learnt incident light,
+    /// the BSDF mixture, their product and the brute-force truth, and of the spatial cache.
+    Inspect(Box<inspect::InspectArgs>),
     /// Compare an image with a reference: relMSE, trimmed relMSE, MSE, MAPE, mean ratios.
     Compare(compare::CompareArgs),
     /// Turn a bench directory's results.json into DIR/index.html (images, relMSE maps, plots,
@@ -51,6 +55,7 @@ fn main() -> ExitCode {
         Command::Compare(a) => compare::run(a),
         Command::Bench(a) => bench::run(*a),
         Command::Report(a) => report::run(a),
+        Command::Inspect(a) => inspect::run(*a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -65,6 +65,34 @@ fn print(ins: &Inspection) {
     }
 }
 
+/// Checks `learnt` against the truth `truth` on the disk, with [`BOUND`] justified by the failures
+/// it must reject: the truth's own halves must agree far better than the bound (the truth is
+/// precise enough to judge by), and two broken guides must fall below it — the cosine alone
+/// (what BSDF sampling of a diffuse surface does when nothing is learnt) and the learnt map
+/// mirrored about the normal (the right shape in the wrong place, as a frame bug gives).
+fn assert_agrees(ins: &Inspection, learnt: &str, truth: &str) {
+    print(ins);
+    let disk = View::Disk { size: InspectSettings::default().disk_size };
+    let learnt_map = &ins.map(learnt, "disk").unwrap().values;
+    let truth_map = &ins.map(truth, "disk").unwrap().values;
+    let r = ins.correlation(learnt, truth, "disk").unwrap();
+    let noise = ins.correlation(&format!("{truth}_a"), &format!("{truth}_b"), "disk").unwrap();
+    let cosine: Vec<f32> = (0..disk.len())
+        .map(|i| {
+            disk.direction((i as u32) % disk.width(), (i as u32) / disk.width(), 0.5, 0.5).map_or(f32::NAN, |d| d.z)
+        })
+        .collect();
+    let r_cos = correlation(disk, &cosine, truth_map);
+    let r_mirror = correlation(disk, &mirrored(disk, learnt_map), truth_map);
+    eprintln!("{learnt} vs {truth}: {r:.3}; truth halves {noise:.3}, cosine {r_cos:.3}, mirrored {r_mirror:.3}");
+    assert!(noise > 0.95, "the truth is too noisy to judge against: {noise}");
+    assert!(r > BOUND, "{learnt} vs {truth}: {r} <= {BOUND}");
+    assert!(
+        r_cos < BOUND && r_mirror < BOUND,
+        "the bound does not separate failures: cosine {r_cos}, mirrored {r_mirror}"
+    );
+}
+
 #[test]
 fn learnt_radiance_agrees_with_the_brute_force() {
     let scene = scene(DIFFUSE);
@@ -75,27 +103,19 @@ fn learnt_radiance_agrees_with_the_brute_force() {
     );
     let ins =
         inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }).unwrap();
-    print(&ins);
     assert!(ins.record.is_some(), "the floor's centre has a record");
-    let disk = View::Disk { size: 64 };
-    let learnt = ins.map("learnt", "disk").unwrap();
-    let truth = ins.map("truth_radiance", "disk").unwrap();
-    let r = ins.correlation("learnt", "truth_radiance", "disk").unwrap();
-    let noise = ins.correlation("truth_radiance_a", "truth_radiance_b", "disk").unwrap();
-    // What a broken guide would score: the BSDF's cosine alone (nothing learnt), and the learnt
-    // lobe in the mirrored direction (a frame bug).
-    let cosine: Vec<f32> = (0..disk.len())
-        .map(|i| disk.direction((i as u32) % 64, (i as u32) / 64, 0.5, 0.5).map_or(f32::NAN, |d| d.z))
-        .collect();
-    let r_cos = correlation(disk, &cosine, &truth.values);
-    let r_mirror = correlation(disk, &mirrored(disk, &learnt.values), &truth.values);
-    eprintln!("learnt {r:.3}, truth halves {noise:.3}, cosine {r_cos:.3}, mirrored {r_mirror:.3}");
-    assert!(noise > 0.95, "the truth is too noisy to judge against: {noise}");
-    assert!(r > BOUND, "learnt vs truth {r} <= {BOUND}");
-    assert!(
-        r_cos < BOUND && r_mirror < BOUND,
-        "the bound does not separate failures: cosine {r_cos}, mirrored {r_mirror}"
-    );
+    assert_agrees(&ins, "learnt", "truth_radiance");
+}
+
+/// The learnt indirect light alone (the default, `guide_direct=false`): the red wall.
+#[test]
+fn learnt_indirect_radiance_agrees_with_the_brute_force() {
+    let scene = scene(DIFFUSE);
+    let field = trained(&scene, "vorba", &[("passes", "6"), ("photons", "50000"), ("importons", "20000")]);
+    let ins =
+        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }).unwrap();
+    assert!(ins.target.starts_with("indirect"), "{}", ins.target);
+    assert_agrees(&ins, "learnt", "truth_radiance");
 }
 
 const BOUND: f64 = 0.7;
@@ -123,4 +143,16 @@ fn product_agrees_with_the_brute_force_on_a_glossy_floor() {
     assert!(noise > 0.95, "the truth is too noisy to judge against: {noise}");
     assert!(r > BOUND, "product vs truth {r} <= {BOUND}");
     assert!(r > r_light && r > r_bsdf, "the product is no better than one factor: {r} vs {r_light}, {r_bsdf}");
+}
+
+#[test]
+fn ppg_quadtree_agrees_with_the_brute_force() {
+    let scene = scene(DIFFUSE);
+    let integrator = Integrator::new("ppg", Some(&scene.integrator.props), &Vec::new()).unwrap();
+    // 4 + 8 + 16 + 32 + … samples: the kept iteration samples the tree of 252.
+    let settings = RenderSettings { spp: 508, ..RenderSettings::default() };
+    let field = LearntField::train(&scene, &integrator, &settings, &|_| ()).unwrap();
+    let ins =
+        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }).unwrap();
+    assert_agrees(&ins, "learnt", "truth_radiance");
 }
