@@ -366,37 +366,41 @@ impl Canvas {
         }
     }
 
-    /// A crosshair at `(x, y)` (continuous coordinates) in `colour`, visible on any
-    /// background: four arms 3 to 8 pixels from the centre, one pixel wide in `colour`, with
-    /// a one-pixel black-or-white halo (whichever contrasts more with `colour`), and the centre
-    /// pixel left free so the marked pixel stays visible.
+    /// A crosshair at `(x, y)` (continuous coordinates), visible on any background: four arms
+    /// from 4 to 12 pixels off the centre, each a one-pixel line in `colour` inside a white
+    /// band 3 pixels wide inside a black band 5 pixels wide (so one of the two always
+    /// contrasts), with the centre left free so the marked pixel stays visible.
     pub fn marker(&mut self, x: f32, y: f32, colour: [u8; 3]) {
         if !x.is_finite() || !y.is_finite() {
             return;
         }
         let (px, py) = (x.floor() as i64, y.floor() as i64);
-        let luma = 0.299 * colour[0] as f32 + 0.587 * colour[1] as f32 + 0.114 * colour[2] as f32;
-        let halo = if luma > 128.0 { [0, 0, 0] } else { [255, 255, 255] };
-        let (inner, outer) = (3i64, 8i64);
-        for pass in 0..2 {
-            for d in inner..=outer {
-                for (sx, sy) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {
-                    let (ax, ay) = (px + sx * d, py + sy * d);
-                    if pass == 0 {
-                        // Halo: the arm's neighbours across it, and one beyond each end.
-                        for o in [-1i64, 1] {
-                            self.set(ax + sy * o, ay + sx * o, halo);
-                        }
-                        if d == inner || d == outer {
-                            let e = if d == inner { -1 } else { 1 };
-                            self.set(ax + sx * e, ay + sy * e, halo);
-                        }
-                    } else {
-                        self.set(ax, ay, colour);
+        let (inner, outer) = (4i64, 12i64);
+        for (half, c) in [(2i64, [0, 0, 0]), (1, [255, 255, 255]), (0, colour)] {
+            // Each layer runs `half` pixels past the arm's ends, as wide across it.
+            for d in inner - half..=outer + half {
+                for o in -half..=half {
+                    for (sx, sy) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {
+                        self.set(px + sx * d + sy * o, py + sy * d + sx * o, c);
                     }
                 }
             }
         }
+    }
+
+    /// This canvas enlarged `zoom` times (0 counts as 1), each pixel a `zoom`×`zoom` block
+    /// (nearest neighbour), e.g. to draw a small render before circles go on it.
+    pub fn upscale(&self, zoom: u32) -> Canvas {
+        let z = zoom.max(1);
+        let mut c = Canvas::new(self.width * z, self.height * z, BACKGROUND);
+        for y in 0..self.height {
+            for x in 0..self.width {
+                if let Some(p) = self.pixel(x, y) {
+                    c.fill_rect(x * z, y * z, z, z, p);
+                }
+            }
+        }
+        c
     }
 
     /// Copy `other` onto this canvas with its top-left corner at `(x, y)` (clipped).
@@ -488,6 +492,7 @@ fn zoom_for(w: u32, h: u32, panel_px: u32) -> u32 {
     ((panel_px as f64 / long as f64).round() as u32).max(1)
 }
 
+/// Where everything of [`figure`] goes; the tests read it to find panels and the bar.
 fn layout(maps: &[Map], scale: &Scale, caption: &str, scale_label: &str, panel_px: u32) -> Layout {
     let zoom: Vec<u32> = maps.iter().map(|m| zoom_for(m.width, m.height, panel_px)).collect();
     let sizes: Vec<(u32, u32)> = maps.iter().zip(&zoom).map(|(m, z)| (m.width * z, m.height * z)).collect();
@@ -860,7 +865,18 @@ mod tests {
                 let mut c = Canvas::new(40, 40, bg);
                 c.marker(20.5, 20.5, colour);
                 let changed = c.rgb.chunks(3).filter(|p| *p != bg).count();
-                assert!(changed >= 20, "{colour:?} on {bg:?}: {changed} pixels");
+                // At least the white band differs from a black background: 4 arms of 3 x 11
+                // pixels less their 9-pixel core = 96 (the black band from a white one: more).
+                assert!(changed >= 96, "{colour:?} on {bg:?}: {changed} pixels");
+                // Some of it contrasts strongly: a grey level at least 128 off the background's.
+                let grey = |p: &[u8]| (p[0] as i32 * 299 + p[1] as i32 * 587 + p[2] as i32 * 114) / 1000;
+                let contrast = c.rgb.chunks(3).map(|p| (grey(p) - grey(&bg)).abs()).max().unwrap_or(0);
+                assert!(contrast >= 128, "{colour:?} on {bg:?}: contrast {contrast}");
+                // Nothing beyond 14 pixels of the centre changes.
+                for (i, p) in c.rgb.chunks(3).enumerate() {
+                    let (px, py) = ((i % 40) as i64 - 20, (i / 40) as i64 - 20);
+                    assert!(p == bg || px.abs().max(py.abs()) <= 14, "({px}, {py})");
+                }
                 // The marked pixel itself is left as it was.
                 assert_eq!(c.pixel(20, 20), Some(bg));
             }
@@ -962,5 +978,31 @@ mod tests {
         fig.write_png(&path).expect("write example");
         assert!(path.exists());
         assert_eq!(fig.width, top.width);
+
+        // A spatial-cache picture: a rendered image, records as circles, the pixel marked.
+        let (w, h) = (160u32, 120u32);
+        let img: Vec<[f32; 3]> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32 / w as f32, (i / w) as f32 / h as f32);
+                [0.2 + 0.6 * x, 0.3 * y, 0.5 - 0.4 * x * y]
+            })
+            .collect();
+        let z = 3;
+        let small = Canvas::from_linear_rgb(w, h, &img, 0.0);
+        let mut c = small.upscale(z);
+        assert_eq!((c.width, c.height), (3 * w, 3 * h));
+        assert_eq!(c.pixel(3 * 17 + 2, 3 * 9 + 1), small.pixel(17, 9));
+        let zf = z as f32;
+        for k in 0..40 {
+            let (x, y) = ((k * 37 % w as usize) as f32 + 0.5, (k * 53 % h as usize) as f32 + 0.5);
+            c.disc(x * zf, y * zf, 2.0, [255, 255, 255], 1.0);
+            c.circle(x * zf, y * zf, zf * (4.0 + (k % 7) as f32 * 3.0), [255, 255, 255], 0.6);
+        }
+        c.marker(80.5 * zf, 60.5 * zf, [255, 0, 255]);
+        let (w, h) = (c.width, c.height);
+        let mut framed = Canvas::new(w + 2 * MARGIN, h + 2 * MARGIN + 24, BACKGROUND);
+        framed.text(MARGIN as i32, MARGIN as i32 - 4, "spatial cache: 40 records", INK, 2);
+        framed.blit(&c, MARGIN as i32, MARGIN as i32 + 24);
+        framed.write_png(&std::env::temp_dir().join("figure-cache-example.png")).expect("write cache example");
     }
 }
