@@ -350,7 +350,6 @@ impl Canvas {
     /// A filled disc of radius `r` about `(cx, cy)` (continuous coordinates), its edge
     /// anti-aliased over one pixel, with opacity `alpha`. Clipped.
     // Offered to the inspector's pictures, which may not use it: not a dead-code warning.
-    #[allow(dead_code)]
     pub fn disc(&mut self, cx: f32, cy: f32, r: f32, colour: [u8; 3], alpha: f32) {
         if !(r > 0.0) || !cx.is_finite() || !cy.is_finite() || !r.is_finite() {
             return;
@@ -395,7 +394,6 @@ impl Canvas {
     /// This canvas enlarged `zoom` times (0 counts as 1), each pixel a `zoom`×`zoom` block
     /// (nearest neighbour), e.g. to draw a small render before circles go on it.
     // Offered to the inspector's pictures, which may not use it: not a dead-code warning.
-    #[allow(dead_code)]
     pub fn upscale(&self, zoom: u32) -> Canvas {
         let z = zoom.max(1);
         let mut c = Canvas::new(self.width * z, self.height * z, BACKGROUND);

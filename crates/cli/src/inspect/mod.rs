@@ -100,7 +100,12 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
     check_budget(a.spp, a.time, a.threads)?;
     let pixel = parse_pair(&a.pixel, &[','], "--pixel")?;
     let latlong = parse_pair(&a.latlong, &['x', 'X'], "--latlong")?;
-    for (v, what) in [(a.disk_size, "--disk-size"), (latlong.0, "--latlong width"), (latlong.1, "--latlong height"), (a.truth_spp, "--truth-spp")] {
+    for (v, what) in [
+        (a.disk_size, "--disk-size"),
+        (latlong.0, "--latlong width"),
+        (latlong.1, "--latlong height"),
+        (a.truth_spp, "--truth-spp"),
+    ] {
         if v == 0 || v > 4096 {
             return Err(Error::msg(format!("{what} must be between 1 and 4096, got {v}")));
         }
@@ -118,7 +123,9 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
         _ => "product".to_string(),
     });
     if !["vorba", "product", "ppg"].contains(&name.as_str()) {
-        return Err(Error::msg(format!("inspect shows what a guided integrator learnt: vorba, product or ppg, not '{name}'")));
+        return Err(Error::msg(format!(
+            "inspect shows what a guided integrator learnt: vorba, product or ppg, not '{name}'"
+        )));
     }
     if name == "ppg" && a.load_guiding.is_some() {
         return Err(Error::msg("ppg learns while it renders: --load-guiding does not apply"));
@@ -135,6 +142,11 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
         return Err(Error::msg(format!("--pixel {},{} is outside the {w}×{h} image", pixel.0, pixel.1)));
     }
     std::fs::create_dir_all(&a.out).map_err(|e| Error::in_file(&a.out, format!("cannot create the folder: {e}")))?;
+    // The summary is written last: a run that fails leaves none, not an older one.
+    let json_path = a.out.join("inspect.json");
+    if json_path.exists() {
+        std::fs::remove_file(&json_path).map_err(|e| Error::in_file(&json_path, format!("cannot replace: {e}")))?;
+    }
 
     let settings = RenderSettings {
         spp: a.spp.map_or(scene.spp.max(1), |s| s as u32),
@@ -155,7 +167,10 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
         if let Some(pb) = pb {
             pb.finish_and_clear();
         }
-        let spinner = bar(a.quiet, format!("brute force at pixel {},{} ({} samples per direction)", pixel.0, pixel.1, a.truth_spp));
+        let spinner = bar(
+            a.quiet,
+            format!("brute force at pixel {},{} ({} samples per direction)", pixel.0, pixel.1, a.truth_spp),
+        );
         let ins = inspect::inspect(&scene, &field, pixel, &inspect_settings)?;
         let view = inspect::cache_view(&scene, &field);
         let path = Integrator::new("path", Some(&scene.integrator.props), &Vec::new())?;
@@ -169,7 +184,6 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
 
     let files = write_outputs(&a.out, &field, &ins, &view, &preview)?;
     let json = summary_json(&a, &name, &ins, &files);
-    let json_path = a.out.join("inspect.json");
     write_atomic(&json_path, (serde_json::to_string_pretty(&json).unwrap_or_default() + "\n").as_bytes())?;
     if !a.quiet {
         print_summary(&ins, &a.out);
@@ -190,7 +204,10 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> render::Result<()> {
 const ROWS: &[(&str, &[&str])] = &[
     ("incident light: what was learnt, and the brute-force truth it aims at", &["learnt", "truth_radiance"]),
     ("BSDF at this outgoing direction: the fitted lobe mixture and the exact f", &["bsdf_mixture", "bsdf"]),
-    ("product: the reduced product, what the integrator samples, and the integrand", &["product", "sampling", "truth_product", "truth_full"]),
+    (
+        "product: the reduced product, what the integrator samples, and the integrand",
+        &["product", "sampling", "truth_product", "truth_full"],
+    ),
 ];
 
 /// The PNG of one view: one row per group of [`ROWS`] with maps present.
@@ -233,39 +250,42 @@ fn cache_figure(field: &LearntField, ins: &Inspection, view: &CacheView, preview
             }
         }
     }
-    for r in &view.records {
-        let used = Some(r.index) == ins.record_index;
-        if !used {
-            c.circle(r.x, r.y, r.radius, [255, 210, 60], 0.35);
+    // Draw the overlay at the scale it is looked at: small images are enlarged first.
+    let zoom = (768 / view.width.max(view.height)).max(1);
+    let mut big = c.upscale(zoom);
+    let z = zoom as f32;
+    for r in view.records.iter().filter(|r| Some(r.index) != ins.record_index) {
+        big.circle(r.x * z, r.y * z, r.radius * z, [255, 210, 60], 0.25);
+        big.disc(r.x * z, r.y * z, 1.5, [255, 210, 60], 0.8);
+    }
+    for r in view.records.iter().filter(|r| Some(r.index) == ins.record_index) {
+        for k in 0..3 {
+            big.circle(r.x * z, r.y * z, r.radius * z + k as f32, [40, 230, 255], 1.0);
         }
     }
-    for r in &view.records {
-        if Some(r.index) == ins.record_index {
-            c.circle(r.x, r.y, r.radius, [40, 230, 255], 1.0);
-            c.circle(r.x, r.y, r.radius + 1.0, [40, 230, 255], 1.0);
-        }
-    }
-    c.marker(ins.vertex.pixel.0 as f32 + 0.5, ins.vertex.pixel.1 as f32 + 0.5, [255, 60, 60]);
-    // Scale small images up so that they can be read.
-    let zoom = (512 / view.width.max(view.height)).max(1);
-    let mut big = Canvas::new(view.width * zoom, view.height * zoom + 40, [255, 255, 255]);
-    for y in 0..view.height * zoom {
-        for x in 0..view.width * zoom {
-            let s = ((y / zoom) * view.width + x / zoom) as usize * 3;
-            let d = ((y * big.width) + x) as usize * 3;
-            big.rgb[d..d + 3].copy_from_slice(&c.rgb[s..s + 3]);
-        }
-    }
-    let legend = match field {
-        LearntField::Ppg { .. } => "ppg: S-tree leaves tinted; dark: no surface",
-        _ => "records: yellow, used here: cyan; dark: no valid record",
+    big.marker((ins.vertex.pixel.0 as f32 + 0.5) * z, (ins.vertex.pixel.1 as f32 + 0.5) * z, [255, 60, 60]);
+    let lines: &[&str] = match field {
+        LearntField::Ppg { .. } => &["tint: S-tree leaf", "dark: no surface", "cross: the inspected pixel"],
+        _ => &["yellow: records, validity radius", "cyan: the record used here", "dark: no valid record"],
     };
-    big.text(6, (view.height * zoom + 8) as i32, legend, [20, 20, 20], 2);
-    big
+    let line_height = 2 * figure::GLYPH as i32 + 6;
+    let mut out =
+        Canvas::new(big.width, big.height + (lines.len() as i32 * line_height + 12) as u32, figure::BACKGROUND);
+    out.blit(&big, 0, 0);
+    for (i, line) in lines.iter().enumerate() {
+        out.text(8, big.height as i32 + 8 + i as i32 * line_height, line, figure::INK, 2);
+    }
+    out
 }
 
 /// Every picture and raw map; returns the written file names.
-fn write_outputs(dir: &Path, field: &LearntField, ins: &Inspection, view: &CacheView, preview: &Image) -> render::Result<Vec<String>> {
+fn write_outputs(
+    dir: &Path,
+    field: &LearntField,
+    ins: &Inspection,
+    view: &CacheView,
+    preview: &Image,
+) -> render::Result<Vec<String>> {
     let png = |c: &Canvas, name: &str| -> render::Result<String> {
         c.write_png(&dir.join(name)).map_err(Error::msg)?;
         Ok(name.to_string())
@@ -277,7 +297,8 @@ fn write_outputs(dir: &Path, field: &LearntField, ins: &Inspection, view: &Cache
     ];
     // The raw maps as single-channel-grey OpenEXR (NaN outside the domain becomes 0).
     let maps_dir = dir.join("maps");
-    std::fs::create_dir_all(&maps_dir).map_err(|e| Error::in_file(&maps_dir, format!("cannot create the folder: {e}")))?;
+    std::fs::create_dir_all(&maps_dir)
+        .map_err(|e| Error::in_file(&maps_dir, format!("cannot create the folder: {e}")))?;
     for m in &ins.maps {
         let mut img = Image::new(m.view.width(), m.view.height());
         for (p, &v) in img.data.iter_mut().zip(&m.values) {

@@ -7,7 +7,7 @@
 //! has loaded and every plot is drawn, `document.body.dataset.status` becomes `"ok"`; a failed
 //! image, an uncaught exception or a `console.error` call makes it `"error: …"` instead.
 
-mod colormap;
+pub(crate) mod colormap;
 mod images;
 mod markdown;
 mod page;
