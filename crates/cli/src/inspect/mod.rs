@@ -171,7 +171,11 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
             a.quiet,
             format!("brute force at pixel {},{} ({} samples per direction)", pixel.0, pixel.1, a.truth_spp),
         );
-        let ins = inspect::inspect(&scene, &field, pixel, &inspect_settings)?;
+        let ins = inspect::inspect(&scene, &field, pixel, &inspect_settings, &|f| {
+            if let Some(pb) = &spinner {
+                pb.set_position((f * 1000.0) as u64);
+            }
+        })?;
         let view = inspect::cache_view(&scene, &field);
         let path = Integrator::new("path", Some(&scene.integrator.props), &Vec::new())?;
         let preview_settings = RenderSettings { spp: PREVIEW_SPP, seed: a.seed, ..RenderSettings::default() };

@@ -14,6 +14,8 @@ use crate::math::Vec3;
 use crate::scene::Scene;
 
 /// A trained guiding distribution.
+// One lives per inspection or Python object, never in an array: its size does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum LearntField {
     /// `vorba` or `product`: the radiance field (records with validity radii) and the frozen

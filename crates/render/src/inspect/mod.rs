@@ -203,11 +203,13 @@ struct Densities<'a> {
 }
 
 /// Look at the vertex seen through `pixel` with the learnt `field`: see the module docs.
+/// `progress` receives the fraction of the brute force done.
 pub fn inspect(
     scene: &Scene,
     field: &LearntField,
     pixel: (u32, u32),
     settings: &InspectSettings,
+    progress: &(dyn Fn(f64) + Sync),
 ) -> Result<Inspection> {
     if settings.disk_size == 0 || settings.latlong.0 == 0 || settings.latlong.1 == 0 || settings.truth_spp == 0 {
         return Err(Error::msg("the inspector's view sizes and truth samples must be positive"));
@@ -371,10 +373,16 @@ pub fn inspect(
     let mut correlations = Vec::new();
     // The truth is normalised over the whole sphere (the lat-long view), so that both views
     // show the same density.
-    let truths: Vec<Truth> = views
-        .iter()
-        .map(|&v| truth::brute_force(scene, &vertex, v, settings.truth_spp, settings.seed, &path_settings))
-        .collect();
+    // Progress in proportion to each view's pixels.
+    let total_pixels = views.iter().map(|v| v.len()).sum::<usize>() as f64;
+    let mut before = 0.0;
+    let mut truths: Vec<Truth> = Vec::new();
+    for &v in &views {
+        let share = v.len() as f64 / total_pixels;
+        let report = |f: f64| progress(before + share * f);
+        truths.push(truth::brute_force(scene, &vertex, v, settings.truth_spp, settings.seed, &path_settings, &report));
+        before += share;
+    }
     let ll = &truths[1];
     let sphere_integral = |values: &[f64]| -> f64 {
         let view = ll.view;

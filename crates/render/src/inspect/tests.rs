@@ -102,7 +102,8 @@ fn learnt_radiance_agrees_with_the_brute_force() {
         &[("guide_direct", "true"), ("passes", "6"), ("photons", "50000"), ("importons", "20000")],
     );
     let ins =
-        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }).unwrap();
+        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }, &|_| ())
+            .unwrap();
     assert!(ins.record.is_some(), "the floor's centre has a record");
     assert_agrees(&ins, "learnt", "truth_radiance");
 }
@@ -113,7 +114,8 @@ fn learnt_indirect_radiance_agrees_with_the_brute_force() {
     let scene = scene(DIFFUSE);
     let field = trained(&scene, "vorba", &[("passes", "6"), ("photons", "50000"), ("importons", "20000")]);
     let ins =
-        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }).unwrap();
+        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }, &|_| ())
+            .unwrap();
     assert!(ins.target.starts_with("indirect"), "{}", ins.target);
     assert_agrees(&ins, "learnt", "truth_radiance");
 }
@@ -129,7 +131,8 @@ fn product_agrees_with_the_brute_force_on_a_glossy_floor() {
         &[("guide_direct", "true"), ("passes", "6"), ("photons", "50000"), ("importons", "20000")],
     );
     let ins =
-        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }).unwrap();
+        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }, &|_| ())
+            .unwrap();
     print(&ins);
     let disk = View::Disk { size: 64 };
     let truth = &ins.map("truth_product", "disk").unwrap().values;
@@ -153,6 +156,7 @@ fn ppg_quadtree_agrees_with_the_brute_force() {
     let settings = RenderSettings { spp: 508, ..RenderSettings::default() };
     let field = LearntField::train(&scene, &integrator, &settings, &|_| ()).unwrap();
     let ins =
-        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }).unwrap();
+        inspect(&scene, &field, (16, 16), &InspectSettings { truth_spp: 64, ..InspectSettings::default() }, &|_| ())
+            .unwrap();
     assert_agrees(&ins, "learnt", "truth_radiance");
 }

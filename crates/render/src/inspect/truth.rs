@@ -52,7 +52,8 @@ pub struct Truth {
 }
 
 /// Brute-force the [`Quantity`] maps of `view` at `vertex`; `camera_path` holds the depth limit
-/// and Russian roulette of the integrator being inspected.
+/// and Russian roulette of the integrator being inspected. `progress` receives the fraction of
+/// rows done.
 pub fn brute_force(
     scene: &Scene,
     vertex: &InspectVertex,
@@ -60,7 +61,9 @@ pub fn brute_force(
     spp: u32,
     seed: u64,
     camera_path: &PathSettings,
+    progress: &(dyn Fn(f64) + Sync),
 ) -> Truth {
+    let rows_done = std::sync::atomic::AtomicU32::new(0);
     // The path from the vertex may use the segments the camera path has left after it.
     let rest = PathSettings {
         max_depth: if camera_path.max_depth < 0 {
@@ -117,6 +120,8 @@ pub fn brute_force(
                     }
                 }
             }
+            let done = rows_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            progress(done as f64 / view.height() as f64);
             (row, bad)
         })
         .collect();
