@@ -5,12 +5,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Args;
+use render::integrator::stats::{stats_fields, StatValue, StatsContext};
 use render::integrator::{self, Integrator, RenderSettings};
 use render::scene::Scene;
 use render::Error;
-
-/// Largest accepted sample count per pixel.
-const MAX_SPP: u32 = 1 << 24;
 
 /// Arguments of `render`.
 #[derive(Args)]
@@ -94,25 +92,9 @@ fn default_output(scene: &Path) -> PathBuf {
     PathBuf::from(format!("{name}.exr"))
 }
 
-/// The checks `render` and `bench` share on `--spp`, `--time` and `--threads`.
-pub(crate) fn check_budget(spp: Option<i64>, time: Option<f64>, threads: Option<usize>) -> render::Result<()> {
-    if let Some(spp) = spp {
-        if spp < 1 || spp > MAX_SPP as i64 {
-            return Err(Error::msg(format!("--spp must be between 1 and {MAX_SPP}, got {spp}")));
-        }
-    }
-    if let Some(t) = time {
-        if !(t > 0.0 && t.is_finite() && t < 1e7) {
-            return Err(Error::msg(format!("--time must be a positive number of seconds, got {t}")));
-        }
-    }
-    if let Some(t) = threads {
-        if t == 0 || t > 4096 {
-            return Err(Error::msg(format!("--threads must be between 1 and 4096, got {t}")));
-        }
-    }
-    Ok(())
-}
+/// The checks `render` and `bench` share on `--spp`, `--time` and `--threads` (the render crate's,
+/// which the Python module uses too).
+pub(crate) use render::integrator::check_budget;
 
 /// The worker threads: `threads` of them, or one per core.
 pub(crate) fn thread_pool(threads: Option<usize>) -> render::Result<rayon::ThreadPool> {
@@ -198,29 +180,18 @@ pub fn run(a: RenderArgs) -> render::Result<()> {
     let total = t0.elapsed().as_secs_f64();
     let pixels = scene.film.width as f64 * scene.film.height as f64;
     let seconds_total = out.seconds_training + out.seconds_rendering;
-    let stats = serde_json::json!({
-        "integrator": integrator.name(),
-        "scene": a.scene.display().to_string(),
-        "output": output.display().to_string(),
-        "width": scene.film.width,
-        "height": scene.film.height,
-        "spp": out.spp,
-        "seed": a.seed,
-        "threads": threads,
-        "seconds_total": seconds_total,
-        "seconds_training": out.seconds_training,
-        "seconds_rendering": out.seconds_rendering,
-        "seconds_loading": load_seconds,
-        "seconds_wall": total,
-        "paths_per_second": if out.seconds_rendering > 0.0 { pixels * out.spp as f64 / out.seconds_rendering } else { 0.0 },
-        "guiding_memory_bytes": out.guiding_memory_bytes,
-        "cache_records": out.cache_records,
-        "training_passes": out.training_passes,
-        "image_mean": out.image.mean(),
-        "nonfinite_samples": out.nonfinite_samples,
-        "passes": out.passes.iter().map(|(t, s)| serde_json::json!({"seconds": t, "spp": s})).collect::<Vec<_>>(),
-        "version": env!("CARGO_PKG_VERSION"),
-    });
+    let context = StatsContext {
+        integrator: integrator.name(),
+        scene: &a.scene,
+        output: Some(&output),
+        width: scene.film.width,
+        height: scene.film.height,
+        seed: a.seed,
+        threads,
+        seconds_loading: load_seconds,
+        seconds_wall: total,
+    };
+    let stats = stats_json(&stats_fields(&context, &out));
     if let Some(path) = &a.stats {
         let text = serde_json::to_string_pretty(&stats).unwrap_or_default();
         let tmp = path.with_extension("json.partial");
@@ -238,4 +209,19 @@ pub fn run(a: RenderArgs) -> render::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The `--stats` JSON object of the shared statistics (`render::integrator::stats`).
+pub(crate) fn stats_json(fields: &[(&'static str, StatValue)]) -> serde_json::Value {
+    let value = |v: &StatValue| match v {
+        StatValue::UInt(i) => serde_json::json!(i),
+        StatValue::Float(f) => serde_json::json!(f),
+        StatValue::Str(s) => serde_json::json!(s),
+        StatValue::Null => serde_json::Value::Null,
+        StatValue::Floats(v) => serde_json::json!(v),
+        StatValue::Passes(p) => {
+            serde_json::Value::Array(p.iter().map(|(t, s)| serde_json::json!({"seconds": t, "spp": s})).collect())
+        }
+    };
+    serde_json::Value::Object(fields.iter().map(|(k, v)| (k.to_string(), value(v))).collect())
 }

@@ -7,9 +7,12 @@
 pub mod guided;
 pub mod path;
 pub mod ppg;
+pub mod stats;
 
+use std::cell::RefCell;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
@@ -139,6 +142,93 @@ pub fn apply_overrides(props: &mut Properties, overrides: &Options) {
     }
 }
 
+/// Largest accepted sample count per pixel.
+pub const MAX_SPP: u32 = 1 << 24;
+
+/// The checks every front end (the CLI's `render` and `bench`, the Python module) makes on a
+/// requested sample count, time budget (seconds) and thread count, with the CLI's messages.
+pub fn check_budget(spp: Option<i64>, time: Option<f64>, threads: Option<usize>) -> Result<()> {
+    if let Some(spp) = spp {
+        if spp < 1 || spp > MAX_SPP as i64 {
+            return Err(Error::msg(format!("--spp must be between 1 and {MAX_SPP}, got {spp}")));
+        }
+    }
+    if let Some(t) = time {
+        if !(t > 0.0 && t.is_finite() && t < 1e7) {
+            return Err(Error::msg(format!("--time must be a positive number of seconds, got {t}")));
+        }
+    }
+    if let Some(t) = threads {
+        if t == 0 || t > 4096 {
+            return Err(Error::msg(format!("--threads must be between 1 and 4096, got {t}")));
+        }
+    }
+    Ok(())
+}
+
+/// A flag that stops a render (or a guided training) from another thread.
+///
+/// Install it for a render with [`Cancel::scope`]: the drivers ([`render`], [`render_observed`],
+/// the `ppg` driver, guided training) take the calling thread's flag when they start, stop
+/// their parallel work within a tile row (training: a batch of particles) once it is set, and
+/// return [`Error`] `"interrupted"` after the pass, never a partial image. Clones share the flag.
+#[derive(Clone, Debug, Default)]
+pub struct Cancel(Arc<AtomicBool>);
+
+thread_local! {
+    static CURRENT_CANCEL: RefCell<Option<Cancel>> = const { RefCell::new(None) };
+}
+
+impl Cancel {
+    /// A flag that is not set.
+    pub fn new() -> Cancel {
+        Cancel::default()
+    }
+
+    /// Ask the render to stop (from any thread).
+    pub fn cancel(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether [`Cancel::cancel`] was called.
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+
+    /// Run `f` with this flag as the calling thread's cancellation flag (restored afterwards, also
+    /// when `f` panics). Renders started inside `f` on this thread obey it.
+    pub fn scope<T>(&self, f: impl FnOnce() -> T) -> T {
+        struct Restore(Option<Cancel>);
+        impl Drop for Restore {
+            fn drop(&mut self) {
+                let previous = self.0.take();
+                CURRENT_CANCEL.with(|c| *c.borrow_mut() = previous);
+            }
+        }
+        let previous = CURRENT_CANCEL.with(|c| c.borrow_mut().replace(self.clone()));
+        let _restore = Restore(previous);
+        f()
+    }
+
+    /// The calling thread's flag (see [`Cancel::scope`]), if any.
+    pub fn current() -> Option<Cancel> {
+        CURRENT_CANCEL.with(|c| c.borrow().clone())
+    }
+}
+
+/// The error of a cancelled render.
+pub fn interrupted() -> Error {
+    Error::msg("interrupted")
+}
+
+/// `Err(interrupted())` once `cancel` is set.
+pub(crate) fn check_cancel(cancel: &Option<Cancel>) -> Result<()> {
+    match cancel {
+        Some(c) if c.is_cancelled() => Err(interrupted()),
+        _ => Ok(()),
+    }
+}
+
 /// How long and how much to render.
 #[derive(Clone, Debug)]
 pub struct RenderSettings {
@@ -232,6 +322,8 @@ pub fn render_observed(
     if settings.time_budget.is_none() && settings.spp == 0 {
         return Err(Error::msg("spp must be at least 1"));
     }
+    let cancel = Cancel::current();
+    check_cancel(&cancel)?;
     if let Integrator::Ppg(p) = integrator {
         if settings.load_guiding.is_some() || settings.save_guiding.is_some() {
             return Err(Error::msg("ppg learns while it renders: --save-guiding and --load-guiding do not apply"));
@@ -301,6 +393,7 @@ pub fn render_observed(
             || (),
             |pos, sampler, _| integrator.sample(scene, state.as_ref(), pos, sampler),
         );
+        check_cancel(&cancel)?;
         for (b, ()) in &buffers {
             film.merge(b);
         }
@@ -409,7 +502,9 @@ pub(crate) fn tiles(scene: &Scene) -> Vec<(u32, u32, u32, u32)> {
 /// Render the samples `samples` of every pixel of `tiles` in parallel: `sample(film position,
 /// sampler, tile-local state)` gives a sample's radiance. Returns each tile's film and local state
 /// in tile order (so merging them in order does not depend on the thread count). Non-finite
-/// radiance is counted in `nonfinite` and replaced by zero.
+/// radiance is counted in `nonfinite` and replaced by zero. Once the calling thread's
+/// [`Cancel`] flag is set the remaining rows are skipped: the caller must check the flag after
+/// the pass and drop the result.
 pub(crate) fn render_pass<L: Send>(
     scene: &Scene,
     tiles: &[(u32, u32, u32, u32)],
@@ -421,6 +516,8 @@ pub(crate) fn render_pass<L: Send>(
 ) -> Vec<(TileBuffer, L)> {
     let filter = scene.film.filter;
     let w = scene.film.width;
+    let cancel = Cancel::current();
+    let cancelled = || cancel.as_ref().is_some_and(Cancel::is_cancelled);
     tiles
         .par_iter()
         .map(|&(x0, y0, tw, th)| {
@@ -428,6 +525,9 @@ pub(crate) fn render_pass<L: Send>(
             let mut state = local();
             let mut bad = 0u64;
             for y in y0..y0 + th {
+                if cancelled() {
+                    break;
+                }
                 for x in x0..x0 + tw {
                     let pixel = (y as u64) * w as u64 + x as u64;
                     for s in samples.clone() {

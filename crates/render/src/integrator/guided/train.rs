@@ -41,6 +41,7 @@ use super::{GuideKind, GuidedSettings};
 use crate::bsdf::{flags, TransportMode};
 use crate::error::{Error, Result};
 use crate::geometry::Ray;
+use crate::integrator::{check_cancel, Cancel};
 use crate::math::{Frame, Vec3};
 use crate::sampler::{mix64, Sampler};
 use crate::scene::Scene;
@@ -89,7 +90,9 @@ enum Kind {
 /// receives the fraction of passes done. With a `time_limit` (seconds), training stops after
 /// the first pass that ends past it, but never before the second pass (the first creates no
 /// radiance records: they are made from the previous pass's photons). The field is returned
-/// with its training data released (records only), ready to save or freeze.
+/// with its training data released (records only), ready to save or freeze. The calling
+/// thread's [`Cancel`] flag, once set, stops the particle batches not yet started and makes
+/// training return the error `"interrupted"` after the current half pass.
 pub fn train(
     scene: &Scene,
     settings: &GuidedSettings,
@@ -107,13 +110,17 @@ pub fn train(
         GuideKind::Vorba => MaterialLobes::default(),
     };
     let mut report = TrainingReport::default();
+    let cancel = Cancel::current();
+    check_cancel(&cancel)?;
     for pass in 0..settings.passes {
         let t0 = Instant::now();
-        report.particles.1 += trace(scene, settings, pass, Kind::Importon, &radiance, &importance);
+        report.particles.1 += trace(scene, settings, pass, Kind::Importon, &radiance, &importance, &cancel);
+        check_cancel(&cancel)?;
         let t1 = Instant::now();
         importance.end_pass();
         let t2 = Instant::now();
-        report.particles.0 += trace(scene, settings, pass, Kind::Photon, &importance, &radiance);
+        report.particles.0 += trace(scene, settings, pass, Kind::Photon, &importance, &radiance, &cancel);
+        check_cancel(&cancel)?;
         let t3 = Instant::now();
         radiance.end_pass();
         if std::env::var_os("PATHGUIDE_DEBUG").is_some() {
@@ -141,7 +148,7 @@ pub fn train(
 }
 
 /// Trace one pass of `kind` particles, guided by `guide` and depositing into `target`; returns
-/// the number of particles deposited.
+/// the number of particles deposited. Batches that start after `cancel` is set are skipped.
 fn trace(
     scene: &Scene,
     settings: &GuidedSettings,
@@ -149,6 +156,7 @@ fn trace(
     kind: Kind,
     guide: &GuidingField,
     target: &GuidingField,
+    cancel: &Option<Cancel>,
 ) -> u64 {
     let count = match kind {
         Kind::Importon => settings.importons,
@@ -161,6 +169,9 @@ fn trace(
     (0..count.div_ceil(CHUNK))
         .into_par_iter()
         .map(|chunk| {
+            if cancel.as_ref().is_some_and(Cancel::is_cancelled) {
+                return 0;
+            }
             let mut batch = Vec::new();
             for i in chunk * CHUNK..((chunk + 1) * CHUNK).min(count) {
                 let mut sampler = Sampler::from_seed(stream, i);

@@ -11,7 +11,9 @@ use super::{spp_schedule, PpgSettings};
 use crate::error::Result;
 use crate::film::{Film, Image};
 use crate::integrator::guided::train::scene_bounds;
-use crate::integrator::{render_pass, tiles, Clock, Observer, RenderOutput, RenderSettings, Snapshots};
+use crate::integrator::{
+    check_cancel, render_pass, tiles, Cancel, Clock, Observer, RenderOutput, RenderSettings, Snapshots,
+};
 use crate::math::Vec2;
 use crate::scene::Scene;
 use crate::spectrum::luminance;
@@ -45,6 +47,8 @@ pub fn render_keeping_tree(
     observer: Option<Observer>,
 ) -> Result<(RenderOutput, SdTree)> {
     let mut clock = Clock::new();
+    // Set from another thread (see `Cancel`): checked after every pass.
+    let cancel = Cancel::current();
     let bounds = scene_bounds(scene);
     let mut tree = SdTree::new(bounds.min, bounds.max);
     let tiles = tiles(scene);
@@ -101,6 +105,7 @@ pub fn render_keeping_tree(
         loop {
             let pass_start = clock.seconds();
             let buffers = run_pass(&tree, built, !last_iteration, sample_index);
+            check_cancel(&cancel)?;
             splats.clear();
             for (b, records) in &buffers {
                 film.merge(b);
