@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Install what pathguide needs on Debian (bookworm or later), saying what it installs.
 # Idempotent: does nothing when everything is present. With --tests, also what the test suite
-# needs (Chromium, for the bench report's browser tests).
+# needs (Chromium, for the bench report's browser tests; Python 3 with venv and pip, for the
+# Python package's tests).
 set -euo pipefail
 
 need=()
@@ -11,6 +12,10 @@ command -v cc >/dev/null 2>&1 || need+=(build-essential)
 command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
 if [ "${1:-}" = "--tests" ]; then
     command -v chromium >/dev/null 2>&1 || need+=(chromium)
+    # Python 3 with venv (Debian splits ensurepip into python3-venv) and pip.
+    command -v python3 >/dev/null 2>&1 || need+=(python3)
+    python3 -c 'import venv, ensurepip' >/dev/null 2>&1 || need+=(python3-venv)
+    python3 -m pip --version >/dev/null 2>&1 || need+=(python3-pip)
 fi
 
 if [ ${#need[@]} -gt 0 ]; then

@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use numpy::ndarray::Array3;
-use numpy::{IntoPyArray, PyArray3, PyArrayMethods, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{IntoPyArray, PyArray3, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -303,8 +303,12 @@ pub(crate) fn run_interruptible<T: Send + 'static>(
             let _ = tx.send(result);
         })
         .map_err(|e| PathguideError::new_err(format!("cannot start the render thread: {e}")))?;
+    let mut rx = rx;
     loop {
-        match py.allow_threads(|| rx.recv_timeout(POLL)) {
+        // `Receiver` is `Send` but not `Sync`: move it into the GIL-free wait and back.
+        let (received, back) = py.allow_threads(move || (rx.recv_timeout(POLL), rx));
+        rx = back;
+        match received {
             Ok(result) => {
                 let _ = py.allow_threads(|| worker.join());
                 return result.map_err(error);
@@ -331,7 +335,7 @@ pub(crate) fn image_to_array<'py>(py: Python<'py>, image: &Image) -> Bound<'py, 
 
 /// An `(height, width, 3)` array (any real dtype, converted to float32) or a path to an OpenEXR
 /// file as an image; `what` names the argument in errors.
-fn image_arg(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Image, Option<String>)> {
+fn image_arg(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<ImageArg> {
     if obj.is_instance_of::<PyString>() || obj.hasattr("__fspath__")? {
         let path: PathBuf = obj.extract()?;
         let image = Image::read_exr(&path).map_err(error)?;
@@ -364,12 +368,15 @@ fn image_arg(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Im
     Ok((image, None))
 }
 
+/// An image argument and the file it was read from (`None` for an array).
+type ImageArg = (Image, Option<String>);
+
 /// The test and reference images of a comparison, of equal size.
 fn image_pair(
     py: Python<'_>,
     test: &Bound<'_, PyAny>,
     reference: &Bound<'_, PyAny>,
-) -> PyResult<((Image, Option<String>), (Image, Option<String>))> {
+) -> PyResult<(ImageArg, ImageArg)> {
     let t = image_arg(py, test, "test")?;
     let r = image_arg(py, reference, "reference")?;
     if (t.0.width, t.0.height) != (r.0.width, r.0.height) {

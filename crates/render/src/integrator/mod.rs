@@ -549,3 +549,90 @@ pub(crate) fn render_pass<L: Send>(
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SCENE: &str = r#"<scene version="3.0.0">
+        <integrator type="path"><integer name="max_depth" value="6"/></integrator>
+        <sensor type="perspective">
+            <float name="fov" value="45"/>
+            <transform name="to_world"><lookat origin="0,0,4" target="0,0,0" up="0,1,0"/></transform>
+            <sampler type="independent"><integer name="sample_count" value="4"/></sampler>
+            <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="24"/><rfilter type="box"/></film>
+        </sensor>
+        <shape type="sphere"><float name="radius" value="1"/><bsdf type="diffuse"/></shape>
+        <shape type="rectangle">
+            <transform name="to_world"><scale value="0.5"/><translate value="0,2,0"/></transform>
+            <emitter type="area"><rgb name="radiance" value="5, 5, 5"/></emitter>
+        </shape>
+        <emitter type="constant"><rgb name="radiance" value="0.2, 0.2, 0.2"/></emitter>
+    </scene>"#;
+
+    /// Render with a flag set from another thread after `delay`; returns the result and how long
+    /// after the flag was set the render returned.
+    fn cancelled_render(integrator: &str, options: &[(&str, &str)], settings: RenderSettings) -> (Result<RenderOutput>, f64) {
+        let scene = Scene::load_from_str(SCENE, Path::new("."), &[]).unwrap();
+        let options: Options = options.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let integrator = Integrator::new(integrator, Some(&scene.integrator.props), &options).unwrap();
+        let cancel = Cancel::new();
+        let flag = cancel.clone();
+        let delay = Duration::from_millis(300);
+        let setter = std::thread::spawn(move || {
+            std::thread::sleep(delay);
+            flag.cancel();
+            Instant::now()
+        });
+        let result = cancel.scope(|| render(&scene, &integrator, &settings, &|_| ()));
+        let returned = Instant::now();
+        let set_at = setter.join().unwrap();
+        (result, returned.saturating_duration_since(set_at).as_secs_f64())
+    }
+
+    use std::path::Path;
+
+    fn assert_interrupted(result: Result<RenderOutput>, latency: f64, what: &str) {
+        match result {
+            Err(e) => assert_eq!(e.message, "interrupted", "{what}"),
+            Ok(out) => panic!("{what}: a cancelled render returned an image ({} spp)", out.spp),
+        }
+        // A tile row of this small scene takes well under a millisecond; allow for a busy machine.
+        assert!(latency < 2.0, "{what}: returned {latency:.2} s after the flag was set");
+    }
+
+    #[test]
+    fn cancelling_stops_a_path_render() {
+        // 2^22 spp at 32x24 would take many minutes.
+        let settings = RenderSettings { spp: 1 << 22, ..Default::default() };
+        let (result, latency) = cancelled_render("path", &[], settings);
+        assert_interrupted(result, latency, "path, spp");
+        let settings = RenderSettings { time_budget: Some(1e6), ..Default::default() };
+        let (result, latency) = cancelled_render("path", &[], settings);
+        assert_interrupted(result, latency, "path, time");
+    }
+
+    #[test]
+    fn cancelling_stops_guided_training_and_ppg() {
+        let settings = RenderSettings { spp: 4, ..Default::default() };
+        let (result, latency) =
+            cancelled_render("product", &[("passes", "1000"), ("photons", "200000"), ("importons", "200000")], settings);
+        assert_interrupted(result, latency, "product training");
+        let settings = RenderSettings { spp: 1 << 22, ..Default::default() };
+        let (result, latency) = cancelled_render("ppg", &[], settings);
+        assert_interrupted(result, latency, "ppg");
+    }
+
+    #[test]
+    fn a_flag_that_is_not_set_changes_nothing() {
+        let scene = Scene::load_from_str(SCENE, Path::new("."), &[]).unwrap();
+        let integrator = Integrator::new("path", Some(&scene.integrator.props), &Vec::new()).unwrap();
+        let settings = RenderSettings { spp: 4, seed: 5, ..Default::default() };
+        let plain = render(&scene, &integrator, &settings, &|_| ()).unwrap();
+        let cancel = Cancel::new();
+        let scoped = cancel.scope(|| render(&scene, &integrator, &settings, &|_| ())).unwrap();
+        assert_eq!(plain.image, scoped.image);
+        // The scope ends with the closure.
+        assert!(Cancel::current().is_none());
+    }
+}
