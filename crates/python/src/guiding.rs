@@ -195,8 +195,7 @@ fn train(
 ) -> PyResult<PyGuiding> {
     let job = prepare(py, scene, integrator, spp, time, seed, threads, load_guiding, None, options)?;
     let (scene, integrator, settings) = (job.scene.clone(), job.integrator, job.settings);
-    let field =
-        run_interruptible(py, job.pool, move || LearntField::train(&scene, &integrator, &settings, &|_| ()))?;
+    let field = run_interruptible(py, job.pool, move || LearntField::train(&scene, &integrator, &settings, &|_| ()))?;
     Ok(PyGuiding { field: Arc::new(field), scene: job.scene })
 }
 

@@ -372,11 +372,7 @@ fn image_arg(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Ima
 type ImageArg = (Image, Option<String>);
 
 /// The test and reference images of a comparison, of equal size.
-fn image_pair(
-    py: Python<'_>,
-    test: &Bound<'_, PyAny>,
-    reference: &Bound<'_, PyAny>,
-) -> PyResult<(ImageArg, ImageArg)> {
+fn image_pair(py: Python<'_>, test: &Bound<'_, PyAny>, reference: &Bound<'_, PyAny>) -> PyResult<(ImageArg, ImageArg)> {
     let t = image_arg(py, test, "test")?;
     let r = image_arg(py, reference, "reference")?;
     if (t.0.width, t.0.height) != (r.0.width, r.0.height) {

@@ -294,6 +294,9 @@ pub type Observer<'a> = &'a mut dyn FnMut(&Snapshot);
 
 const TILE: u32 = 16;
 
+/// A pixel's samples between two reads of the cancellation flag in [`render_pass`].
+const CANCEL_CHECK_SAMPLES: u64 = 64;
+
 /// Share of the progress bar given to training in sample-count mode.
 const TRAINING_SHARE: f64 = 0.25;
 
@@ -503,8 +506,9 @@ pub(crate) fn tiles(scene: &Scene) -> Vec<(u32, u32, u32, u32)> {
 /// sampler, tile-local state)` gives a sample's radiance. Returns each tile's film and local state
 /// in tile order (so merging them in order does not depend on the thread count). Non-finite
 /// radiance is counted in `nonfinite` and replaced by zero. Once the calling thread's
-/// [`Cancel`] flag is set the remaining rows are skipped: the caller must check the flag after
-/// the pass and drop the result.
+/// [`Cancel`] flag is set the rest of the pass is skipped (the flag is read before a pixel's
+/// first sample and every [`CANCEL_CHECK_SAMPLES`] samples): the caller must check the flag
+/// after the pass and drop the result.
 pub(crate) fn render_pass<L: Send>(
     scene: &Scene,
     tiles: &[(u32, u32, u32, u32)],
@@ -524,13 +528,13 @@ pub(crate) fn render_pass<L: Send>(
             let mut tile = TileBuffer::new(x0, y0, tw, th, &filter);
             let mut state = local();
             let mut bad = 0u64;
-            for y in y0..y0 + th {
-                if cancelled() {
-                    break;
-                }
+            'tile: for y in y0..y0 + th {
                 for x in x0..x0 + tw {
                     let pixel = (y as u64) * w as u64 + x as u64;
                     for s in samples.clone() {
+                        if s % CANCEL_CHECK_SAMPLES == samples.start % CANCEL_CHECK_SAMPLES && cancelled() {
+                            break 'tile;
+                        }
                         let mut sampler = Sampler::for_pixel_sample(seed, pixel, s);
                         let pos = Vec2::new(x as f32, y as f32) + sampler.next_2d();
                         let mut l = sample(pos, &mut sampler, &mut state);
@@ -572,7 +576,11 @@ mod tests {
 
     /// Render with a flag set from another thread after `delay`; returns the result and how long
     /// after the flag was set the render returned.
-    fn cancelled_render(integrator: &str, options: &[(&str, &str)], settings: RenderSettings) -> (Result<RenderOutput>, f64) {
+    fn cancelled_render(
+        integrator: &str,
+        options: &[(&str, &str)],
+        settings: RenderSettings,
+    ) -> (Result<RenderOutput>, f64) {
         let scene = Scene::load_from_str(SCENE, Path::new("."), &[]).unwrap();
         let options: Options = options.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
         let integrator = Integrator::new(integrator, Some(&scene.integrator.props), &options).unwrap();
@@ -615,8 +623,11 @@ mod tests {
     #[test]
     fn cancelling_stops_guided_training_and_ppg() {
         let settings = RenderSettings { spp: 4, ..Default::default() };
-        let (result, latency) =
-            cancelled_render("product", &[("passes", "1000"), ("photons", "200000"), ("importons", "200000")], settings);
+        let (result, latency) = cancelled_render(
+            "product",
+            &[("passes", "1000"), ("photons", "200000"), ("importons", "200000")],
+            settings,
+        );
         assert_interrupted(result, latency, "product training");
         let settings = RenderSettings { spp: 1 << 22, ..Default::default() };
         let (result, latency) = cancelled_render("ppg", &[], settings);
