@@ -7,9 +7,12 @@
 pub mod guided;
 pub mod path;
 pub mod ppg;
+pub mod stats;
 
+use std::cell::RefCell;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
@@ -139,6 +142,93 @@ pub fn apply_overrides(props: &mut Properties, overrides: &Options) {
     }
 }
 
+/// Largest accepted sample count per pixel.
+pub const MAX_SPP: u32 = 1 << 24;
+
+/// The checks every front end (the CLI's `render` and `bench`, the Python module) makes on a
+/// requested sample count, time budget (seconds) and thread count, with the CLI's messages.
+pub fn check_budget(spp: Option<i64>, time: Option<f64>, threads: Option<usize>) -> Result<()> {
+    if let Some(spp) = spp {
+        if spp < 1 || spp > MAX_SPP as i64 {
+            return Err(Error::msg(format!("--spp must be between 1 and {MAX_SPP}, got {spp}")));
+        }
+    }
+    if let Some(t) = time {
+        if !(t > 0.0 && t.is_finite() && t < 1e7) {
+            return Err(Error::msg(format!("--time must be a positive number of seconds, got {t}")));
+        }
+    }
+    if let Some(t) = threads {
+        if t == 0 || t > 4096 {
+            return Err(Error::msg(format!("--threads must be between 1 and 4096, got {t}")));
+        }
+    }
+    Ok(())
+}
+
+/// A flag that stops a render (or a guided training) from another thread.
+///
+/// Install it for a render with [`Cancel::scope`]: the drivers ([`render`], [`render_observed`],
+/// the `ppg` driver, guided training) take the calling thread's flag when they start, stop
+/// their parallel work within a tile row (training: a batch of particles) once it is set, and
+/// return [`Error`] `"interrupted"` after the pass, never a partial image. Clones share the flag.
+#[derive(Clone, Debug, Default)]
+pub struct Cancel(Arc<AtomicBool>);
+
+thread_local! {
+    static CURRENT_CANCEL: RefCell<Option<Cancel>> = const { RefCell::new(None) };
+}
+
+impl Cancel {
+    /// A flag that is not set.
+    pub fn new() -> Cancel {
+        Cancel::default()
+    }
+
+    /// Ask the render to stop (from any thread).
+    pub fn cancel(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether [`Cancel::cancel`] was called.
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+
+    /// Run `f` with this flag as the calling thread's cancellation flag (restored afterwards, also
+    /// when `f` panics). Renders started inside `f` on this thread obey it.
+    pub fn scope<T>(&self, f: impl FnOnce() -> T) -> T {
+        struct Restore(Option<Cancel>);
+        impl Drop for Restore {
+            fn drop(&mut self) {
+                let previous = self.0.take();
+                CURRENT_CANCEL.with(|c| *c.borrow_mut() = previous);
+            }
+        }
+        let previous = CURRENT_CANCEL.with(|c| c.borrow_mut().replace(self.clone()));
+        let _restore = Restore(previous);
+        f()
+    }
+
+    /// The calling thread's flag (see [`Cancel::scope`]), if any.
+    pub fn current() -> Option<Cancel> {
+        CURRENT_CANCEL.with(|c| c.borrow().clone())
+    }
+}
+
+/// The error of a cancelled render.
+pub fn interrupted() -> Error {
+    Error::msg("interrupted")
+}
+
+/// `Err(interrupted())` once `cancel` is set.
+pub(crate) fn check_cancel(cancel: &Option<Cancel>) -> Result<()> {
+    match cancel {
+        Some(c) if c.is_cancelled() => Err(interrupted()),
+        _ => Ok(()),
+    }
+}
+
 /// How long and how much to render.
 #[derive(Clone, Debug)]
 pub struct RenderSettings {
@@ -204,6 +294,9 @@ pub type Observer<'a> = &'a mut dyn FnMut(&Snapshot);
 
 const TILE: u32 = 16;
 
+/// A pixel's samples between two reads of the cancellation flag in [`render_pass`].
+const CANCEL_CHECK_SAMPLES: u64 = 64;
+
 /// Share of the progress bar given to training in sample-count mode.
 const TRAINING_SHARE: f64 = 0.25;
 
@@ -232,6 +325,8 @@ pub fn render_observed(
     if settings.time_budget.is_none() && settings.spp == 0 {
         return Err(Error::msg("spp must be at least 1"));
     }
+    let cancel = Cancel::current();
+    check_cancel(&cancel)?;
     if let Integrator::Ppg(p) = integrator {
         if settings.load_guiding.is_some() || settings.save_guiding.is_some() {
             return Err(Error::msg("ppg learns while it renders: --save-guiding and --load-guiding do not apply"));
@@ -301,6 +396,7 @@ pub fn render_observed(
             || (),
             |pos, sampler, _| integrator.sample(scene, state.as_ref(), pos, sampler),
         );
+        check_cancel(&cancel)?;
         for (b, ()) in &buffers {
             film.merge(b);
         }
@@ -409,7 +505,10 @@ pub(crate) fn tiles(scene: &Scene) -> Vec<(u32, u32, u32, u32)> {
 /// Render the samples `samples` of every pixel of `tiles` in parallel: `sample(film position,
 /// sampler, tile-local state)` gives a sample's radiance. Returns each tile's film and local state
 /// in tile order (so merging them in order does not depend on the thread count). Non-finite
-/// radiance is counted in `nonfinite` and replaced by zero.
+/// radiance is counted in `nonfinite` and replaced by zero. Once the calling thread's
+/// [`Cancel`] flag is set the rest of the pass is skipped (the flag is read before a pixel's
+/// first sample and every [`CANCEL_CHECK_SAMPLES`] samples): the caller must check the flag
+/// after the pass and drop the result.
 pub(crate) fn render_pass<L: Send>(
     scene: &Scene,
     tiles: &[(u32, u32, u32, u32)],
@@ -421,16 +520,21 @@ pub(crate) fn render_pass<L: Send>(
 ) -> Vec<(TileBuffer, L)> {
     let filter = scene.film.filter;
     let w = scene.film.width;
+    let cancel = Cancel::current();
+    let cancelled = || cancel.as_ref().is_some_and(Cancel::is_cancelled);
     tiles
         .par_iter()
         .map(|&(x0, y0, tw, th)| {
             let mut tile = TileBuffer::new(x0, y0, tw, th, &filter);
             let mut state = local();
             let mut bad = 0u64;
-            for y in y0..y0 + th {
+            'tile: for y in y0..y0 + th {
                 for x in x0..x0 + tw {
                     let pixel = (y as u64) * w as u64 + x as u64;
                     for s in samples.clone() {
+                        if s % CANCEL_CHECK_SAMPLES == samples.start % CANCEL_CHECK_SAMPLES && cancelled() {
+                            break 'tile;
+                        }
                         let mut sampler = Sampler::for_pixel_sample(seed, pixel, s);
                         let pos = Vec2::new(x as f32, y as f32) + sampler.next_2d();
                         let mut l = sample(pos, &mut sampler, &mut state);
@@ -448,4 +552,98 @@ pub(crate) fn render_pass<L: Send>(
             (tile, state)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SCENE: &str = r#"<scene version="3.0.0">
+        <integrator type="path"><integer name="max_depth" value="6"/></integrator>
+        <sensor type="perspective">
+            <float name="fov" value="45"/>
+            <transform name="to_world"><lookat origin="0,0,4" target="0,0,0" up="0,1,0"/></transform>
+            <sampler type="independent"><integer name="sample_count" value="4"/></sampler>
+            <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="24"/><rfilter type="box"/></film>
+        </sensor>
+        <shape type="sphere"><float name="radius" value="1"/><bsdf type="diffuse"/></shape>
+        <shape type="rectangle">
+            <transform name="to_world"><scale value="0.5"/><translate value="0,2,0"/></transform>
+            <emitter type="area"><rgb name="radiance" value="5, 5, 5"/></emitter>
+        </shape>
+        <emitter type="constant"><rgb name="radiance" value="0.2, 0.2, 0.2"/></emitter>
+    </scene>"#;
+
+    /// Render with a flag set from another thread after `delay`; returns the result and how long
+    /// after the flag was set the render returned.
+    fn cancelled_render(
+        integrator: &str,
+        options: &[(&str, &str)],
+        settings: RenderSettings,
+    ) -> (Result<RenderOutput>, f64) {
+        let scene = Scene::load_from_str(SCENE, Path::new("."), &[]).unwrap();
+        let options: Options = options.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let integrator = Integrator::new(integrator, Some(&scene.integrator.props), &options).unwrap();
+        let cancel = Cancel::new();
+        let flag = cancel.clone();
+        let delay = Duration::from_millis(300);
+        let setter = std::thread::spawn(move || {
+            std::thread::sleep(delay);
+            flag.cancel();
+            Instant::now()
+        });
+        let result = cancel.scope(|| render(&scene, &integrator, &settings, &|_| ()));
+        let returned = Instant::now();
+        let set_at = setter.join().unwrap();
+        (result, returned.saturating_duration_since(set_at).as_secs_f64())
+    }
+
+    use std::path::Path;
+
+    fn assert_interrupted(result: Result<RenderOutput>, latency: f64, what: &str) {
+        match result {
+            Err(e) => assert_eq!(e.message, "interrupted", "{what}"),
+            Ok(out) => panic!("{what}: a cancelled render returned an image ({} spp)", out.spp),
+        }
+        // A tile row of this small scene takes well under a millisecond; allow for a busy machine.
+        assert!(latency < 2.0, "{what}: returned {latency:.2} s after the flag was set");
+    }
+
+    #[test]
+    fn cancelling_stops_a_path_render() {
+        // 2^22 spp at 32x24 would take many minutes.
+        let settings = RenderSettings { spp: 1 << 22, ..Default::default() };
+        let (result, latency) = cancelled_render("path", &[], settings);
+        assert_interrupted(result, latency, "path, spp");
+        let settings = RenderSettings { time_budget: Some(1e6), ..Default::default() };
+        let (result, latency) = cancelled_render("path", &[], settings);
+        assert_interrupted(result, latency, "path, time");
+    }
+
+    #[test]
+    fn cancelling_stops_guided_training_and_ppg() {
+        let settings = RenderSettings { spp: 4, ..Default::default() };
+        let (result, latency) = cancelled_render(
+            "product",
+            &[("passes", "1000"), ("photons", "200000"), ("importons", "200000")],
+            settings,
+        );
+        assert_interrupted(result, latency, "product training");
+        let settings = RenderSettings { spp: 1 << 22, ..Default::default() };
+        let (result, latency) = cancelled_render("ppg", &[], settings);
+        assert_interrupted(result, latency, "ppg");
+    }
+
+    #[test]
+    fn a_flag_that_is_not_set_changes_nothing() {
+        let scene = Scene::load_from_str(SCENE, Path::new("."), &[]).unwrap();
+        let integrator = Integrator::new("path", Some(&scene.integrator.props), &Vec::new()).unwrap();
+        let settings = RenderSettings { spp: 4, seed: 5, ..Default::default() };
+        let plain = render(&scene, &integrator, &settings, &|_| ()).unwrap();
+        let cancel = Cancel::new();
+        let scoped = cancel.scope(|| render(&scene, &integrator, &settings, &|_| ())).unwrap();
+        assert_eq!(plain.image, scoped.image);
+        // The scope ends with the closure.
+        assert!(Cancel::current().is_none());
+    }
 }
