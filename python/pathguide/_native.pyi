@@ -68,6 +68,15 @@ class Guiding:
         self, position: npt.ArrayLike, normal: npt.ArrayLike, count: int, seed: int = 0
     ) -> Tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
     def records(self) -> Dict[str, npt.NDArray[np.float32]]: ...
+    def inspect(
+        self,
+        pixel: Tuple[int, int],
+        truth_spp: int = 256,
+        disk_size: int = 64,
+        latlong: Tuple[int, int] = (128, 64),
+        seed: int = 0,
+        threads: Optional[int] = None,
+    ) -> Dict[str, Any]: ...
 
 def render(
     scene: Union[Scene, PathLike],

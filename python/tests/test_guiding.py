@@ -139,3 +139,31 @@ def test_training_errors(scene, tmp_path):
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
         pathguide.train(scene, integrator="vorba", passes=2, photons=1000, importons=1000).pdf(
             [0, 0, 0], [0, 1, 0], np.zeros((4, 2)))
+
+
+def test_inspect_maps_agree_with_pdf(product):
+    """inspect()'s learnt lat-long map is the learnt density: its integral over the sphere
+    (solid-angle quadrature) equals the fraction of sample() draws that succeed at the vertex's
+    record, which is the mixture's mass inside its chart (independent Monte Carlo)."""
+    w, h = 256, 128
+    ins = product.inspect((5, 29), truth_spp=4, disk_size=24, latlong=(w, h), threads=2)
+    assert set(ins["disk"]) >= {"learnt", "bsdf", "product", "sampling", "truth_radiance", "truth_product"}
+    disk = ins["disk"]["learnt"]
+    assert disk.shape == (24, 24) and disk.dtype == np.float32
+    assert np.isnan(disk[0, 0]) and np.isfinite(disk[12, 12])
+    assert ins["latlong"]["learnt"].shape == (h, w)
+    assert ins["record"] is not None and ins["record"]["radius"] > 0
+    for key, value in ins["correlations"].items():
+        assert -1.0 <= value <= 1.0 or np.isnan(value), key
+    theta = np.linspace(0.0, np.pi, h + 1)
+    solid_angle = (2 * np.pi / w) * (np.cos(theta[:-1]) - np.cos(theta[1:]))
+    integral = float((ins["latlong"]["learnt"] * solid_angle[:, None]).sum())
+    p, n = ins["vertex"]["position"], ins["vertex"]["normal"]
+    count = 40000
+    _, pdfs = product.sample(p, n, count, seed=5)
+    ok = float((pdfs > 0).mean())
+    se = np.sqrt(ok * (1 - ok) / count)
+    assert abs(integral - ok) < 4 * se + 0.01, (integral, ok)
+    # Every map integrates to at most 1 (the truth to exactly 1, where light arrives).
+    truth = float((np.nan_to_num(ins["latlong"]["truth_full"]) * solid_angle[:, None]).sum())
+    assert abs(truth - 1.0) < 1e-3, truth

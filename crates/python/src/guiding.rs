@@ -8,7 +8,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use render::inspect::LearntField;
+use render::inspect::{self, InspectSettings, LearntField};
 use render::scene::Scene;
 
 use crate::{error, prepare, run_interruptible};
@@ -164,6 +164,76 @@ impl PyGuiding {
         d.set_item("normal", PyArray1::from_vec(py, normal).reshape([k, 3])?)?;
         d.set_item("radius", PyArray1::from_vec(py, radius))?;
         Ok(d)
+    }
+
+    /// What ``pathguide inspect`` pictures, as arrays: at the first non-delta vertex seen
+    /// through ``pixel`` ``(x, y)``, the learnt incident-radiance distribution, the BSDF lobe
+    /// mixture, their reduced product, the density the integrator samples, and the brute-force
+    /// truth (``truth_spp`` path samples per direction pixel), each a density per steradian.
+    ///
+    /// Returns a dict: ``"disk"`` and ``"latlong"`` map names (``learnt``, ``bsdf_mixture``,
+    /// ``bsdf``, ``product``, ``sampling``, ``truth_radiance``, ``truth_product``, ``truth_full``;
+    /// those that apply) to float32 arrays of ``disk_size``² or ``latlong`` ``(width, height)``
+    /// pixels (row 0 at the top, NaN outside the disk); ``"correlations"`` maps
+    /// ``"view:a:b"`` to the solid-angle weighted Pearson correlation of maps ``a`` and ``b``;
+    /// ``"vertex"`` (position, normal, depth), ``"record"`` (or None), ``"guide"``, ``"target"``
+    /// and ``"notes"``. The disk is the equal-area Lambert disk of the hemisphere around the
+    /// vertex's normal; the lat-long view covers the sphere, polar angle down the rows.
+    /// Interruptible with Ctrl-C; the GIL is released meanwhile.
+    #[pyo3(signature = (pixel, truth_spp = 256, disk_size = 64, latlong = (128, 64), seed = 0, threads = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn inspect<'py>(
+        &self,
+        py: Python<'py>,
+        pixel: (u32, u32),
+        truth_spp: u32,
+        disk_size: u32,
+        latlong: (u32, u32),
+        seed: u64,
+        threads: Option<usize>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let mut b = rayon::ThreadPoolBuilder::new().thread_name(|i| format!("pathguide-{i}"));
+        if let Some(t) = threads {
+            b = b.num_threads(t);
+        }
+        let pool = b.build().map_err(|e| error(render::Error::msg(format!("cannot start worker threads: {e}"))))?;
+        let (field, scene) = (self.field.clone(), self.scene.clone());
+        let settings = InspectSettings { disk_size, latlong, truth_spp, seed };
+        let ins = run_interruptible(py, pool, move || inspect::inspect(&scene, &field, pixel, &settings, &|_| ()))?;
+        let out = PyDict::new(py);
+        for view in ["disk", "latlong"] {
+            let maps = PyDict::new(py);
+            for m in ins.maps.iter().filter(|m| m.view.name() == view) {
+                let (w, h) = (m.view.width() as usize, m.view.height() as usize);
+                maps.set_item(m.name, PyArray1::from_vec(py, m.values.clone()).reshape([h, w])?)?;
+            }
+            out.set_item(view, maps)?;
+        }
+        let correlations = PyDict::new(py);
+        for c in &ins.correlations {
+            correlations.set_item(format!("{}:{}:{}", c.view.name(), c.a, c.b), c.value)?;
+        }
+        out.set_item("correlations", correlations)?;
+        let vertex = PyDict::new(py);
+        vertex.set_item("position", ins.vertex.si.p.to_array().to_vec())?;
+        vertex.set_item("normal", ins.vertex.normal().to_array().to_vec())?;
+        vertex.set_item("depth", ins.vertex.depth)?;
+        out.set_item("vertex", vertex)?;
+        match ins.record {
+            Some(r) => {
+                let record = PyDict::new(py);
+                record.set_item("position", r.position.to_vec())?;
+                record.set_item("normal", r.normal.to_vec())?;
+                record.set_item("radius", r.radius)?;
+                record.set_item("index", ins.record_index)?;
+                out.set_item("record", record)?;
+            }
+            None => out.set_item("record", py.None())?,
+        }
+        out.set_item("guide", &ins.guide)?;
+        out.set_item("target", &ins.target)?;
+        out.set_item("notes", ins.notes.clone())?;
+        Ok(out)
     }
 
     fn __repr__(&self) -> String {

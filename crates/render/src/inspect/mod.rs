@@ -29,6 +29,7 @@ use crate::integrator::guided::train::frame_of;
 use crate::integrator::guided::vertex::{Guide, GuidedBsdf};
 use crate::integrator::guided::{GuideKind, GuidedSettings, GuidingState};
 use crate::integrator::path::PathSettings;
+use crate::integrator::{check_cancel, Cancel};
 use crate::math::{Frame, Vec2, Vec3};
 use crate::sampler::Sampler;
 use crate::scene::Scene;
@@ -373,6 +374,8 @@ pub fn inspect(
     let mut correlations = Vec::new();
     // The truth is normalised over the whole sphere (the lat-long view), so that both views
     // show the same density.
+    // The brute force skips its remaining rows once cancelled (see `Cancel`); an error follows.
+    let cancel = Cancel::current();
     // Progress in proportion to each view's pixels.
     let total_pixels = views.iter().map(|v| v.len()).sum::<usize>() as f64;
     let mut before = 0.0;
@@ -381,6 +384,7 @@ pub fn inspect(
         let share = v.len() as f64 / total_pixels;
         let report = |f: f64| progress(before + share * f);
         truths.push(truth::brute_force(scene, &vertex, v, settings.truth_spp, settings.seed, &path_settings, &report));
+        check_cancel(&cancel)?;
         before += share;
     }
     let ll = &truths[1];

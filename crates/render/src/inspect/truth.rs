@@ -12,6 +12,7 @@ use super::views::View;
 use super::InspectVertex;
 use crate::bsdf::TransportMode;
 use crate::integrator::path::{self, emission, PathSettings};
+use crate::integrator::Cancel;
 use crate::sampler::Sampler;
 use crate::scene::Scene;
 use crate::spectrum::{is_finite, luminance, Rgb};
@@ -64,6 +65,7 @@ pub fn brute_force(
     progress: &(dyn Fn(f64) + Sync),
 ) -> Truth {
     let rows_done = std::sync::atomic::AtomicU32::new(0);
+    let cancel = Cancel::current();
     // The path from the vertex may use the segments the camera path has left after it.
     let rest = PathSettings {
         max_depth: if camera_path.max_depth < 0 {
@@ -84,6 +86,9 @@ pub fn brute_force(
         .into_par_iter()
         .map(|y| {
             let mut row = vec![[[0.0f64; QUANTITIES]; 2]; view.width() as usize];
+            if cancel.as_ref().is_some_and(Cancel::is_cancelled) {
+                return (row, 0);
+            }
             let mut bad = 0u64;
             for x in 0..view.width() {
                 let pixel = y as u64 * view.width() as u64 + x as u64;
