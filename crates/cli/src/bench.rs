@@ -3,7 +3,6 @@
 //! another, at equal time (training included) or equal samples; DIR/results.json, the images
 //! and DIR/index.html (see `report`).
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -14,7 +13,7 @@ use render::metrics;
 use render::scene::Scene;
 use render::Error;
 
-use crate::render_cmd::{check_budget, parse_kv, thread_pool};
+use crate::render_cmd::{check_budget, parse_kv, progress_bar, thread_pool};
 use crate::report::{self, BenchResults, ConvergencePoint, Meta, RunResult, SceneResult};
 
 /// The integrator speed-ups are measured against.
@@ -364,18 +363,4 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
         eprintln!("pathguide: report in {}", a.out.join("index.html").display());
     }
     Ok(())
-}
-
-fn progress_bar(quiet: bool, message: String) -> Option<indicatif::ProgressBar> {
-    if quiet || !std::io::stderr().is_terminal() {
-        return None;
-    }
-    let pb = indicatif::ProgressBar::new(1000);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% {elapsed_precise} (eta {eta})")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    pb.set_message(message);
-    Some(pb)
 }

@@ -96,6 +96,21 @@ fn default_output(scene: &Path) -> PathBuf {
 /// which the Python module uses too).
 pub(crate) use render::integrator::check_budget;
 
+/// A progress bar on stderr, or `None` when `quiet` or stderr is not a terminal.
+pub(crate) fn progress_bar(quiet: bool, message: String) -> Option<indicatif::ProgressBar> {
+    if quiet || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let pb = indicatif::ProgressBar::new(1000);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% {elapsed_precise} (eta {eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_message(message);
+    Some(pb)
+}
+
 /// The worker threads: `threads` of them, or one per core.
 pub(crate) fn thread_pool(threads: Option<usize>) -> render::Result<rayon::ThreadPool> {
     let mut b = rayon::ThreadPoolBuilder::new();
@@ -151,18 +166,7 @@ pub fn run(a: RenderArgs) -> render::Result<()> {
             integrator.name()
         )));
     }
-    let bar = if !a.quiet && std::io::stderr().is_terminal() {
-        let pb = indicatif::ProgressBar::new(1000);
-        pb.set_style(
-            indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% {elapsed_precise} (eta {eta})")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        pb.set_message(format!("rendering {} with {}", a.scene.display(), integrator.name()));
-        Some(pb)
-    } else {
-        None
-    };
+    let bar = progress_bar(a.quiet, format!("rendering {} with {}", a.scene.display(), integrator.name()));
     let progress = |f: f64| {
         if let Some(pb) = &bar {
             pb.set_position((f * 1000.0) as u64);

@@ -3,7 +3,6 @@
 
 mod figure;
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
@@ -14,7 +13,7 @@ use render::math::Vec3;
 use render::scene::Scene;
 use render::Error;
 
-use crate::render_cmd::{check_budget, parse_kv, thread_pool};
+use crate::render_cmd::{check_budget, parse_kv, progress_bar, thread_pool};
 use figure::{Canvas, Map, Scale};
 
 /// Samples per pixel of the path-traced picture under the cache overlay.
@@ -81,21 +80,6 @@ fn parse_pair(s: &str, sep: &[char], what: &str) -> render::Result<(u32, u32)> {
     Ok((a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?))
 }
 
-/// A progress bar on stderr when it is a terminal and not `quiet`.
-fn bar(quiet: bool, message: String) -> Option<indicatif::ProgressBar> {
-    if quiet || !std::io::stderr().is_terminal() {
-        return None;
-    }
-    let pb = indicatif::ProgressBar::new(1000);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% {elapsed_precise}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    pb.set_message(message);
-    Some(pb)
-}
-
 pub fn run(a: InspectArgs) -> render::Result<()> {
     check_budget(a.spp, a.time, a.threads)?;
     let pixel = parse_pair(&a.pixel, &[','], "--pixel")?;
@@ -158,7 +142,7 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
     let inspect_settings = InspectSettings { disk_size: a.disk_size, latlong, truth_spp: a.truth_spp, seed: a.seed };
     let (field, ins, view, preview) = pool.install(|| -> render::Result<_> {
         let what = if a.load_guiding.is_some() { "loading" } else { "training" };
-        let pb = bar(a.quiet, format!("{what} {name} on {}", a.scene.display()));
+        let pb = progress_bar(a.quiet, format!("{what} {name} on {}", a.scene.display()));
         let field = LearntField::train(&scene, &integrator, &settings, &|f| {
             if let Some(pb) = &pb {
                 pb.set_position((f * 1000.0) as u64);
@@ -167,7 +151,7 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
         if let Some(pb) = pb {
             pb.finish_and_clear();
         }
-        let spinner = bar(
+        let spinner = progress_bar(
             a.quiet,
             format!("brute force at pixel {},{} ({} samples per direction)", pixel.0, pixel.1, a.truth_spp),
         );

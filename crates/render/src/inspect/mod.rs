@@ -300,16 +300,7 @@ pub fn inspect(
                 }
                 (Guide::Tree { .. }, _) => String::new(),
             };
-            let gb = GuidedBsdf {
-                bsdf,
-                mode: TransportMode::Radiance,
-                uv: si.uv,
-                shading: si.sh,
-                wi: si.wi,
-                guide: sampling_guide,
-                bsdf_fraction: g.bsdf_fraction,
-            };
-            let sampling: Box<dyn Fn(Vec3) -> f32 + Sync> = Box::new(move |d: Vec3| gb.pdf(d));
+            let sampling = sampling_density(bsdf, &si, sampling_guide, g.bsdf_fraction);
             let (tr, tp, target) = if g.guide_direct {
                 (Quantity::RadianceCos, Quantity::Product, "L_i·cos (guide_direct=true: direct light included)")
             } else {
@@ -346,16 +337,7 @@ pub fn inspect(
             } else {
                 ps.bsdf_fraction
             };
-            let gb = GuidedBsdf {
-                bsdf,
-                mode: TransportMode::Radiance,
-                uv: si.uv,
-                shading: si.sh,
-                wi: si.wi,
-                guide: Guide::Tree { tree: dtree },
-                bsdf_fraction: c,
-            };
-            let sampling: Box<dyn Fn(Vec3) -> f32 + Sync> = Box::new(move |d: Vec3| gb.pdf(d));
+            let sampling = sampling_density(bsdf, &si, Guide::Tree { tree: dtree }, c);
             (
                 Densities { learnt, bsdf_mixture: None, product: None, sampling, lobe_table: false },
                 record,
@@ -556,6 +538,25 @@ pub fn inspect(
         target,
         notes,
     })
+}
+
+/// The density a camera path's vertex at `si` samples with `guide` and BSDF fraction `c`.
+fn sampling_density<'a>(
+    bsdf: &'a crate::bsdf::Bsdf,
+    si: &SurfaceInteraction,
+    guide: Guide<'a>,
+    c: f32,
+) -> Box<dyn Fn(Vec3) -> f32 + Sync + 'a> {
+    let gb = GuidedBsdf {
+        bsdf,
+        mode: TransportMode::Radiance,
+        uv: si.uv,
+        shading: si.sh,
+        wi: si.wi,
+        guide,
+        bsdf_fraction: c,
+    };
+    Box::new(move |d: Vec3| gb.pdf(d))
 }
 
 /// A density evaluated at the centre of every pixel of `view` (NaN outside its domain).
