@@ -172,7 +172,8 @@ impl PyGuiding {
     /// truth (``truth_spp`` path samples per direction pixel), each a density per steradian.
     ///
     /// Returns a dict: ``"disk"`` and ``"latlong"`` map names (``learnt``, ``bsdf_mixture``,
-    /// ``bsdf``, ``product``, ``sampling``, ``truth_radiance``, ``truth_product``, ``truth_full``;
+    /// ``bsdf``, ``product``, ``sampling``, ``truth_radiance``, ``truth_radiance_all``, ``truth_product``,
+    /// ``truth_full``;
     /// those that apply) to float32 arrays of ``disk_size``² or ``latlong`` ``(width, height)``
     /// pixels (row 0 at the top, NaN outside the disk); ``"correlations"`` maps
     /// ``"view:a:b"`` to the solid-angle weighted Pearson correlation of maps ``a`` and ``b``;

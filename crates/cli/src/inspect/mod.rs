@@ -190,7 +190,10 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> render::Result<()> {
 /// The rows of a view's picture: a caption and the maps it shows side by side, which share a
 /// colour scale.
 const ROWS: &[(&str, &[&str])] = &[
-    ("incident light: what was learnt, and the brute-force truth it aims at", &["learnt", "truth_radiance"]),
+    (
+        "incident light: what was learnt, and the brute-force truth it aims at",
+        &["learnt", "truth_radiance", "truth_radiance_all"],
+    ),
     ("BSDF at this outgoing direction: the fitted lobe mixture and the exact f", &["bsdf_mixture", "bsdf"]),
     (
         "product: the reduced product, what the integrator samples, and the integrand",

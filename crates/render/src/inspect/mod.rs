@@ -131,7 +131,7 @@ impl Default for InspectSettings {
 #[derive(Clone, Debug)]
 pub struct Map {
     /// Short name (`learnt`, `bsdf_mixture`, `bsdf`, `product`, `sampling`, `truth_radiance`,
-    /// `truth_product`, `truth_full`).
+    /// `truth_radiance_all`, `truth_product`, `truth_full`).
     pub name: &'static str,
     /// What it shows, for a picture's title.
     pub title: String,
@@ -344,9 +344,9 @@ pub fn inspect(
                 Some(leaf),
                 c,
                 format!("{c} BSDF + {} quadtree of leaf {leaf}", 1.0 - c),
-                "indirect L_i (ppg splats the radiance found after a vertex; its direct part is MIS-weighted against NEE)".to_string(),
-                Quantity::Indirect,
-                Quantity::IndirectProduct,
+                "L_i as ppg splats it: the indirect light plus the emission seen directly, weighted by the power heuristic of this vertex's sampling density against NEE".to_string(),
+                Quantity::MisRadiance,
+                Quantity::MisProduct,
             )
         }
     };
@@ -365,7 +365,7 @@ pub fn inspect(
     for &v in &views {
         let share = v.len() as f64 / total_pixels;
         let report = |f: f64| progress(before + share * f);
-        truths.push(truth::brute_force(scene, &vertex, v, settings.truth_spp, settings.seed, &path_settings, &report));
+        truths.push(truth::brute_force(scene, &vertex, v, settings, &path_settings, &*densities.sampling, &report));
         check_cancel(&cancel)?;
         before += share;
     }
@@ -385,7 +385,15 @@ pub fn inspect(
             0.0
         }
     };
+    // All the incident light, in the target's measure (with the cosine for the photon-trained
+    // mixtures, without for ppg's radiance splats), when the target leaves part of it out.
+    let all_light = match truth_radiance {
+        Quantity::IndirectCos => Some(Quantity::RadianceCos),
+        Quantity::MisRadiance => Some(Quantity::Radiance),
+        _ => None,
+    };
     let (k_radiance, k_product, k_full) = (norm(truth_radiance), norm(truth_product), norm(Quantity::Product));
+    let k_all = all_light.map_or(0.0, norm);
     if k_radiance == 0.0 {
         notes.push(format!("the brute force found no light of the target kind ({target}) at this vertex"));
     }
@@ -459,7 +467,7 @@ pub fn inspect(
         });
         let radiance_title = match truth_radiance {
             Quantity::IndirectCos => "truth: indirect L_i cos",
-            Quantity::Indirect => "truth: indirect L_i",
+            Quantity::MisRadiance => "truth: L_i, direct MIS-weighted",
             _ => "truth: L_i cos",
         };
         maps.push(Map {
@@ -468,8 +476,20 @@ pub fn inspect(
             view,
             values: scaled(&truth.mean[truth_radiance as usize], k_radiance),
         });
-        let product_title =
-            if truth_product == Quantity::Product { "truth: L_i f cos" } else { "truth: indirect L_i f cos" };
+        if let Some(q) = all_light {
+            let title = if q == Quantity::Radiance { "truth: L_i (all light)" } else { "truth: L_i cos (all light)" };
+            maps.push(Map {
+                name: "truth_radiance_all",
+                title: title.into(),
+                view,
+                values: scaled(&truth.mean[q as usize], k_all),
+            });
+        }
+        let product_title = match truth_product {
+            Quantity::Product => "truth: L_i f cos",
+            Quantity::MisProduct => "truth: L_i f cos, direct MIS-weighted",
+            _ => "truth: indirect L_i f cos",
+        };
         maps.push(Map {
             name: "truth_product",
             title: product_title.into(),
@@ -491,6 +511,9 @@ pub fn inspect(
             (find("learnt"), find("truth_radiance"), find("truth_product"), find("truth_full"), find("sampling"));
         if let (Some(a), Some(b)) = (&learnt, &truth_r) {
             pair("learnt", "truth_radiance", a, b);
+        }
+        if let (Some(a), Some(b)) = (&learnt, find("truth_radiance_all")) {
+            pair("learnt", "truth_radiance_all", a, &b);
         }
         if let (Some(a), Some(b)) = (find("product"), &truth_p) {
             pair("product", "truth_product", &a, b);

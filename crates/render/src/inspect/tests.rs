@@ -160,3 +160,26 @@ fn ppg_quadtree_agrees_with_the_brute_force() {
             .unwrap();
     assert_agrees(&ins, "learnt", "truth_radiance");
 }
+
+/// The MIS-weighted truth lies between the indirect light (a vertex that never samples the
+/// light: weight 0) and all of it (a vertex whose density dwarfs NEE's: weight 1).
+#[test]
+fn mis_weighted_truth_spans_indirect_to_all_light() {
+    use super::truth::{brute_force, Quantity};
+    let scene = scene(DIFFUSE);
+    let vertex = find_vertex(&scene, (16, 16), -1, 0).unwrap();
+    let view = View::Disk { size: 16 };
+    let path = PathSettings::default();
+    let settings = InspectSettings { truth_spp: 16, ..InspectSettings::default() };
+    let never = brute_force(&scene, &vertex, view, &settings, &path, &|_| 0.0, &|_| ());
+    let always = brute_force(&scene, &vertex, view, &settings, &path, &|_| 1e12, &|_| ());
+    let q = |t: &Truth, q: Quantity| t.mean[q as usize].clone();
+    assert_eq!(q(&never, Quantity::MisRadiance), q(&never, Quantity::Indirect));
+    let (all, mis) = (q(&always, Quantity::Radiance), q(&always, Quantity::MisRadiance));
+    for (a, m) in all.iter().zip(&mis) {
+        assert!((a - m).abs() <= 1e-6 * a.max(1.0), "{a} vs {m}");
+    }
+    // The light is seen directly from the floor: the two extremes differ.
+    let direct: f64 = all.iter().zip(&q(&never, Quantity::MisRadiance)).map(|(a, i)| a - i).sum();
+    assert!(direct > 0.0, "{direct}");
+}

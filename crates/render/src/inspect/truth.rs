@@ -9,10 +9,11 @@
 use rayon::prelude::*;
 
 use super::views::View;
-use super::InspectVertex;
+use super::{InspectSettings, InspectVertex};
 use crate::bsdf::TransportMode;
 use crate::integrator::path::{self, emission, PathSettings};
 use crate::integrator::Cancel;
+use crate::math::Vec3;
 use crate::sampler::Sampler;
 use crate::scene::Scene;
 use crate::spectrum::{is_finite, luminance, Rgb};
@@ -32,10 +33,16 @@ pub enum Quantity {
     Product = 4,
     /// The indirect part of L_i·f·|cos θ|.
     IndirectProduct = 5,
+    /// L_i as a path-traced training sample sees it: the indirect part plus the emission seen
+    /// directly, weighted by the power heuristic of the vertex's sampling density against NEE
+    /// (what `ppg` splats).
+    MisRadiance = 6,
+    /// [`Quantity::MisRadiance`]·f·|cos θ|.
+    MisProduct = 7,
 }
 
 /// Number of [`Quantity`] values.
-pub const QUANTITIES: usize = 6;
+pub const QUANTITIES: usize = 8;
 
 /// Pixel means of every [`Quantity`] over a view, for all samples and for each half.
 #[derive(Clone, Debug)]
@@ -52,18 +59,20 @@ pub struct Truth {
     pub nonfinite: u64,
 }
 
-/// Brute-force the [`Quantity`] maps of `view` at `vertex`; `camera_path` holds the depth limit
-/// and Russian roulette of the integrator being inspected. `progress` receives the fraction of
-/// rows done.
+/// Brute-force the [`Quantity`] maps of `view` at `vertex` with `settings.truth_spp` samples per
+/// direction pixel from `settings.seed`; `camera_path` holds the depth limit
+/// and Russian roulette of the integrator being inspected, `sampling` the vertex's sampling
+/// density (for [`Quantity::MisRadiance`]). `progress` receives the fraction of rows done.
 pub fn brute_force(
     scene: &Scene,
     vertex: &InspectVertex,
     view: View,
-    spp: u32,
-    seed: u64,
+    settings: &InspectSettings,
     camera_path: &PathSettings,
+    sampling: &(dyn Fn(Vec3) -> f32 + Sync),
     progress: &(dyn Fn(f64) + Sync),
 ) -> Truth {
+    let (spp, seed) = (settings.truth_spp, settings.seed);
     let rows_done = std::sync::atomic::AtomicU32::new(0);
     let cancel = Cancel::current();
     // The path from the vertex may use the segments the camera path has left after it.
@@ -105,12 +114,14 @@ pub fn brute_force(
                     let ray = si.spawn_ray(d);
                     let hit = scene.intersect(&ray);
                     let direct = emission(scene, &ray, hit.as_ref(), Rgb::ONE, si.p, 1.0, true);
+                    let direct_mis = emission(scene, &ray, hit.as_ref(), Rgb::ONE, si.p, sampling(d), false);
                     let total = path::radiance(scene, &rest, ray, &mut sampler);
-                    if !is_finite(total) || !is_finite(direct) || !is_finite(f) {
+                    if !is_finite(total) || !is_finite(direct) || !is_finite(direct_mis) || !is_finite(f) {
                         bad += 1;
                         continue;
                     }
                     let indirect = (total - direct).max(Rgb::ZERO);
+                    let mis = indirect + direct_mis;
                     let values = [
                         luminance(total),
                         luminance(indirect),
@@ -118,6 +129,8 @@ pub fn brute_force(
                         luminance(indirect) * cos,
                         luminance(total * f),
                         luminance(indirect * f),
+                        luminance(mis),
+                        luminance(mis * f),
                     ];
                     let half = &mut row[x as usize][(s % 2) as usize];
                     for (sum, v) in half.iter_mut().zip(values) {
