@@ -233,9 +233,14 @@ fn cache_figure(field: &LearntField, ins: &Inspection, view: &CacheView, preview
             for v in px.iter_mut() {
                 *v = (*v as f32 * 0.35) as u8;
             }
-        } else if matches!(field, LearntField::Ppg { .. }) {
+        } else if Some(id) == ins.record_index || matches!(field, LearntField::Ppg { .. }) {
+            // Where the inspected record (leaf) answers lookups: cyan; other ppg leaves: a tint each.
             let h = render::sampler::mix64(id as u64 + 1);
-            let tint = [(h & 0xff) as f32, ((h >> 8) & 0xff) as f32, ((h >> 16) & 0xff) as f32];
+            let tint = if Some(id) == ins.record_index {
+                [40.0, 230.0, 255.0]
+            } else {
+                [(h & 0xff) as f32, ((h >> 8) & 0xff) as f32, ((h >> 16) & 0xff) as f32]
+            };
             for (v, t) in px.iter_mut().zip(tint) {
                 *v = (*v as f32 * 0.55 + t * 0.45) as u8;
             }
@@ -256,8 +261,14 @@ fn cache_figure(field: &LearntField, ins: &Inspection, view: &CacheView, preview
     }
     big.marker((ins.vertex.pixel.0 as f32 + 0.5) * z, (ins.vertex.pixel.1 as f32 + 0.5) * z, [255, 60, 60]);
     let lines: &[&str] = match field {
-        LearntField::Ppg { .. } => &["tint: S-tree leaf", "dark: no surface", "cross: the inspected pixel"],
-        _ => &["yellow: records, validity radius", "cyan: the record used here", "dark: no valid record"],
+        LearntField::Ppg { .. } => {
+            &["tint: S-tree leaf; cyan: the leaf used here", "dark: no surface", "cross: the inspected pixel"]
+        }
+        _ => &[
+            "yellow: records, validity radius",
+            "cyan: the record used here, and where it is used",
+            "dark: no valid record",
+        ],
     };
     let line_height = 2 * figure::GLYPH as i32 + 6;
     let mut out =

@@ -183,3 +183,21 @@ fn mis_weighted_truth_spans_indirect_to_all_light() {
     let direct: f64 = all.iter().zip(&q(&never, Quantity::MisRadiance)).map(|(a, i)| a - i).sum();
     assert!(direct > 0.0, "{direct}");
 }
+
+/// The same field, pixel and seed give bit-identical maps at any thread count.
+#[test]
+fn maps_do_not_depend_on_the_thread_count() {
+    let scene = scene(GLOSSY);
+    let field = trained(&scene, "product", &[("passes", "2"), ("photons", "20000"), ("importons", "10000")]);
+    let settings = InspectSettings { truth_spp: 8, disk_size: 16, latlong: (32, 16), seed: 3 };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| inspect(&scene, &field, (16, 16), &settings, &|_| ()).unwrap())
+    };
+    let (one, two) = (run(1), run(2));
+    assert_eq!(one.maps.len(), two.maps.len());
+    for (a, b) in one.maps.iter().zip(&two.maps) {
+        let same = a.values.iter().zip(&b.values).all(|(x, y)| x.to_bits() == y.to_bits());
+        assert!(a.name == b.name && same, "{} {} differs", a.view.name(), a.name);
+    }
+}
