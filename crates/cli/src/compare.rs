@@ -28,7 +28,7 @@ pub fn run(a: CompareArgs) -> render::Result<()> {
             "reference": a.reference.display().to_string(),
             "relmse": c.relmse,
             "relmse_trimmed": c.relmse_trimmed,
-            "relmse_definition": "mean over pixels and channels of (I-R)^2/(R^2+0.01); trimmed: largest 0.1% of per-value errors dropped",
+            "relmse_definition": metrics::COMPARE_DEFINITION,
             "mse": c.mse,
             "mape": c.mape,
             "mean_ratio": c.mean_ratio,

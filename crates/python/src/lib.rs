@@ -518,11 +518,8 @@ fn compare<'py>(
     d.set_item("reference", rp)?;
     d.set_item("relmse", c.relmse)?;
     d.set_item("relmse_trimmed", c.relmse_trimmed)?;
-    // The same text as `pathguide compare --json` (crates/cli/src/compare.rs).
-    d.set_item(
-        "relmse_definition",
-        "mean over pixels and channels of (I-R)^2/(R^2+0.01); trimmed: largest 0.1% of per-value errors dropped",
-    )?;
+    // One constant with `pathguide compare --json`.
+    d.set_item("relmse_definition", render::metrics::COMPARE_DEFINITION)?;
     d.set_item("mse", c.mse)?;
     d.set_item("mape", c.mape)?;
     d.set_item("mean_ratio", PyList::new(py, c.mean_ratio)?)?;

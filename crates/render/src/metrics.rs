@@ -17,6 +17,10 @@ pub const RELMSE_DEFINITION: &str = "relMSE = mean over pixels and channels of (
 the reference; trimmed relMSE = the same mean with the largest 0.1 % of the per-value errors dropped (Ruppert et al. \
 2020). Lower is better. Speed-up = relMSE(path)/relMSE(method) at the same scene and budget.";
 
+/// The short ASCII definition `pathguide compare --json` (and Python's `compare`) report.
+pub const COMPARE_DEFINITION: &str =
+    "mean over pixels and channels of (I-R)^2/(R^2+0.01); trimmed: largest 0.1% of per-value errors dropped";
+
 /// The metrics `pathguide compare` prints.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Comparison {
