@@ -11,7 +11,8 @@ use pyo3::types::PyDict;
 use render::inspect::{self, InspectSettings, LearntField};
 use render::scene::Scene;
 
-use crate::{error, prepare, run_interruptible};
+use crate::{error, prepare, run_interruptible, worker_pool};
+use render::integrator::check_budget;
 
 /// SplitMix64 (Steele, Lea and Flood 2014): the documented generator of [`PyGuiding::sample`].
 /// The state starts at the seed; each draw adds 0x9E3779B97F4A7C15 and mixes the state; a
@@ -193,11 +194,8 @@ impl PyGuiding {
         seed: u64,
         threads: Option<usize>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let mut b = rayon::ThreadPoolBuilder::new().thread_name(|i| format!("pathguide-{i}"));
-        if let Some(t) = threads {
-            b = b.num_threads(t);
-        }
-        let pool = b.build().map_err(|e| error(render::Error::msg(format!("cannot start worker threads: {e}"))))?;
+        check_budget(None, None, threads).map_err(error)?;
+        let pool = worker_pool(threads)?;
         let (field, scene) = (self.field.clone(), self.scene.clone());
         let settings = InspectSettings { disk_size, latlong, truth_spp, seed };
         let ins = run_interruptible(py, pool, move || inspect::inspect(&scene, &field, pixel, &settings, &|_| ()))?;

@@ -269,11 +269,7 @@ pub(crate) fn prepare(
         load_guiding,
         save_guiding,
     };
-    let mut b = rayon::ThreadPoolBuilder::new().thread_name(|i| format!("pathguide-{i}"));
-    if let Some(t) = threads {
-        b = b.num_threads(t);
-    }
-    let pool = b.build().map_err(|e| error(render::Error::msg(format!("cannot start worker threads: {e}"))))?;
+    let pool = worker_pool(threads)?;
     Ok(Job {
         scene: scene.scene.clone(),
         scene_path: scene.path.clone(),
@@ -282,6 +278,15 @@ pub(crate) fn prepare(
         settings,
         pool,
     })
+}
+
+/// The worker threads of a render: `threads` of them, or one per core.
+pub(crate) fn worker_pool(threads: Option<usize>) -> PyResult<rayon::ThreadPool> {
+    let mut b = rayon::ThreadPoolBuilder::new().thread_name(|i| format!("pathguide-{i}"));
+    if let Some(t) = threads {
+        b = b.num_threads(t);
+    }
+    b.build().map_err(|e| error(render::Error::msg(format!("cannot start worker threads: {e}"))))
 }
 
 /// Run `work` on a worker thread inside `pool`, with a [`Cancel`] flag installed, while this

@@ -84,14 +84,15 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
     check_budget(a.spp, a.time, a.threads)?;
     let pixel = parse_pair(&a.pixel, &[','], "--pixel")?;
     let latlong = parse_pair(&a.latlong, &['x', 'X'], "--latlong")?;
-    for (v, what) in [
-        (a.disk_size, "--disk-size"),
-        (latlong.0, "--latlong width"),
-        (latlong.1, "--latlong height"),
-        (a.truth_spp, "--truth-spp"),
-    ] {
-        if v == 0 || v > 4096 {
-            return Err(Error::msg(format!("{what} must be between 1 and 4096, got {v}")));
+    let limits = [
+        (a.disk_size, "--disk-size", inspect::MAX_VIEW_SIDE),
+        (latlong.0, "--latlong width", inspect::MAX_VIEW_SIDE),
+        (latlong.1, "--latlong height", inspect::MAX_VIEW_SIDE),
+        (a.truth_spp, "--truth-spp", inspect::MAX_TRUTH_SPP),
+    ];
+    for (v, what, max) in limits {
+        if v == 0 || v > max {
+            return Err(Error::msg(format!("{what} must be between 1 and {max}, got {v}")));
         }
     }
     let defines = a.define.iter().map(|d| parse_kv(d, "-D")).collect::<render::Result<Vec<_>>>()?;

@@ -37,6 +37,12 @@ use crate::spectrum::luminance;
 use truth::{Quantity, Truth};
 pub use views::View;
 
+/// Largest side of a view, in pixels.
+pub const MAX_VIEW_SIDE: u32 = 4096;
+
+/// Most brute-force samples per direction pixel.
+pub const MAX_TRUTH_SPP: u32 = 1 << 20;
+
 /// Most delta bounces followed from the camera before giving up.
 const MAX_DELTA_BOUNCES: u32 = 32;
 
@@ -212,8 +218,17 @@ pub fn inspect(
     settings: &InspectSettings,
     progress: &(dyn Fn(f64) + Sync),
 ) -> Result<Inspection> {
-    if settings.disk_size == 0 || settings.latlong.0 == 0 || settings.latlong.1 == 0 || settings.truth_spp == 0 {
-        return Err(Error::msg("the inspector's view sizes and truth samples must be positive"));
+    let sizes = [settings.disk_size, settings.latlong.0, settings.latlong.1];
+    if sizes.iter().any(|s| !(1..=MAX_VIEW_SIDE).contains(s)) {
+        return Err(Error::msg(format!(
+            "the inspector's view sizes must be between 1 and {MAX_VIEW_SIDE}, got {sizes:?}"
+        )));
+    }
+    if !(1..=MAX_TRUTH_SPP).contains(&settings.truth_spp) {
+        return Err(Error::msg(format!(
+            "the brute force's samples per direction pixel must be between 1 and {MAX_TRUTH_SPP}, got {}",
+            settings.truth_spp
+        )));
     }
     let path_settings: PathSettings = match field {
         LearntField::Guided { settings, .. } => settings.path.clone(),
