@@ -49,6 +49,20 @@ pub struct CacheRecord {
     pub radius: f32,
 }
 
+impl CacheRecord {
+    /// The validity sphere of a `vorba`/`product` record.
+    pub(crate) fn of_record(r: &guiding::Record) -> CacheRecord {
+        CacheRecord { position: r.position(), normal: r.normal(), radius: r.radius() }
+    }
+
+    /// A `ppg` leaf's box (min, max corners) as its centre and half diagonal.
+    pub(crate) fn of_box((lo, hi): ([f32; 3], [f32; 3])) -> CacheRecord {
+        let c = (Vec3::from(lo) + Vec3::from(hi)) * 0.5;
+        let r = (Vec3::from(hi) - Vec3::from(lo)).length() * 0.5;
+        CacheRecord { position: c.to_array(), normal: [0.0; 3], radius: r }
+    }
+}
+
 impl LearntField {
     /// Train the guide of `integrator` on `scene` as a render with `settings` would: `vorba` and
     /// `product` run their photon/importon passes (or read `settings.load_guiding`), `ppg` renders
@@ -137,20 +151,8 @@ impl LearntField {
     /// The spatial records (see [`CacheRecord`]).
     pub fn records(&self) -> Vec<CacheRecord> {
         match self {
-            LearntField::Guided { field, .. } => field
-                .records()
-                .iter()
-                .map(|r| CacheRecord { position: r.position(), normal: r.normal(), radius: r.radius() })
-                .collect(),
-            LearntField::Ppg { tree, .. } => tree
-                .leaf_boxes()
-                .into_iter()
-                .map(|(lo, hi)| {
-                    let c = (Vec3::from(lo) + Vec3::from(hi)) * 0.5;
-                    let r = (Vec3::from(hi) - Vec3::from(lo)).length() * 0.5;
-                    CacheRecord { position: c.to_array(), normal: [0.0; 3], radius: r }
-                })
-                .collect(),
+            LearntField::Guided { field, .. } => field.records().iter().map(CacheRecord::of_record).collect(),
+            LearntField::Ppg { tree, .. } => tree.leaf_boxes().into_iter().map(CacheRecord::of_box).collect(),
         }
     }
 }

@@ -199,7 +199,8 @@ impl Inspection {
     }
 }
 
-/// The distributions a field gives a vertex, as functions of the world direction.
+/// What a field gives a vertex: its distributions, as functions of the world direction, and
+/// how it samples and what it aims at.
 struct Densities<'a> {
     learnt: Box<dyn Fn(Vec3) -> f32 + Sync + 'a>,
     bsdf_mixture: Option<Box<dyn Fn(Vec3) -> f32 + Sync + 'a>>,
@@ -207,6 +208,17 @@ struct Densities<'a> {
     sampling: Box<dyn Fn(Vec3) -> f32 + Sync + 'a>,
     /// Whether `bsdf_mixture` is a fitted lobe (not the constant of a diffuse material).
     lobe_table: bool,
+    /// The record (or `ppg` leaf) the guide comes from, and its index.
+    record: Option<CacheRecord>,
+    record_index: Option<u32>,
+    /// Probability of BSDF sampling.
+    bsdf_fraction: f32,
+    /// How the vertex samples, in words.
+    guide: String,
+    /// What the learnt distribution aims at, in words, and as truth quantities.
+    target: String,
+    truth_radiance: Quantity,
+    truth_product: Quantity,
 }
 
 /// Look at the vertex seen through `pixel` with the learnt `field`: see the module docs.
@@ -249,10 +261,10 @@ pub fn inspect(
     let mut product_buffer = ProductGmm::new();
     let mut sampling_buffer = ProductGmm::new();
     let product_state_owned;
-    let (densities, record, record_index, bsdf_fraction, guide, target, truth_radiance, truth_product) = match field {
+    let densities = match field {
         LearntField::Guided { settings: g, field: trained, state } => {
             let found = trained.lookup(p, n);
-            let record = found.map(|r| CacheRecord { position: r.position(), normal: r.normal(), radius: r.radius() });
+            let record = found.map(|r| CacheRecord::of_record(r.record));
             let record_index = found.map(|r| r.index);
             let learnt: Box<dyn Fn(Vec3) -> f32 + Sync> = match found {
                 Some(r) => Box::new(move |d: Vec3| r.pdf(d.to_array())),
@@ -325,26 +337,24 @@ pub fn inspect(
                     "indirect L_i·cos (guide_direct=false: NEE samples the emitters seen directly)",
                 )
             };
-            (
-                Densities { learnt, bsdf_mixture, product, sampling, lobe_table },
+            Densities {
+                learnt,
+                bsdf_mixture,
+                product,
+                sampling,
+                lobe_table,
                 record,
                 record_index,
-                c,
-                words,
-                target.to_string(),
-                tr,
-                tp,
-            )
+                bsdf_fraction: c,
+                guide: words,
+                target: target.to_string(),
+                truth_radiance: tr,
+                truth_product: tp,
+            }
         }
         LearntField::Ppg { settings: ps, tree } => {
             let (leaf, _) = tree.leaf_at(p);
-            let boxes = tree.leaf_boxes();
-            let (lo, hi) = boxes[leaf as usize];
-            let record = Some(CacheRecord {
-                position: ((Vec3::from(lo) + Vec3::from(hi)) * 0.5).to_array(),
-                normal: [0.0; 3],
-                radius: (Vec3::from(hi) - Vec3::from(lo)).length() * 0.5,
-            });
+            let record = Some(CacheRecord::of_box(tree.leaf_boxes()[leaf as usize]));
             let dtree = tree.sampling(leaf);
             let learnt: Box<dyn Fn(Vec3) -> f32 + Sync> = Box::new(move |d: Vec3| dtree.pdf(d.to_array()));
             let c = if ps.fraction_loss != guiding::FractionLoss::None {
@@ -353,20 +363,24 @@ pub fn inspect(
                 ps.bsdf_fraction
             };
             let sampling = sampling_density(bsdf, &si, Guide::Tree { tree: dtree }, c);
-            (
-                Densities { learnt, bsdf_mixture: None, product: None, sampling, lobe_table: false },
+            Densities {
+                learnt,
+                bsdf_mixture: None,
+                product: None,
+                sampling,
+                lobe_table: false,
                 record,
-                Some(leaf),
-                c,
-                format!("{c} BSDF + {} quadtree of leaf {leaf}", 1.0 - c),
-                "L_i as ppg splats it: the indirect light plus the emission seen directly, weighted by the power heuristic of this vertex's sampling density against NEE".to_string(),
-                Quantity::MisRadiance,
-                Quantity::MisProduct,
-            )
+                record_index: Some(leaf),
+                bsdf_fraction: c,
+                guide: format!("{c} BSDF + {} quadtree of leaf {leaf}", 1.0 - c),
+                target: "L_i as ppg splats it: the indirect light plus the emission seen directly, weighted by the power heuristic of this vertex's sampling density against NEE".to_string(),
+                truth_radiance: Quantity::MisRadiance,
+                truth_product: Quantity::MisProduct,
+            }
         }
     };
 
-    let has_lobe_table = densities.lobe_table;
+    let (truth_radiance, truth_product) = (densities.truth_radiance, densities.truth_product);
     let mut maps = Vec::new();
     let mut correlations = Vec::new();
     // The truth is normalised over the whole sphere (the lat-long view), so that both views
@@ -410,7 +424,7 @@ pub fn inspect(
     let (k_radiance, k_product, k_full) = (norm(truth_radiance), norm(truth_product), norm(Quantity::Product));
     let k_all = all_light.map_or(0.0, norm);
     if k_radiance == 0.0 {
-        notes.push(format!("the brute force found no light of the target kind ({target}) at this vertex"));
+        notes.push(format!("the brute force found no light of the target kind ({}) at this vertex", densities.target));
     }
     // The exact BSDF (f without the cosine, as the lobe mixtures fit it), normalised likewise.
     let f_of = |d: Vec3| {
@@ -518,29 +532,25 @@ pub fn inspect(
             values: scaled(&truth.mean[Quantity::Product as usize], k_full),
         });
 
-        let find = |name: &str| maps.iter().find(|m| m.name == name && m.view == view).map(|m| m.values.clone());
+        let find = |name: &str| maps.iter().find(|m| m.name == name && m.view == view).map(|m| m.values.as_slice());
+        // Each learnt map against its truth; the lobe mixture only where it was fitted.
+        let mut pairs = vec![
+            ("learnt", "truth_radiance"),
+            ("learnt", "truth_radiance_all"),
+            ("product", "truth_product"),
+            ("sampling", "truth_full"),
+        ];
+        if densities.lobe_table {
+            pairs.insert(3, ("bsdf_mixture", "bsdf"));
+        }
+        for (a, b) in pairs {
+            if let (Some(va), Some(vb)) = (find(a), find(b)) {
+                correlations.push(Correlation { a, b, view, value: correlation(view, va, vb) });
+            }
+        }
         let mut pair = |a: &'static str, b: &'static str, va: &[f32], vb: &[f32]| {
             correlations.push(Correlation { a, b, view, value: correlation(view, va, vb) });
         };
-        let (learnt, truth_r, truth_p, truth_f, sampling) =
-            (find("learnt"), find("truth_radiance"), find("truth_product"), find("truth_full"), find("sampling"));
-        if let (Some(a), Some(b)) = (&learnt, &truth_r) {
-            pair("learnt", "truth_radiance", a, b);
-        }
-        if let (Some(a), Some(b)) = (&learnt, find("truth_radiance_all")) {
-            pair("learnt", "truth_radiance_all", a, &b);
-        }
-        if let (Some(a), Some(b)) = (find("product"), &truth_p) {
-            pair("product", "truth_product", &a, b);
-        }
-        if has_lobe_table {
-            if let (Some(a), Some(b)) = (find("bsdf_mixture"), find("bsdf")) {
-                pair("bsdf_mixture", "bsdf", &a, &b);
-            }
-        }
-        if let (Some(a), Some(b)) = (&sampling, &truth_f) {
-            pair("sampling", "truth_full", a, b);
-        }
         // The truth's own noise: its two halves against each other.
         let half = |h: usize, q: Quantity, k: f64| scaled(&truth.halves[h][q as usize], k);
         pair(
@@ -566,14 +576,14 @@ pub fn inspect(
 
     Ok(Inspection {
         vertex,
-        record,
-        record_index,
-        bsdf_fraction,
-        guide,
+        record: densities.record,
+        record_index: densities.record_index,
+        bsdf_fraction: densities.bsdf_fraction,
+        guide: densities.guide,
         maps,
         correlations,
         truth_spp: settings.truth_spp,
-        target,
+        target: densities.target,
         notes,
     })
 }
