@@ -360,7 +360,13 @@ impl Image {
             (p.x, p.y, p.z)
         });
         let image = exr::image::Image::from_channels((w, h), channels);
-        image.write().to_file(&tmp).map_err(|e| Error::in_file(path, format!("cannot write EXR: {e}")))?;
+        // Sequential compression writes the chunks in order, so the same image gives the same
+        // bytes (parallel compression writes them in completion order).
+        image
+            .write()
+            .non_parallel()
+            .to_file(&tmp)
+            .map_err(|e| Error::in_file(path, format!("cannot write EXR: {e}")))?;
         std::fs::rename(&tmp, path).map_err(|e| Error::in_file(path, format!("cannot write: {e}")))
     }
 
@@ -455,5 +461,26 @@ mod tests {
         let back = Image::read_exr(&path).unwrap();
         assert_eq!(back, img);
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// The same image gives the same file, byte for byte: `cmp` of two renders is a valid test
+    /// of determinism (parallel compression would write the chunks in completion order).
+    #[test]
+    fn the_same_image_writes_the_same_bytes() {
+        let mut img = Image::new(97, 300);
+        for (i, p) in img.data.iter_mut().enumerate() {
+            *p = crate::math::Vec3::new((i % 7) as f32, (i % 13) as f32 * 0.1, (i as f32).sin());
+        }
+        let dir = std::env::temp_dir().join(format!("pathguide-exr-bytes-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let first = dir.join("a.exr");
+        img.write_exr(&first).unwrap();
+        let reference = std::fs::read(&first).unwrap();
+        for k in 0..8 {
+            let f = dir.join(format!("b{k}.exr"));
+            img.write_exr(&f).unwrap();
+            assert!(std::fs::read(&f).unwrap() == reference, "write {k} differs");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
