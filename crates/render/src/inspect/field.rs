@@ -79,7 +79,7 @@ impl LearntField {
                 if let Some(file) = &settings.load_guiding {
                     return LearntField::load(scene, g, file);
                 }
-                let limit = settings.time_budget.map(|b| b * g.max_training_fraction as f64);
+                let limit = g.training_time_limit(settings.time_budget);
                 let (field, lobes, _) = guided::train::train(scene, g, limit, progress)?;
                 let state = GuidingState::new(&field, g, lobes);
                 Ok(LearntField::Guided { settings: g.clone(), field, state })

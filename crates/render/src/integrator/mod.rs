@@ -352,7 +352,7 @@ pub fn render_observed(
                         Some(b) => progress((start.elapsed().as_secs_f64() / b).min(1.0)),
                         None => progress(TRAINING_SHARE * f),
                     };
-                    let limit = settings.time_budget.map(|b| b * g.max_training_fraction as f64);
+                    let limit = g.training_time_limit(settings.time_budget);
                     let (field, lobes, done) = guided::train::train(scene, g, limit, &report)?;
                     training_passes = done.passes;
                     if let Some(file) = &settings.save_guiding {

@@ -166,6 +166,11 @@ impl GuidedSettings {
             && lobes::specular_roughness(bsdf, uv, wi) >= self.near_delta_roughness
     }
 
+    /// The training's time limit under a render's time budget: `max_training_fraction` of it.
+    pub fn training_time_limit(&self, budget: Option<f64>) -> Option<f64> {
+        budget.map(|b| b * self.max_training_fraction as f64)
+    }
+
     /// The guiding library's field configuration for these settings.
     pub fn field_config(&self) -> FieldConfig {
         let mut config = FieldConfig::default();
