@@ -8,6 +8,9 @@
 //!   sampling, density over directions through a chart.
 //! * [`em`]: Vorba's weighted stepwise EM with MAP priors ([`EmState`]): a batch fit for a new
 //!   distribution and on-line updates that continue the same sufficient statistics.
+//! * [`distribution`]: what a guided vertex samples at render time: radiance mixtures
+//!   ([`GuideMixture`]) and BSDF lobes ([`LobeMixture`]) with everything precomputed, and their
+//!   product as its pair terms ([`ProductTerms`]).
 //! * [`product`](mod@product): the closed-form product of two mixtures (log-space weights) and its mass.
 //! * [`reduce`](mod@reduce): moment-preserving reduction of a mixture under Runnalls' KL bound.
 //! * [`bsdf_table`]: per-material tables of lobe mixtures over the fixed direction and a
@@ -27,6 +30,7 @@
 pub mod bsdf_table;
 pub mod cache;
 pub mod chart;
+pub mod distribution;
 pub mod em;
 pub mod gmm;
 pub mod persist;
@@ -44,6 +48,7 @@ pub use cache::{
     RecordRef,
 };
 pub use chart::{Chart, ConcentricSquare, Dir, Domain, LambertDisk, Point};
+pub use distribution::{GuideMixture, LobeComponent, LobeMixture, ProductTerms, PRODUCT_TERMS};
 pub use em::{EmConfig, EmState, FitInfo, Sample};
 pub use gmm::{Component, Gmm, Mixture, MAX_COMPONENTS};
 pub use persist::PersistError;

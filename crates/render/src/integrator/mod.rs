@@ -8,6 +8,7 @@ pub mod guided;
 pub mod path;
 pub mod ppg;
 pub mod stats;
+pub mod trace;
 
 use std::cell::RefCell;
 use std::path::PathBuf;
@@ -90,16 +91,23 @@ impl Integrator {
         }
     }
 
-    /// Radiance of one camera sample.
+    /// Radiance of one camera sample (`scratch`: per-tile memory of the guided vertices).
     #[inline]
-    fn sample(&self, scene: &Scene, state: Option<&GuidingState>, film_pos: Vec2, sampler: &mut Sampler) -> Rgb {
+    fn sample(
+        &self,
+        scene: &Scene,
+        state: Option<&GuidingState>,
+        film_pos: Vec2,
+        sampler: &mut Sampler,
+        scratch: &mut guiding::ProductGmm,
+    ) -> Rgb {
         let w = scene.film.width as f32;
         let h = scene.film.height as f32;
         let ray = scene.camera.generate_ray(Vec2::new(film_pos.x / w, film_pos.y / h));
         match self {
             Integrator::Path(s) => path::radiance(scene, s, ray, sampler),
             Integrator::Guided(g) => match state {
-                Some(state) => guided::path::radiance(scene, g, state, ray, sampler),
+                Some(state) => guided::path::radiance(scene, g, state, ray, sampler, scratch),
                 None => Rgb::ZERO,
             },
             // ppg renders through its own driver (`ppg::render`).
@@ -393,11 +401,11 @@ pub fn render_observed(
             settings.seed,
             done_spp as u64..(done_spp + this_pass) as u64,
             &nonfinite,
-            || (),
-            |pos, sampler, _| integrator.sample(scene, state.as_ref(), pos, sampler),
+            || Box::new(guiding::ProductGmm::new()),
+            |pos, sampler, scratch| integrator.sample(scene, state.as_ref(), pos, sampler, scratch),
         );
         check_cancel(&cancel)?;
-        for (b, ()) in &buffers {
+        for (b, _) in &buffers {
             film.merge(b);
         }
         done_spp += this_pass;

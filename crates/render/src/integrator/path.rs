@@ -5,9 +5,9 @@
 //! Russian roulette starts once a path has that many bounces), `hide_emitters` (false: emitters
 //! directly visible from the camera are drawn).
 
-use crate::bsdf::{flags, TransportMode};
 use crate::error::Result;
 use crate::geometry::{Ray, SurfaceInteraction};
+use crate::integrator::trace::{trace, BsdfSampling, NoTally};
 use crate::math::{Vec2, Vec3};
 use crate::sampler::Sampler;
 use crate::scene::properties::Properties;
@@ -160,59 +160,10 @@ pub fn russian_roulette(
     true
 }
 
-/// Radiance along a camera ray.
-pub fn radiance(scene: &Scene, settings: &PathSettings, mut ray: Ray, sampler: &mut Sampler) -> Rgb {
-    let mut result = Rgb::ZERO;
-    if settings.max_depth == 0 {
-        return result;
-    }
-    let mut throughput = Rgb::ONE;
-    let mut eta = 1.0f32;
-    let mut depth: i32 = 0;
-    // The previous vertex and how its direction was sampled (for MIS on emitter hits).
-    let mut prev_p = ray.o;
-    let mut prev_bsdf_pdf = 1.0f32;
-    let mut prev_bsdf_delta = true;
-    let mode = TransportMode::Radiance;
-
-    loop {
-        let si = scene.intersect(&ray);
-        if !(settings.hide_emitters && depth == 0) {
-            result += emission(scene, &ray, si.as_ref(), throughput, prev_p, prev_bsdf_pdf, prev_bsdf_delta);
-        }
-        let Some(si) = si else { break };
-        if settings.max_depth >= 0 && depth + 1 >= settings.max_depth {
-            break;
-        }
-        let bsdf = &scene.bsdfs[scene.shapes[si.shape as usize].bsdf as usize];
-        let bsdf_flags = bsdf.flags();
-
-        // Next-event estimation.
-        let u_sel = sampler.next_1d();
-        let u_em = sampler.next_2d();
-        if bsdf_flags & flags::SMOOTH != 0 {
-            result +=
-                next_event(scene, &si, throughput, u_sel, u_em, |d| bsdf.eval_pdf(mode, si.uv, si.wi, si.to_local(d)));
-        }
-
-        // BSDF sampling.
-        let u1 = sampler.next_1d();
-        let u2 = sampler.next_2d();
-        let Some(bs) = bsdf.sample(mode, si.uv, si.wi, u1, u2) else { break };
-        throughput *= bs.weight;
-        eta *= bs.eta;
-        let d = si.to_world(bs.wo);
-        ray = si.spawn_ray(d);
-        prev_p = si.p;
-        prev_bsdf_pdf = bs.pdf;
-        prev_bsdf_delta = bs.lobe & flags::DELTA != 0;
-        depth += 1;
-
-        if !russian_roulette(settings, depth, eta, &mut throughput, sampler) {
-            break;
-        }
-    }
-    result
+/// Radiance along a camera ray: the shared path loop with BSDF sampling at every vertex.
+#[inline]
+pub fn radiance(scene: &Scene, settings: &PathSettings, ray: Ray, sampler: &mut Sampler) -> Rgb {
+    trace(scene, settings, &BsdfSampling, &mut (), &mut NoTally, ray, Rgb::ONE, sampler)
 }
 
 #[cfg(test)]

@@ -1,15 +1,16 @@
-//! The render-time guided path tracer: `path` (NEE + MIS, power heuristic, Mitsuba's Russian
-//! roulette) with every vertex sampled by [`GuidedBsdf`]. The MIS weights of next-event
-//! estimation and of emitters hit by chance use the combined density of the guided routine.
+//! The render-time guided path tracer: the shared path loop ([`trace`]: NEE + MIS, power
+//! heuristic, Mitsuba's Russian roulette) with every vertex sampled by [`GuidedBsdf`]. The MIS
+//! weights of next-event estimation and of emitters hit by chance use the combined density of
+//! the guided routine.
 
 use guiding::{product_into, prune, ProductGmm};
 
 use super::train::frame_of;
 use super::vertex::{Guide, GuidedBsdf};
 use super::{GuideKind, GuidedSettings, GuidingState};
-use crate::bsdf::{flags, TransportMode};
+use crate::bsdf::{Bsdf, TransportMode};
 use crate::geometry::{Ray, SurfaceInteraction};
-use crate::integrator::path::{emission, next_event, russian_roulette};
+use crate::integrator::trace::{trace, NoTally, Strategy};
 use crate::sampler::Sampler;
 use crate::scene::Scene;
 use crate::spectrum::Rgb;
@@ -58,71 +59,54 @@ pub fn vertex_guide<'a>(
     Guide::Reduced { frame, mixture: r.mixture }
 }
 
-/// Radiance along a camera ray.
+/// The guided integrators' vertices at render time: [`GuidedBsdf`] with the frozen field's guide.
+pub struct FrozenGuide<'s> {
+    /// The scene.
+    pub scene: &'s Scene,
+    /// The integrator's settings.
+    pub settings: &'s GuidedSettings,
+    /// The frozen field and lobe tables.
+    pub state: &'s GuidingState,
+}
+
+impl Strategy for FrozenGuide<'_> {
+    type Note = ();
+    type Scratch = ProductGmm;
+    type Vertex<'a>
+        = GuidedBsdf<'a>
+    where
+        Self: 'a;
+
+    #[inline(always)]
+    fn vertex<'a>(
+        &'a self,
+        si: &SurfaceInteraction,
+        bsdf: &'a Bsdf,
+        _bsdf_index: u32,
+        scratch: &'a mut ProductGmm,
+    ) -> GuidedBsdf<'a> {
+        GuidedBsdf {
+            bsdf,
+            mode: TransportMode::Radiance,
+            uv: si.uv,
+            shading: si.sh,
+            wi: si.wi,
+            guide: vertex_guide(self.scene, self.settings, self.state, si, scratch),
+            bsdf_fraction: self.settings.bsdf_fraction,
+        }
+    }
+}
+
+/// Radiance along a camera ray; `scratch` holds the products of its vertices.
+#[inline]
 pub fn radiance(
     scene: &Scene,
     settings: &GuidedSettings,
     state: &GuidingState,
-    mut ray: Ray,
+    ray: Ray,
     sampler: &mut Sampler,
+    scratch: &mut ProductGmm,
 ) -> Rgb {
-    let ps = &settings.path;
-    let mut result = Rgb::ZERO;
-    if ps.max_depth == 0 {
-        return result;
-    }
-    let mut throughput = Rgb::ONE;
-    let mut eta = 1.0f32;
-    let mut depth: i32 = 0;
-    let mut prev_p = ray.o;
-    let mut prev_pdf = 1.0f32;
-    let mut prev_delta = true;
-    let mode = TransportMode::Radiance;
-    let mut buffer = ProductGmm::new();
-
-    loop {
-        let si = scene.intersect(&ray);
-        if !(ps.hide_emitters && depth == 0) {
-            result += emission(scene, &ray, si.as_ref(), throughput, prev_p, prev_pdf, prev_delta);
-        }
-        let Some(si) = si else { break };
-        if ps.max_depth >= 0 && depth + 1 >= ps.max_depth {
-            break;
-        }
-        let bsdf = &scene.bsdfs[scene.shapes[si.shape as usize].bsdf as usize];
-        let gb = GuidedBsdf {
-            bsdf,
-            mode,
-            uv: si.uv,
-            shading: si.sh,
-            wi: si.wi,
-            guide: vertex_guide(scene, settings, state, &si, &mut buffer),
-            bsdf_fraction: settings.bsdf_fraction,
-        };
-
-        // Next-event estimation, MIS against the guided routine's density.
-        let u_sel = sampler.next_1d();
-        let u_em = sampler.next_2d();
-        if bsdf.flags() & flags::SMOOTH != 0 {
-            result += next_event(scene, &si, throughput, u_sel, u_em, |d| gb.eval_pdf(d));
-        }
-
-        // Guided direction sampling.
-        let u_strategy = sampler.next_1d();
-        let u1 = sampler.next_1d();
-        let u2 = sampler.next_2d();
-        let Some(s) = gb.sample(u_strategy, u1, u2) else { break };
-        throughput *= s.weight;
-        eta *= s.eta;
-        ray = si.spawn_ray(s.d);
-        prev_p = si.p;
-        prev_pdf = s.pdf;
-        prev_delta = s.delta;
-        depth += 1;
-
-        if !russian_roulette(ps, depth, eta, &mut throughput, sampler) {
-            break;
-        }
-    }
-    result
+    let strategy = FrozenGuide { scene, settings, state };
+    trace(scene, &settings.path, &strategy, scratch, &mut NoTally, ray, Rgb::ONE, sampler)
 }

@@ -25,9 +25,10 @@ use guiding::sdtree::{DTree, DirectionalFilter, FractionLoss, SdRecord, SdTree};
 use guiding::{product, reduce, Chart, Component, Gmm, LambertDisk, Mixture};
 
 use super::lobes::{LobeConfig, MaterialLobes};
-use super::vertex::{Guide, GuidedBsdf, GuidedSample};
+use super::vertex::{Guide, GuidedBsdf};
 use crate::bsdf::{flags, Bsdf, TransportMode};
 use crate::error::Location;
+use crate::integrator::trace::ScatterSample as GuidedSample;
 use crate::math::{Frame, Vec2, Vec3};
 use crate::scene::properties::{Properties, Value};
 use crate::spectrum::{self, luminance, Rgb};

@@ -38,9 +38,11 @@ use rayon::prelude::*;
 use super::lobes::MaterialLobes;
 use super::vertex::{Guide, GuidedBsdf};
 use super::{GuideKind, GuidedSettings};
-use crate::bsdf::{flags, TransportMode};
+use crate::bsdf::{flags, Bsdf, TransportMode};
 use crate::error::{Error, Result};
-use crate::geometry::Ray;
+use crate::geometry::{Ray, SurfaceInteraction};
+use crate::integrator::path::PathSettings;
+use crate::integrator::trace::{self, Strategy, Tally};
 use crate::integrator::{check_cancel, Cancel};
 use crate::math::{Frame, Vec3};
 use crate::sampler::{mix64, Sampler};
@@ -202,6 +204,111 @@ fn emit(scene: &Scene, sampler: &mut Sampler, count: u64) -> Option<(Ray, Rgb)> 
     (pmf > 0.0 && crate::spectrum::is_finite(flux) && flux.max_element() > 0.0).then_some((ray, flux))
 }
 
+/// The vertices of training particles: [`GuidedBsdf`] with the record the other field has at
+/// the vertex (a miss queues one for creation).
+struct TrainingGuide<'s> {
+    settings: &'s GuidedSettings,
+    field: &'s GuidingField,
+    mode: TransportMode,
+}
+
+impl Strategy for TrainingGuide<'_> {
+    type Note = ();
+    type Scratch = ();
+    type Vertex<'a>
+        = GuidedBsdf<'a>
+    where
+        Self: 'a;
+
+    #[inline(always)]
+    fn vertex<'a>(
+        &'a self,
+        si: &SurfaceInteraction,
+        bsdf: &'a Bsdf,
+        _index: u32,
+        _scratch: &'a mut (),
+    ) -> GuidedBsdf<'a> {
+        let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+        let guide = if self.settings.guides(bsdf, si.uv, si.wi) {
+            match self.field.query_or_create(si.p.to_array(), n.to_array()) {
+                Some(r) => Guide::Radiance { frame: frame_of(r.record.frame()), mixture: r.record.mixture() },
+                None => Guide::None,
+            }
+        } else {
+            Guide::None
+        };
+        GuidedBsdf {
+            bsdf,
+            mode: self.mode,
+            uv: si.uv,
+            shading: si.sh,
+            wi: si.wi,
+            guide,
+            bsdf_fraction: self.settings.bsdf_fraction,
+        }
+    }
+}
+
+/// A particle's deposits and its Russian roulette.
+struct Deposits<'b> {
+    kind: Kind,
+    guide_direct: bool,
+    start: Rgb,
+    start_lum: f32,
+    batch: &'b mut Vec<Particle>,
+}
+
+impl Tally<()> for Deposits<'_> {
+    const CAMERA: bool = false;
+
+    /// Deposit at every vertex with a non-delta BSDF.
+    #[inline(always)]
+    fn hit(&mut self, si: &SurfaceInteraction, ray: &Ray, bsdf: &Bsdf, throughput: Rgb, depth: i32) {
+        let smooth = bsdf.flags() & flags::SMOOTH != 0;
+        // A photon's first hit is direct light, which next-event estimation samples: unless
+        // `guide_direct`, the radiance field learns the rest (see the module docs).
+        let direct = self.kind == Kind::Photon && depth == 0;
+        if smooth && (self.guide_direct || !direct) {
+            let w = luminance(throughput);
+            if w > 0.0 && w.is_finite() {
+                let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+                self.batch.push(Particle {
+                    position: si.p.to_array(),
+                    normal: n.to_array(),
+                    direction: (-ray.d).to_array(),
+                    weight: w,
+                    distance: si.t,
+                });
+            }
+        }
+    }
+
+    /// Mitsuba's rule on the throughput relative to the starting weight, which also implements
+    /// the lower bound of Vorba's weight window.
+    #[inline(always)]
+    fn roulette(
+        &mut self,
+        settings: &PathSettings,
+        depth: i32,
+        eta: f32,
+        throughput: &mut Rgb,
+        sampler: &mut Sampler,
+    ) -> bool {
+        let ratio = luminance(*throughput) / self.start_lum;
+        if !(ratio > 0.0) || !ratio.is_finite() {
+            return false;
+        }
+        if depth >= settings.rr_depth {
+            let q = (throughput.max_element() / self.start.max_element() * eta * eta).min(0.95);
+            if !(q > 0.0) || sampler.next_1d() >= q {
+                return false;
+            }
+            *throughput /= q;
+        }
+        true
+    }
+}
+
 /// Follow one particle, depositing at every non-delta vertex.
 #[allow(clippy::too_many_arguments)]
 fn walk(
@@ -209,7 +316,7 @@ fn walk(
     settings: &GuidedSettings,
     kind: Kind,
     guide_field: &GuidingField,
-    mut ray: Ray,
+    ray: Ray,
     start: Rgb,
     sampler: &mut Sampler,
     batch: &mut Vec<Particle>,
@@ -222,72 +329,7 @@ fn walk(
     if !(start_lum > 0.0) {
         return;
     }
-    let mut throughput = start;
-    let mut eta = 1.0f32;
-    let max_depth = settings.path.max_depth;
-    let mut depth = 0i32;
-    loop {
-        // A particle's vertex at depth d starts a path segment d + 1 (camera side) or ends one
-        // (light side): both are bounded by max_depth.
-        if max_depth >= 0 && depth + 1 > max_depth {
-            break;
-        }
-        let Some(si) = scene.intersect(&ray) else { break };
-        let bsdf_index = scene.shapes[si.shape as usize].bsdf;
-        let bsdf = &scene.bsdfs[bsdf_index as usize];
-        let bsdf_flags = bsdf.flags();
-        let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
-        let smooth = bsdf_flags & flags::SMOOTH != 0;
-        // A photon's first hit is direct light, which next-event estimation samples: unless
-        // `guide_direct`, the radiance field learns the rest (see the module docs).
-        let direct = kind == Kind::Photon && depth == 0;
-        if smooth && (settings.guide_direct || !direct) {
-            let w = luminance(throughput);
-            if w > 0.0 && w.is_finite() {
-                batch.push(Particle {
-                    position: si.p.to_array(),
-                    normal: n.to_array(),
-                    direction: (-ray.d).to_array(),
-                    weight: w,
-                    distance: si.t,
-                });
-            }
-        }
-        let guide = if settings.guides(bsdf, si.uv, si.wi) {
-            match guide_field.query_or_create(si.p.to_array(), n.to_array()) {
-                Some(r) => Guide::Radiance { frame: frame_of(r.record.frame()), mixture: r.record.mixture() },
-                None => Guide::None,
-            }
-        } else {
-            Guide::None
-        };
-        let gb = GuidedBsdf {
-            bsdf,
-            mode,
-            uv: si.uv,
-            shading: si.sh,
-            wi: si.wi,
-            guide,
-            bsdf_fraction: settings.bsdf_fraction,
-        };
-        let u_sel = sampler.next_1d();
-        let u1 = sampler.next_1d();
-        let u2 = sampler.next_2d();
-        let Some(s) = gb.sample(u_sel, u1, u2) else { break };
-        throughput *= s.weight;
-        eta *= s.eta;
-        ray = si.spawn_ray(s.d);
-        depth += 1;
-        let ratio = luminance(throughput) / start_lum;
-        if !(ratio > 0.0) || !ratio.is_finite() {
-            break;
-        }
-        if depth >= settings.path.rr_depth {
-            let q = (throughput.max_element() / start.max_element() * eta * eta).min(0.95);
-            if !(q > 0.0) || sampler.next_1d() >= q {
-                break;
-            }
-            throughput /= q;
-        }
-    }
+    let strategy = TrainingGuide { settings, field: guide_field, mode };
+    let mut tally = Deposits { kind, guide_direct: settings.guide_direct, start, start_lum, batch };
+    trace::trace(scene, &settings.path, &strategy, &mut (), &mut tally, ray, start, sampler);
 }

@@ -14,7 +14,10 @@ use guiding::sdtree::DTree;
 use guiding::{Gmm, LambertDisk, Mixture, ProductGmm};
 
 use crate::bsdf::{flags, Bsdf, TransportMode};
+use crate::geometry::SurfaceInteraction;
+use crate::integrator::trace::{Scatter, ScatterSample};
 use crate::math::{Frame, Vec2, Vec3};
+use crate::sampler::Sampler;
 use crate::spectrum::Rgb;
 
 /// What guides a vertex: a mixture in a chart of its own frame (z = the record's normal), or a
@@ -103,24 +106,6 @@ impl Guide<'_> {
     }
 }
 
-/// A sampled direction with everything the integrator needs.
-#[derive(Clone, Copy, Debug)]
-pub struct GuidedSample {
-    /// World direction.
-    pub d: Vec3,
-    /// Direction in the shading frame.
-    pub wo: Vec3,
-    /// f·|cos| / pdf.
-    pub weight: Rgb,
-    /// The combined density of the routine at `d` (for MIS with emitter sampling); for a delta
-    /// lobe, the BSDF's discrete probability times c (unused by MIS).
-    pub pdf: f32,
-    /// Relative index of refraction of the sampled lobe (1 for reflection).
-    pub eta: f32,
-    /// Whether a delta lobe was sampled.
-    pub delta: bool,
-}
-
 /// The guided BSDF of one vertex.
 pub struct GuidedBsdf<'a> {
     /// The material.
@@ -151,13 +136,13 @@ impl GuidedBsdf<'_> {
     }
 
     /// Sample a direction: `u_sel` chooses the strategy, `u1, u2` feed it.
-    pub fn sample(&self, u_sel: f32, u1: f32, u2: Vec2) -> Option<GuidedSample> {
+    pub fn sample(&self, u_sel: f32, u1: f32, u2: Vec2) -> Option<ScatterSample> {
         let c = self.c();
         if u_sel < c {
             let bs = self.bsdf.sample(self.mode, self.uv, self.wi, u1, u2)?;
             let d = self.shading.to_world(bs.wo);
             if bs.lobe & flags::DELTA != 0 {
-                return Some(GuidedSample {
+                return Some(ScatterSample {
                     d,
                     wo: bs.wo,
                     weight: bs.weight / c,
@@ -167,7 +152,7 @@ impl GuidedBsdf<'_> {
                 });
             }
             if c >= 1.0 {
-                return Some(GuidedSample { d, wo: bs.wo, weight: bs.weight, pdf: bs.pdf, eta: bs.eta, delta: false });
+                return Some(ScatterSample { d, wo: bs.wo, weight: bs.weight, pdf: bs.pdf, eta: bs.eta, delta: false });
             }
             let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, bs.wo);
             self.finish(d, bs.wo, f, bsdf_pdf, bs.eta)
@@ -181,7 +166,7 @@ impl GuidedBsdf<'_> {
         }
     }
 
-    fn finish(&self, d: Vec3, wo: Vec3, f: Rgb, bsdf_pdf: f32, eta: f32) -> Option<GuidedSample> {
+    fn finish(&self, d: Vec3, wo: Vec3, f: Rgb, bsdf_pdf: f32, eta: f32) -> Option<ScatterSample> {
         self.finish_with(d, wo, f, bsdf_pdf, eta, None)
     }
 
@@ -194,14 +179,14 @@ impl GuidedBsdf<'_> {
         bsdf_pdf: f32,
         eta: f32,
         guide_pdf: Option<f32>,
-    ) -> Option<GuidedSample> {
+    ) -> Option<ScatterSample> {
         let c = self.c();
         let pdf = c * bsdf_pdf + (1.0 - c) * guide_pdf.unwrap_or_else(|| self.guide.pdf(d));
         if !(pdf > 0.0) || !pdf.is_finite() || f == Rgb::ZERO {
             return None;
         }
         let weight = f / pdf;
-        crate::spectrum::is_finite(weight).then_some(GuidedSample { d, wo, weight, pdf, eta, delta: false })
+        crate::spectrum::is_finite(weight).then_some(ScatterSample { d, wo, weight, pdf, eta, delta: false })
     }
 
     /// f·|cos| and the combined density of [`GuidedBsdf::sample`] at the world direction `d`
@@ -217,5 +202,22 @@ impl GuidedBsdf<'_> {
     /// The combined density at the world direction `d`.
     pub fn pdf(&self, d: Vec3) -> f32 {
         self.eval_pdf(d).1
+    }
+}
+
+impl Scatter for GuidedBsdf<'_> {
+    type Note = ();
+
+    #[inline(always)]
+    fn eval_pdf(&self, _si: &SurfaceInteraction, d: Vec3) -> (Rgb, f32) {
+        GuidedBsdf::eval_pdf(self, d)
+    }
+
+    #[inline(always)]
+    fn sample(&self, _si: &SurfaceInteraction, sampler: &mut Sampler) -> Option<(ScatterSample, ())> {
+        let u_strategy = sampler.next_1d();
+        let u1 = sampler.next_1d();
+        let u2 = sampler.next_2d();
+        GuidedBsdf::sample(self, u_strategy, u1, u2).map(|s| (s, ()))
     }
 }

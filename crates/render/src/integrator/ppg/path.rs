@@ -8,10 +8,10 @@
 use guiding::sdtree::{FractionLoss, SdRecord, SdTree};
 
 use super::{PpgSettings, SpatialFilter};
-use crate::bsdf::{flags, TransportMode};
-use crate::geometry::Ray;
+use crate::bsdf::{flags, Bsdf, TransportMode};
+use crate::geometry::{Ray, SurfaceInteraction};
 use crate::integrator::guided::vertex::{Guide, GuidedBsdf};
-use crate::integrator::path::{emission, next_event, russian_roulette};
+use crate::integrator::trace::{trace, Scatter, ScatterSample, Strategy, Tally};
 use crate::math::Vec3;
 use crate::sampler::Sampler;
 use crate::scene::Scene;
@@ -51,108 +51,150 @@ struct Vertex {
     dtree_pdf: f32,
 }
 
+/// `ppg`'s vertices: [`GuidedBsdf`] with the quadtree of the vertex's spatial leaf (none in the
+/// first iteration) and the leaf's BSDF fraction when it is learnt.
+pub struct TreeGuide<'s> {
+    settings: &'s PpgSettings,
+    state: &'s TreeState<'s>,
+}
+
+/// What a `ppg` vertex tells its [`Splats`]: the spatial leaf (and its size) of the vertex.
+#[derive(Clone, Copy)]
+pub struct LeafNote {
+    leaf: u32,
+    leaf_size: [f32; 3],
+}
+
+/// A `ppg` vertex.
+pub struct TreeVertex<'a> {
+    gb: GuidedBsdf<'a>,
+    note: LeafNote,
+}
+
+impl Strategy for TreeGuide<'_> {
+    type Note = LeafNote;
+    type Scratch = ();
+    type Vertex<'a>
+        = TreeVertex<'a>
+    where
+        Self: 'a;
+
+    #[inline(always)]
+    fn vertex<'a>(
+        &'a self,
+        si: &SurfaceInteraction,
+        bsdf: &'a Bsdf,
+        _index: u32,
+        _scratch: &'a mut (),
+    ) -> TreeVertex<'a> {
+        let state = self.state;
+        let smooth = bsdf.flags() & flags::SMOOTH != 0;
+        // The authors guide every BSDF with a non-delta component.
+        let (leaf, leaf_size) = if smooth { state.tree.leaf_at(si.p.to_array()) } else { (0, [0.0; 3]) };
+        let guide = if smooth && state.built { Guide::Tree { tree: state.tree.sampling(leaf) } } else { Guide::None };
+        let learn_fraction = self.settings.fraction_loss != FractionLoss::None;
+        let bsdf_fraction =
+            if learn_fraction && state.built { state.tree.bsdf_fraction(leaf) } else { self.settings.bsdf_fraction };
+        let gb = GuidedBsdf {
+            bsdf,
+            mode: TransportMode::Radiance,
+            uv: si.uv,
+            shading: si.sh,
+            wi: si.wi,
+            guide,
+            bsdf_fraction,
+        };
+        TreeVertex { gb, note: LeafNote { leaf, leaf_size } }
+    }
+}
+
+impl Scatter for TreeVertex<'_> {
+    type Note = LeafNote;
+
+    #[inline(always)]
+    fn eval_pdf(&self, _si: &SurfaceInteraction, d: Vec3) -> (Rgb, f32) {
+        self.gb.eval_pdf(d)
+    }
+
+    #[inline(always)]
+    fn sample(&self, si: &SurfaceInteraction, sampler: &mut Sampler) -> Option<(ScatterSample, LeafNote)> {
+        Scatter::sample(&self.gb, si, sampler).map(|(s, ())| (s, self.note))
+    }
+}
+
+/// The training side of a `ppg` camera path: its non-delta vertices, the radiance found after
+/// each, and at the end their splats.
+struct Splats<'s, 'o> {
+    settings: &'s PpgSettings,
+    state: &'s TreeState<'s>,
+    vertices: [Vertex; MAX_VERTICES],
+    len: usize,
+    out: &'o mut Vec<SdRecord>,
+}
+
+impl Tally<LeafNote> for Splats<'_, '_> {
+    const CAMERA: bool = true;
+    const FOUND: bool = true;
+
+    #[inline(always)]
+    fn found(&mut self, l: Rgb) {
+        if self.state.training {
+            for v in &mut self.vertices[..self.len] {
+                v.radiance += l;
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn scattered(&mut self, si: &SurfaceInteraction, bsdf: &Bsdf, s: &ScatterSample, note: LeafNote, throughput: Rgb) {
+        let smooth = bsdf.flags() & flags::SMOOTH != 0;
+        if !(self.state.training && !s.delta && smooth && self.len < MAX_VERTICES) {
+            return;
+        }
+        let (bsdf_pdf, dtree_pdf) = if self.settings.fraction_loss != FractionLoss::None {
+            let guide_pdf =
+                if self.state.built { self.state.tree.sampling(note.leaf).pdf(s.d.to_array()) } else { 0.0 };
+            (bsdf.pdf(TransportMode::Radiance, si.uv, si.wi, s.wo), guide_pdf)
+        } else {
+            (0.0, 0.0)
+        };
+        self.vertices[self.len] = Vertex {
+            p: si.p,
+            leaf: note.leaf,
+            leaf_size: note.leaf_size,
+            d: s.d,
+            throughput,
+            f: s.weight * s.pdf,
+            radiance: Rgb::ZERO,
+            wo_pdf: s.pdf,
+            bsdf_pdf,
+            dtree_pdf,
+        };
+        self.len += 1;
+    }
+
+    #[inline(always)]
+    fn finish(&mut self, sampler: &mut Sampler) {
+        if self.state.training {
+            for v in &self.vertices[..self.len] {
+                splat(self.settings, self.state.tree, v, sampler, self.out);
+            }
+        }
+    }
+}
+
 /// Radiance along a camera ray; when `state.training`, splats are appended to `splats`.
 pub fn radiance(
     scene: &Scene,
     settings: &PpgSettings,
     state: &TreeState,
-    mut ray: Ray,
+    ray: Ray,
     sampler: &mut Sampler,
     splats: &mut Vec<SdRecord>,
 ) -> Rgb {
-    let ps = &settings.path;
-    let mut result = Rgb::ZERO;
-    if ps.max_depth == 0 {
-        return result;
-    }
-    let mut vertices = [Vertex::default(); MAX_VERTICES];
-    let mut n_vertices = 0usize;
-    let found = |l: Rgb, result: &mut Rgb, vertices: &mut [Vertex], n: usize| {
-        *result += l;
-        if state.training {
-            for v in &mut vertices[..n] {
-                v.radiance += l;
-            }
-        }
-    };
-    let mut throughput = Rgb::ONE;
-    let mut eta = 1.0f32;
-    let mut depth: i32 = 0;
-    let mut prev_p = ray.o;
-    let mut prev_pdf = 1.0f32;
-    let mut prev_delta = true;
-    let mode = TransportMode::Radiance;
-    let learn_fraction = settings.fraction_loss != FractionLoss::None;
-
-    loop {
-        let si = scene.intersect(&ray);
-        if !(ps.hide_emitters && depth == 0) {
-            let l = emission(scene, &ray, si.as_ref(), throughput, prev_p, prev_pdf, prev_delta);
-            if l != Rgb::ZERO {
-                found(l, &mut result, &mut vertices, n_vertices);
-            }
-        }
-        let Some(si) = si else { break };
-        if ps.max_depth >= 0 && depth + 1 >= ps.max_depth {
-            break;
-        }
-        let bsdf = &scene.bsdfs[scene.shapes[si.shape as usize].bsdf as usize];
-        let smooth = bsdf.flags() & flags::SMOOTH != 0;
-        // The authors guide every BSDF with a non-delta component.
-        let (leaf, leaf_size) = if smooth { state.tree.leaf_at(si.p.to_array()) } else { (0, [0.0; 3]) };
-        let guide = if smooth && state.built { Guide::Tree { tree: state.tree.sampling(leaf) } } else { Guide::None };
-        let bsdf_fraction =
-            if learn_fraction && state.built { state.tree.bsdf_fraction(leaf) } else { settings.bsdf_fraction };
-        let gb = GuidedBsdf { bsdf, mode, uv: si.uv, shading: si.sh, wi: si.wi, guide, bsdf_fraction };
-
-        let u_sel = sampler.next_1d();
-        let u_em = sampler.next_2d();
-        if smooth {
-            let l = next_event(scene, &si, throughput, u_sel, u_em, |d| gb.eval_pdf(d));
-            if l != Rgb::ZERO {
-                found(l, &mut result, &mut vertices, n_vertices);
-            }
-        }
-
-        let u_strategy = sampler.next_1d();
-        let u1 = sampler.next_1d();
-        let u2 = sampler.next_2d();
-        let Some(s) = gb.sample(u_strategy, u1, u2) else { break };
-        throughput *= s.weight;
-        eta *= s.eta;
-        if state.training && !s.delta && smooth && n_vertices < MAX_VERTICES {
-            let (bsdf_pdf, dtree_pdf) =
-                if learn_fraction { (bsdf.pdf(mode, si.uv, si.wi, s.wo), gb.guide.pdf(s.d)) } else { (0.0, 0.0) };
-            vertices[n_vertices] = Vertex {
-                p: si.p,
-                leaf,
-                leaf_size,
-                d: s.d,
-                throughput,
-                f: s.weight * s.pdf,
-                radiance: Rgb::ZERO,
-                wo_pdf: s.pdf,
-                bsdf_pdf,
-                dtree_pdf,
-            };
-            n_vertices += 1;
-        }
-        ray = si.spawn_ray(s.d);
-        prev_p = si.p;
-        prev_pdf = s.pdf;
-        prev_delta = s.delta;
-        depth += 1;
-
-        if !russian_roulette(ps, depth, eta, &mut throughput, sampler) {
-            break;
-        }
-    }
-    if state.training {
-        for v in &vertices[..n_vertices] {
-            splat(settings, state.tree, v, sampler, splats);
-        }
-    }
-    result
+    let strategy = TreeGuide { settings, state };
+    let mut tally = Splats { settings, state, vertices: [Vertex::default(); MAX_VERTICES], len: 0, out: splats };
+    trace(scene, &settings.path, &strategy, &mut (), &mut tally, ray, Rgb::ONE, sampler)
 }
 
 /// The splats of one vertex (nothing for an invalid contribution).
