@@ -28,7 +28,8 @@ enum Command {
     /// Show what a guided integrator learnt at one pixel: pictures of the learnt incident light,
     /// the BSDF mixture, their product and the brute-force truth, and of the spatial cache.
     Inspect(Box<inspect::InspectArgs>),
-    /// Compare an image with a reference: relMSE, trimmed relMSE, MSE, MAPE, mean ratios.
+    /// Compare an image with a reference: relMSE, trimmed relMSE (noise-corrected too, with the
+    /// reference's halves), MSE, MAPE, mean ratios.
     Compare(compare::CompareArgs),
     /// Turn a bench directory's results.json into DIR/index.html (images, relMSE maps, plots,
     /// tables) and, with --markdown, a Markdown report.

@@ -3,6 +3,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use render::film::Image;
+use render::spectrum::Rgb;
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_pathguide"))
 }
@@ -398,6 +401,166 @@ fn bad_guiding_input_gives_one_line_errors() {
     }
     // No output is left looking finished after a failure.
     assert!(!d.join("bad.exr").exists() && !d.join("other.exr").exists());
+}
+
+/// Uniform numbers in [−1, 1) from a 64-bit LCG, the same on every run.
+fn uniforms(seed: u64) -> impl FnMut() -> f32 {
+    let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    move || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+}
+
+/// A synthetic measurement: a smooth true image T, halves A and B with independent noise, the
+/// reference R = (A+B)/2 and a noisier test image, 40×30 pixels.
+fn synthetic_images() -> (Image, Image, Image, Image) {
+    let (w, h) = (40u32, 30u32);
+    let mut u = uniforms(17);
+    let mut noisy = |t: f32, s: f32| t * (1.0 + s * u());
+    let (mut test, mut r, mut a, mut b) = (Image::new(w, h), Image::new(w, h), Image::new(w, h), Image::new(w, h));
+    for y in 0..h {
+        for x in 0..w {
+            let i = (y * w + x) as usize;
+            let t = Rgb::new(0.2 + x as f32 / w as f32, 0.1 + y as f32 / h as f32, 0.5);
+            for c in 0..3 {
+                a.data[i][c] = noisy(t[c], 0.1);
+                b.data[i][c] = noisy(t[c], 0.1);
+                r.data[i][c] = (a.data[i][c] + b.data[i][c]) / 2.0;
+                test.data[i][c] = noisy(t[c], 0.3);
+            }
+        }
+    }
+    (test, r, a, b)
+}
+
+/// The four relMSE figures by their definitions, computed here: plain, trimmed, corrected and
+/// trimmed corrected (the largest 0.1 % of the plain per-value errors dropped, by a full sort).
+fn relmse_by_definition(test: &Image, r: &Image, a: &Image, b: &Image) -> [f64; 4] {
+    let vals =
+        |img: &Image| -> Vec<f64> { img.data.iter().flat_map(|p| [p.x as f64, p.y as f64, p.z as f64]).collect() };
+    let (iv, rv, av, bv) = (vals(test), vals(r), vals(a), vals(b));
+    let n = iv.len();
+    let plain: Vec<f64> = (0..n).map(|k| (iv[k] - rv[k]).powi(2) / (rv[k] * rv[k] + 0.01)).collect();
+    let corr: Vec<f64> = (0..n).map(|k| plain[k] - (av[k] - bv[k]).powi(2) / 4.0 / (rv[k] * rv[k] + 0.01)).collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&x, &y| plain[y].total_cmp(&plain[x]));
+    let kept = &order[n / 1000..];
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let kept_mean = |v: &[f64]| kept.iter().map(|&k| v[k]).sum::<f64>() / kept.len() as f64;
+    [mean(&plain), kept_mean(&plain), mean(&corr), kept_mean(&corr)]
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * b.abs()
+}
+
+fn compare_json(args: &[&Path]) -> serde_json::Value {
+    let o = bin().arg("compare").args(args).arg("--json").output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+/// `compare` with the reference's halves: found beside it (`<stem>-a.exr`, `<stem>-b.exr`) or
+/// given with `--halves`; the corrected figures against their definitions; none without halves.
+#[test]
+fn compare_removes_the_reference_noise_with_its_halves() {
+    let d = tmpdir("compare-halves");
+    let (test, r, a, b) = synthetic_images();
+    let (t_path, r_path) = (d.join("test.exr"), d.join("reference.exr"));
+    test.write_exr(&t_path).unwrap();
+    r.write_exr(&r_path).unwrap();
+    a.write_exr(&d.join("reference-a.exr")).unwrap();
+    b.write_exr(&d.join("reference-b.exr")).unwrap();
+    let [plain, trimmed, corrected, trimmed_corrected] = relmse_by_definition(&test, &r, &a, &b);
+    assert!(corrected < plain && trimmed_corrected < trimmed && corrected > 0.0);
+
+    // Found beside the reference.
+    let j = compare_json(&[&t_path, &r_path]);
+    assert!(close(j["relmse"].as_f64().unwrap(), plain), "{j}");
+    assert!(close(j["relmse_trimmed"].as_f64().unwrap(), trimmed), "{j}");
+    assert!(close(j["relmse_corrected"].as_f64().unwrap(), corrected), "{j} vs {corrected}");
+    assert!(close(j["relmse_trimmed_corrected"].as_f64().unwrap(), trimmed_corrected), "{j}");
+    let halves = [d.join("reference-a.exr").display().to_string(), d.join("reference-b.exr").display().to_string()];
+    assert_eq!(j["reference_halves"], serde_json::json!(halves));
+    let text = bin().arg("compare").args([&t_path, &r_path]).output().unwrap();
+    let text = String::from_utf8_lossy(&text.stdout).to_string();
+    assert!(text.contains("relMSE corrected") && text.contains("relMSE trimmed corrected"), "{text}");
+    assert!(text.contains("found beside the reference") && text.contains(&halves[0]), "{text}");
+
+    // Another reference name with no halves beside it: plain figures only, said so.
+    let r2 = d.join("other.exr");
+    r.write_exr(&r2).unwrap();
+    let j = compare_json(&[&t_path, &r2]);
+    assert!(
+        j["relmse_corrected"].is_null() && j["relmse_trimmed_corrected"].is_null() && j["reference_halves"].is_null()
+    );
+    assert!(close(j["relmse"].as_f64().unwrap(), plain));
+    let o = bin().arg("compare").args([&t_path, &r2]).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(text.contains("reference halves          none") && text.contains("other-a.exr"), "{text}");
+    assert!(!text.contains("relMSE corrected"), "{text}");
+
+    // Given explicitly: the same numbers, said so.
+    let (h1, h2) = (d.join("h1.exr"), d.join("h2.exr"));
+    a.write_exr(&h1).unwrap();
+    b.write_exr(&h2).unwrap();
+    let o = bin().arg("compare").args([&t_path, &r2]).arg("--halves").args([&h1, &h2]).arg("--json").output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(close(j["relmse_corrected"].as_f64().unwrap(), corrected), "{j}");
+    assert!(close(j["relmse_trimmed_corrected"].as_f64().unwrap(), trimmed_corrected), "{j}");
+    assert_eq!(j["reference_halves"][1], h2.display().to_string());
+    let o = bin().arg("compare").args([&t_path, &r2]).arg("--halves").args([&h1, &h2]).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).contains("given with --halves"));
+    // --halves wins over the halves beside the reference: identical halves give the plain values.
+    let o =
+        bin().arg("compare").args([&t_path, &r_path]).arg("--halves").args([&h1, &h1]).arg("--json").output().unwrap();
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["relmse_corrected"], j["relmse"]);
+    assert_eq!(j["relmse_trimmed_corrected"], j["relmse_trimmed"]);
+    // The reference itself: its error is below its own noise, the corrected figure negative.
+    let j = compare_json(&[&r_path, &r_path]);
+    assert_eq!(j["relmse"], 0.0);
+    assert!(j["relmse_corrected"].as_f64().unwrap() < 0.0, "{j}");
+    let o = bin().arg("compare").args([&r_path, &r_path]).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).contains("below the reference's own noise"));
+}
+
+#[test]
+fn compare_refuses_bad_halves_in_one_line() {
+    let d = tmpdir("compare-bad-halves");
+    let (test, r, a, b) = synthetic_images();
+    let (t_path, r_path) = (d.join("test.exr"), d.join("reference.exr"));
+    test.write_exr(&t_path).unwrap();
+    r.write_exr(&r_path).unwrap();
+    // A half of the wrong size beside the reference.
+    a.write_exr(&d.join("reference-a.exr")).unwrap();
+    Image::new(40, 29).write_exr(&d.join("reference-b.exr")).unwrap();
+    let o = bin().arg("compare").args([&t_path, &r_path]).output().unwrap();
+    assert_one_line_error(&o, "reference-b.exr");
+    assert!(stderr(&o).contains("40x29") && stderr(&o).contains("40x30"), "{}", stderr(&o));
+    // The same given explicitly, and an unreadable one.
+    let compare = || {
+        let mut c = bin();
+        c.arg("compare").arg(&t_path).arg(&r_path).arg("--halves");
+        c
+    };
+    let o = compare().arg(d.join("reference-b.exr")).arg(d.join("reference-a.exr")).output().unwrap();
+    assert_one_line_error(&o, "reference-b.exr");
+    let junk = write(&d, "junk.exr", "not an EXR");
+    b.write_exr(&d.join("good-b.exr")).unwrap();
+    let o = compare().arg(d.join("good-b.exr")).arg(&junk).output().unwrap();
+    assert_one_line_error(&o, "junk.exr");
+    let o = compare().arg(&junk).output().unwrap();
+    assert_one_line_error(&o, "--halves");
+    // Only one half beside the reference: a warning, and the plain figures.
+    std::fs::remove_file(d.join("reference-b.exr")).unwrap();
+    let o = bin().arg("compare").args([&t_path, &r_path]).arg("--json").output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("warning") && stderr(&o).contains("reference-b.exr"), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(j["reference_halves"].is_null());
 }
 
 /// `bench`: every integrator on every scene, results.json with the documented fields, speed-ups
