@@ -9,15 +9,13 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use clap::Args;
 use render::film::Image;
 use render::integrator::{self, Integrator, RenderSettings, Snapshot, INTEGRATORS};
-use render::metrics;
+use render::metrics::{self, ReferenceNoise};
 use render::scene::Scene;
 use render::Error;
 
+use crate::compare::{halves_beside, read_halves};
 use crate::render_cmd::{check_budget, parse_kv, progress_bar, thread_pool};
-use crate::report::{self, BenchResults, ConvergencePoint, Meta, RunResult, SceneResult};
-
-/// The integrator speed-ups are measured against.
-const BASELINE: &str = "path";
+use crate::report::{self, fill_derived, BenchResults, ConvergencePoint, Meta, RunResult, SceneResult};
 
 /// Arguments of `bench`.
 #[derive(Args)]
@@ -35,7 +33,8 @@ pub struct BenchArgs {
     #[arg(long, allow_negative_numbers = true)]
     spp: Option<i64>,
     /// Reference image of each scene, in the order of the scenes (default: reference.exr beside
-    /// the scene file, when there is one).
+    /// the scene file, when there is one). Its halves `<stem>-a.exr` and `<stem>-b.exr` beside
+    /// it, when both exist, give the noise-corrected relMSE.
     #[arg(long)]
     reference: Vec<PathBuf>,
     /// Output folder: results.json, index.html and the images.
@@ -152,16 +151,22 @@ fn save(dir: &Path, results: &BenchResults) -> render::Result<()> {
         .map_err(|e| Error::in_file(&path, format!("cannot write: {e}")))
 }
 
-/// Speed-ups against the baseline run of the same scene.
-fn fill_speedups(scene: &mut SceneResult) {
-    let base = scene.runs.iter().find(|r| r.integrator == BASELINE).map(|r| (r.relmse, r.relmse_trimmed));
-    for r in &mut scene.runs {
-        let ratio = |b: Option<f64>, m: Option<f64>| match (b, m) {
-            (Some(b), Some(m)) if m > 0.0 => Some(b / m),
-            _ => None,
-        };
-        r.speedup = base.and_then(|(b, _)| ratio(b, r.relmse));
-        r.speedup_trimmed = base.and_then(|(_, b)| ratio(b, r.relmse_trimmed));
+/// A scene's reference and, when it has them, its halves.
+struct Reference {
+    image: Image,
+    halves: Option<Halves>,
+}
+
+/// A reference's two independent halves and the noise estimate from them.
+struct Halves {
+    a: Image,
+    b: Image,
+    noise: ReferenceNoise,
+}
+
+impl Reference {
+    fn noise(&self) -> Option<&ReferenceNoise> {
+        self.halves.as_ref().map(|h| &h.noise)
     }
 }
 
@@ -206,7 +211,16 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
                         ),
                     ));
                 }
-                Some(img)
+                // Its halves, when both lie beside it: the reference's own noise.
+                let halves = match halves_beside(r) {
+                    Some((ha, hb)) => {
+                        let (ia, ib) = read_halves(&ha, &hb, &img, r)?;
+                        let noise = ReferenceNoise::from_halves(&ia, &ib).map_err(|e| e.with_file(&hb))?;
+                        Some(Halves { a: ia, b: ib, noise })
+                    }
+                    None => None,
+                };
+                Some(Reference { image: img, halves })
             }
             None => None,
         };
@@ -253,9 +267,18 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
         let scene_dir = a.out.join(name);
         std::fs::create_dir_all(&scene_dir).map_err(|e| Error::in_file(&scene_dir, format!("cannot create: {e}")))?;
         let reference_rel = match reference {
-            Some(img) => {
-                img.write_exr(&scene_dir.join("reference.exr"))?;
+            Some(r) => {
+                r.image.write_exr(&scene_dir.join("reference.exr"))?;
                 Some(format!("{name}/reference.exr"))
+            }
+            None => None,
+        };
+        // The halves go beside the copied reference, so the folder keeps what its numbers need.
+        let halves_rel = match reference.as_ref().and_then(|r| r.halves.as_ref()) {
+            Some(h) => {
+                h.a.write_exr(&scene_dir.join("reference-a.exr"))?;
+                h.b.write_exr(&scene_dir.join("reference-b.exr"))?;
+                Some([format!("{name}/reference-a.exr"), format!("{name}/reference-b.exr")])
             }
             None => None,
         };
@@ -265,6 +288,7 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
             width: scene.film.width,
             height: scene.film.height,
             reference: reference_rel,
+            reference_halves: halves_rel,
             runs: Vec::new(),
         });
         for (integ, opt_strings) in integrators {
@@ -287,10 +311,17 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
             let mut pending: Vec<ConvergencePoint> = Vec::new();
             let mut observe = |s: &Snapshot| {
                 let Some(r) = reference else { return };
-                let (Ok(e), Ok(t)) = (metrics::relmse(s.image, r), metrics::relmse_trimmed(s.image, r)) else {
+                let Ok(m) = metrics::relmse_all(s.image, &r.image, r.noise()) else {
                     return;
                 };
-                let point = ConvergencePoint { seconds: s.seconds, spp: s.spp, relmse: e, relmse_trimmed: t };
+                let point = ConvergencePoint {
+                    seconds: s.seconds,
+                    spp: s.spp,
+                    relmse: m.plain,
+                    relmse_trimmed: m.trimmed,
+                    relmse_corrected: m.corrected,
+                    relmse_trimmed_corrected: m.trimmed_corrected,
+                };
                 if s.training {
                     // A smaller sample count starts a new iteration: the held points were discarded.
                     if pending.last().is_some_and(|p| p.spp >= s.spp) {
@@ -312,9 +343,9 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
             }
             let exr_rel = format!("{name}/{}.exr", integ.name());
             out.image.write_exr(&a.out.join(&exr_rel))?;
-            let (relmse, relmse_trimmed) = match reference {
-                Some(r) => (Some(metrics::relmse(&out.image, r)?), Some(metrics::relmse_trimmed(&out.image, r)?)),
-                None => (None, None),
+            let m = match reference {
+                Some(r) => Some(metrics::relmse_all(&out.image, &r.image, r.noise())?),
+                None => None,
             };
             let run = RunResult {
                 integrator: integ.name().to_string(),
@@ -324,15 +355,17 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
                 seconds_training: out.seconds_training,
                 seconds_rendering: out.seconds_rendering,
                 seconds_total: out.seconds_training + out.seconds_rendering,
-                relmse,
-                relmse_trimmed,
-                speedup: None,
-                speedup_trimmed: None,
+                relmse: m.map(|m| m.plain),
+                relmse_trimmed: m.map(|m| m.trimmed),
+                relmse_corrected: m.and_then(|m| m.corrected),
+                relmse_trimmed_corrected: m.and_then(|m| m.trimmed_corrected),
                 guiding_memory_bytes: out.guiding_memory_bytes,
                 cache_records: out.cache_records,
                 training_passes: out.training_passes,
                 nonfinite_samples: out.nonfinite_samples,
                 convergence,
+                // The ratios against path: fill_derived below.
+                ..RunResult::default()
             };
             if !a.quiet {
                 eprintln!(
@@ -341,15 +374,18 @@ pub fn run(a: BenchArgs) -> render::Result<()> {
                     run.spp,
                     run.seconds_total,
                     run.seconds_training,
-                    match (run.relmse, run.relmse_trimmed) {
-                        (Some(e), Some(t)) => format!(", relMSE {e:.4e}, trimmed {t:.4e}"),
+                    match (run.relmse, run.relmse_trimmed, run.relmse_trimmed_corrected) {
+                        (Some(e), Some(t), Some(c)) => {
+                            format!(", relMSE {e:.4e}, trimmed {t:.4e}, trimmed noise-corrected {c:.4e}")
+                        }
+                        (Some(e), Some(t), None) => format!(", relMSE {e:.4e}, trimmed {t:.4e}"),
                         _ => String::new(),
                     }
                 );
             }
             let current = results.scenes.last_mut().expect("the scene was pushed above");
             current.runs.push(run);
-            fill_speedups(current);
+            fill_derived(current);
             save(&a.out, &results)?;
         }
     }

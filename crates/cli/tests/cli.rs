@@ -608,6 +608,107 @@ fn bench_writes_results_and_report() {
     assert!(out.join("index.html").is_file() && out.join("sphere/ppg-relmse.png").is_file());
     let md = std::fs::read_to_string(dir.join("RESULTS.md")).unwrap();
     assert!(md.contains("| ppg |") && md.contains("## Analysis"), "{md}");
+    // No halves beside this reference: no noise-corrected figures, trimmed is the headline.
+    assert!(scenes[0]["reference_halves"].is_null());
+    for r in runs {
+        assert!(r["relmse_corrected"].is_null() && r["speedup_trimmed_corrected"].is_null(), "{r}");
+        assert!(r["per_sample_gain_trimmed"].as_f64().is_some() && r["cost_ratio"].as_f64().is_some(), "{r}");
+    }
+    assert!(md.contains("on the headline metric, trimmed relMSE (no reference had halves)"), "{md}");
+}
+
+/// `bench` with a reference that has halves beside it (`<stem>-a.exr`, `<stem>-b.exr`): the
+/// noise-corrected figures against their definitions, the decomposition of the speed-ups into
+/// per-sample gain, cost ratio and training share, and the halves copied into the folder.
+#[test]
+fn bench_reports_noise_corrected_figures_and_where_the_time_goes() {
+    let dir = tmpdir("bench-halves");
+    let scene = write(&dir, "sphere.xml", SMALL_SCENE);
+    // The halves: two independent renders; the reference their mean.
+    let render_half = |seed: &str, name: &str| {
+        let o = bin()
+            .args(["render", scene.to_str().unwrap(), "--spp", "128", "--seed", seed, "--quiet", "-o"])
+            .arg(dir.join(name))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        Image::read_exr(&dir.join(name)).unwrap()
+    };
+    let (a, b) = (render_half("101", "sphere-ref-a.exr"), render_half("202", "sphere-ref-b.exr"));
+    let mut reference = a.clone();
+    for (p, q) in reference.data.iter_mut().zip(&b.data) {
+        *p = (*p + *q) * 0.5;
+    }
+    let reference_path = dir.join("sphere-ref.exr");
+    reference.write_exr(&reference_path).unwrap();
+    let out = dir.join("out");
+    let o = bin()
+        .args(["bench", scene.to_str().unwrap(), "--integrators", "path,vorba,ppg", "--spp", "8", "--quiet"])
+        .arg("--reference")
+        .arg(&reference_path)
+        .arg("--out")
+        .arg(&out)
+        .args(["--opt", "vorba:passes=1", "--opt", "vorba:photons=2000", "--opt", "vorba:importons=2000"])
+        .args(["--markdown", dir.join("RESULTS.md").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    let s = &results["scenes"][0];
+    assert_eq!(s["reference_halves"], serde_json::json!(["sphere/reference-a.exr", "sphere/reference-b.exr"]));
+    let copied_a = Image::read_exr(&out.join("sphere/reference-a.exr")).unwrap();
+    assert_eq!(copied_a.data, a.data, "the halves are copied as they are");
+    let runs = s["runs"].as_array().unwrap();
+    let path = &runs[0];
+    let f = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{k} missing in {r}"));
+    for r in runs {
+        // The four figures against their definitions, from the EXRs.
+        let img = Image::read_exr(&out.join(r["exr"].as_str().unwrap())).unwrap();
+        let [plain, trimmed, corrected, trimmed_corrected] = relmse_by_definition(&img, &reference, &a, &b);
+        assert!(close(f(r, "relmse"), plain) && close(f(r, "relmse_trimmed"), trimmed), "{r}");
+        assert!(close(f(r, "relmse_corrected"), corrected), "{r}: {corrected}");
+        assert!(close(f(r, "relmse_trimmed_corrected"), trimmed_corrected), "{r}: {trimmed_corrected}");
+        assert!(corrected < plain, "the reference's noise is removed");
+        // The convergence points carry the corrected figures too; the last is the final image.
+        let conv = r["convergence"].as_array().unwrap();
+        assert!(conv.iter().all(|p| p["relmse_corrected"].as_f64().is_some()), "{r}");
+        // The decomposition, from the run's own numbers.
+        let cost = (f(r, "seconds_rendering") / f(r, "spp")) / (f(path, "seconds_rendering") / f(path, "spp"));
+        let share = f(r, "seconds_training") / f(r, "seconds_total");
+        assert!(close(f(r, "cost_ratio"), cost) && close(f(r, "training_share"), share), "{r}");
+        for suffix in ["", "_trimmed", "_corrected", "_trimmed_corrected"] {
+            let (rp, rm) = (f(path, &format!("relmse{suffix}")), f(r, &format!("relmse{suffix}")));
+            if rp <= 0.0 || rm <= 0.0 {
+                assert!(r[format!("per_sample_gain{suffix}")].is_null(), "{r}");
+                continue;
+            }
+            let measured = rp / rm;
+            let gain = rp * f(path, "spp") / (rm * f(r, "spp"));
+            assert!(close(f(r, &format!("speedup{suffix}")), measured), "{suffix}: {r}");
+            assert!(close(f(r, &format!("per_sample_gain{suffix}")), gain), "{suffix}: {r}");
+            // Equal-time = gain ÷ cost × (1 − share) (÷ path's 1 − share, 1 but for microseconds
+            // of set-up), which is the measured speed-up times total(path)/total(this).
+            let equal_time = f(r, &format!("equal_time_speedup{suffix}"));
+            let path_share = f(path, "seconds_training") / f(path, "seconds_total");
+            assert!(path_share < 0.01, "path trains for (almost) nothing: {path}");
+            assert!(close(equal_time, gain / cost * (1.0 - share) / (1.0 - path_share)), "{suffix}: {r}");
+            assert!(close(equal_time, measured * f(path, "seconds_total") / f(r, "seconds_total")), "{suffix}: {r}");
+        }
+    }
+    let md = std::fs::read_to_string(dir.join("RESULTS.md")).unwrap();
+    assert!(md.contains("on the headline metric, trimmed noise-corrected relMSE:"), "{md}");
+    assert!(md.contains("| trimmed, noise-corrected (headline) | path |"), "{md}");
+    assert!(
+        md.contains("| sphere | vorba (passes=1, photons=2000, importons=2000) |") && md.contains("| sphere | ppg |"),
+        "{md}"
+    );
+    assert!(md.contains(equal_time_note_spp()), "{md}");
+    assert!(md.contains("with halves `sphere/reference-a.exr`, `sphere/reference-b.exr`"), "{md}");
+    // `report` regenerates the same numbers from results.json.
+    let o = bin().arg("report").arg(&out).arg("--markdown").arg(dir.join("again.md")).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(dir.join("again.md")).unwrap(), md);
 }
 
 #[test]
@@ -637,6 +738,19 @@ fn bad_bench_input_gives_one_line_errors() {
         &bin().args(["bench", s, "--spp", "1", "--reference", r.to_str().unwrap(), "--out", o]).output().unwrap(),
         "small.exr",
     );
+    // A reference of the right size whose half beside it is not.
+    let good = dir.join("good.exr");
+    assert!(bin()
+        .args(["render", s, "--spp", "1", "--quiet", "-o", good.to_str().unwrap()])
+        .status()
+        .unwrap()
+        .success());
+    std::fs::copy(&good, dir.join("good-a.exr")).unwrap();
+    std::fs::copy(&r, dir.join("good-b.exr")).unwrap();
+    assert_one_line_error(
+        &bin().args(["bench", s, "--spp", "1", "--reference", good.to_str().unwrap(), "--out", o]).output().unwrap(),
+        "good-b.exr",
+    );
     assert_one_line_error(&bin().args(["bench", s, "--out", o]).output().unwrap(), "required");
     assert_one_line_error(&bin().args(["bench", s, "--time", "-3", "--out", o]).output().unwrap(), "--time");
     assert_one_line_error(
@@ -654,4 +768,9 @@ fn bad_bench_input_gives_one_line_errors() {
             .unwrap(),
         "ppg",
     );
+}
+
+/// The report's note for a bench at equal samples (crates/cli/src/report/markdown.rs).
+fn equal_time_note_spp() -> &'static str {
+    "This bench is at equal samples: the measured speed-up compares equal spp"
 }

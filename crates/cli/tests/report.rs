@@ -59,43 +59,92 @@ fn noisy(reference: &Image, sigma: f32, seed: u64) -> Image {
     img
 }
 
-/// A bench directory: scene "cbox" with a reference and three runs of decreasing noise, and a
-/// scene without a reference whose directory name needs URL escaping. Returns the directory
-/// and the relMSE of each cbox run, computed with render::metrics.
-fn synthetic_dir(name: &str) -> (PathBuf, Vec<f64>) {
+/// The noise-corrected figures of the synthetic cbox runs, as the test computes them, and the
+/// ratios it expects the report to show.
+struct Expected {
+    /// relMSE of each cbox run (path, vorba, ppg).
+    relmse: Vec<f64>,
+    /// Trimmed noise-corrected relMSE of each run.
+    trimmed_corrected: Vec<f64>,
+    /// vorba's per-sample gain, cost ratio, training share, equal-time and measured speed-up on
+    /// the trimmed noise-corrected relMSE, computed here from the runs' numbers.
+    vorba: [f64; 5],
+}
+
+/// The reference's halves: A = R·(1 + s·u), B = R·(1 − s·u) with u uniform in [−1, 1], so
+/// R = (A+B)/2 and (A−B)²/4 = (s·u·R)², about s²/3·R² on average.
+fn halves(reference: &Image, s: f32, seed: u64) -> (Image, Image) {
+    let u = noisy(
+        &Image { width: reference.width, height: reference.height, data: vec![Rgb::splat(1.0); reference.data.len()] },
+        s,
+        seed,
+    );
+    let (mut a, mut b) = (reference.clone(), reference.clone());
+    for ((pa, pb), k) in a.data.iter_mut().zip(b.data.iter_mut()).zip(&u.data) {
+        let d = *k - Rgb::splat(1.0);
+        *pa *= Rgb::splat(1.0) + d;
+        *pb *= Rgb::splat(1.0) - d;
+    }
+    (a, b)
+}
+
+/// A bench directory: scene "cbox" with a reference, its halves and three runs of decreasing
+/// noise (ppg's below the reference's own noise), and a scene without a reference whose
+/// directory name needs URL escaping. The runs hold what a bench measures (no derived ratios,
+/// as in results.json files written before they existed: the report derives them).
+fn synthetic_dir(name: &str) -> (PathBuf, Expected) {
     let dir = tmpdir(name);
     std::fs::create_dir_all(dir.join("cbox")).unwrap();
     std::fs::create_dir_all(dir.join("sky #1")).unwrap();
     let reference = reference_image();
     reference.write_exr(&dir.join("cbox/reference.exr")).unwrap();
-    let runs = [("path", 0.4f32, 0.0), ("vorba", 0.2, 3.0), ("ppg", 0.1, 2.0)];
-    let mut relmses = vec![];
+    // Half-to-half noise of 15 %: (A−B)²/4 ≈ 0.0075·R², more than ppg's 10 % noise (0.0033·R²)
+    // and less than vorba's 20 % (0.0133·R²).
+    let (ha, hb) = halves(&reference, 0.15, 99);
+    ha.write_exr(&dir.join("cbox/reference-a.exr")).unwrap();
+    hb.write_exr(&dir.join("cbox/reference-b.exr")).unwrap();
+    let noise = metrics::ReferenceNoise::from_halves(&ha, &hb).unwrap();
+    // (integrator, noise, training seconds, rendering seconds, spp)
+    let runs = [("path", 0.4f32, 0.0, 10.0, 128u32), ("vorba", 0.2, 3.0, 7.0, 112), ("ppg", 0.1, 2.0, 8.0, 96)];
+    let mut measured = vec![];
     let mut run_values = vec![];
-    let path_errors = {
-        let img = noisy(&reference, runs[0].1, 1);
-        (metrics::relmse(&img, &reference).unwrap(), metrics::relmse_trimmed(&img, &reference).unwrap())
-    };
-    for (i, (integrator, sigma, training)) in runs.iter().enumerate() {
+    for (i, (integrator, sigma, training, rendering, spp)) in runs.iter().enumerate() {
         let img = noisy(&reference, *sigma, 1 + i as u64);
         img.write_exr(&dir.join(format!("cbox/{integrator}.exr"))).unwrap();
-        let rel = metrics::relmse(&img, &reference).unwrap();
-        let trimmed = metrics::relmse_trimmed(&img, &reference).unwrap();
-        relmses.push(rel);
+        let m = metrics::relmse_all(&img, &reference, Some(&noise)).unwrap();
+        measured.push(m);
+        let (rc, tc) = (m.corrected.unwrap(), m.trimmed_corrected.unwrap());
         let convergence: Vec<Value> = [1.0f64, 2.0, 4.0, 8.0]
             .iter()
-            .map(|t| json!({"seconds": t + training, "spp": (16.0 * t) as u32, "relmse": rel * 8.0 / t, "relmse_trimmed": trimmed * 8.0 / t}))
+            .map(|t| {
+                json!({"seconds": t + training, "spp": (16.0 * t) as u32, "relmse": m.plain * 8.0 / t,
+                       "relmse_trimmed": m.trimmed * 8.0 / t, "relmse_corrected": rc * 8.0 / t,
+                       "relmse_trimmed_corrected": tc * 8.0 / t})
+            })
             .collect();
         run_values.push(json!({
             "integrator": integrator, "opts": if *integrator == "ppg" { vec!["sd_tree_max=4000"] } else { vec![] },
-            "exr": format!("cbox/{integrator}.exr"), "spp": 128 - 16 * i as u32,
-            "seconds_training": training, "seconds_rendering": 10.0 - training, "seconds_total": 10.0,
-            "relmse": rel, "relmse_trimmed": trimmed,
-            "speedup": path_errors.0 / rel, "speedup_trimmed": path_errors.1 / trimmed,
+            "exr": format!("cbox/{integrator}.exr"), "spp": spp,
+            "seconds_training": training, "seconds_rendering": rendering, "seconds_total": training + rendering,
+            "relmse": m.plain, "relmse_trimmed": m.trimmed,
+            "relmse_corrected": rc, "relmse_trimmed_corrected": tc,
+            "speedup": measured[0].plain / m.plain, "speedup_trimmed": measured[0].trimmed / m.trimmed,
             "guiding_memory_bytes": if i == 0 { 0 } else { 1_000_000 * i as u64 },
             "cache_records": 100 * i, "training_passes": 3 * i, "nonfinite_samples": 0,
             "convergence": convergence,
         }));
     }
+    let tc: Vec<f64> = measured.iter().map(|m| m.trimmed_corrected.unwrap()).collect();
+    assert!(tc[0] > 0.0 && tc[1] > 0.0 && tc[2] < 0.0, "ppg below the reference's noise: {tc:?}");
+    let measured_speedup = tc[0] / tc[1];
+    let gain = tc[0] * 128.0 / (tc[1] * 112.0);
+    let cost = (7.0 / 112.0) / (10.0 / 128.0);
+    let share = 3.0 / 10.0;
+    let expected = Expected {
+        relmse: measured.iter().map(|m| m.plain).collect(),
+        trimmed_corrected: tc,
+        vorba: [gain, cost, share, gain / cost * (1.0 - share), measured_speedup],
+    };
     noisy(&reference, 0.3, 9).write_exr(&dir.join("sky #1/path.exr")).unwrap();
     let results = json!({
         "meta": {
@@ -107,7 +156,8 @@ fn synthetic_dir(name: &str) -> (PathBuf, Vec<f64>) {
         },
         "scenes": [
             {"name": "cbox", "xml": "scenes/cbox/scene.xml", "width": W, "height": H,
-             "reference": "cbox/reference.exr", "runs": run_values},
+             "reference": "cbox/reference.exr", "reference_halves": ["cbox/reference-a.exr", "cbox/reference-b.exr"],
+             "runs": run_values},
             {"name": "sky </script> & <b>co</b>", "xml": "scenes/sky #1.xml", "width": W, "height": H, "reference": null,
              "runs": [{
                 "integrator": "path", "opts": [], "exr": "sky #1/path.exr", "spp": 64,
@@ -119,7 +169,7 @@ fn synthetic_dir(name: &str) -> (PathBuf, Vec<f64>) {
         ],
     });
     std::fs::write(dir.join("results.json"), serde_json::to_string_pretty(&results).unwrap()).unwrap();
-    (dir, relmses)
+    (dir, expected)
 }
 
 fn report(dir: &Path) -> Output {
@@ -271,12 +321,31 @@ window.addEventListener("load", function () {
     out.push("exposure=" + (f.getAttribute("slope") === "2" && /url\(/.test(i.style.filter) && m.style.filter === "none"));
     first.dispatchEvent(new MouseEvent("dblclick", { bubbles: true }));
     out.push("fit=" + imgs.every(function (img, j) { return Math.abs(tf(img).s / before[j].s - 1) < 1e-4; }));
+    var lines = function () { return sec.querySelector("svg.plot").querySelectorAll("polyline").length; };
+    var kind = sec.querySelector("select.plot-kind");
+    var corrected = lines();
+    kind.value = "plain";
+    kind.dispatchEvent(new Event("change"));
+    var plot = sec.querySelector("svg.plot");
+    out.push("plotSwitch=" + (corrected === 4 && lines() === 6 && plot.getAttribute("data-kind") === "plain" &&
+      sec.querySelectorAll("svg.plot").length === 1));
   } catch (e) {
     out.push("exception=" + e.message);
   }
   document.body.dataset.interaction = out.join(",");
 });
 "#;
+
+/// `x` as the report writes relMSE values: `8.568e-05`.
+fn render_sci(x: f64) -> String {
+    let s = format!("{x:.3e}");
+    let (m, e) = s.split_once('e').unwrap();
+    let (sign, digits) = match e.strip_prefix('-') {
+        Some(d) => ('-', d),
+        None => ('+', e),
+    };
+    format!("{m}e{sign}{digits:0>2}")
+}
 
 /// Console messages Chromium logged (none are expected: the page writes no console output).
 fn console_lines(stderr: &str) -> Vec<&str> {
@@ -307,7 +376,8 @@ fn png(dir: &Path, rel: &str) -> Vec<[u8; 3]> {
 
 #[test]
 fn report_writes_a_page_that_checks_itself_ok() {
-    let (dir, relmses) = synthetic_dir("ok");
+    let (dir, expected) = synthetic_dir("ok");
+    let relmses = &expected.relmse;
     let o = report(&dir);
     assert!(o.status.success(), "report failed: {}", stderr(&o));
     let stems = ["cbox/path", "cbox/vorba", "cbox/ppg"];
@@ -343,10 +413,37 @@ fn report_writes_a_page_that_checks_itself_ok() {
     assert!(relmses[0] > relmses[1] && relmses[1] > relmses[2], "{relmses:?}");
     assert!(b[0] > b[1] && b[1] > b[2], "map brightness should follow relMSE: {b:?}");
 
-    // The Markdown report.
+    // The Markdown report: the decomposition on the headline metric (trimmed noise-corrected),
+    // derived by the report from the measured numbers (results.json holds no ratios but speed-ups).
     let md = std::fs::read_to_string(dir.join("RESULTS.md")).unwrap();
     assert!(md.contains("| ppg (sd_tree_max=4000) | 96 |"), "{md}");
     assert!(md.ends_with("## Analysis\n\n(written by hand after the run)\n"));
+    let [gain, cost, share, equal_time, measured] = expected.vorba;
+    let x = |v: f64| format!("{v:.2}×");
+    let decomposition = format!(
+        "| cbox | vorba | {} | {} | {:.1} % | {} | {} |",
+        x(gain),
+        x(cost),
+        100.0 * share,
+        x(equal_time),
+        x(measured)
+    );
+    assert_eq!(x(cost), "0.80×");
+    assert!(md.contains(&decomposition), "{decomposition} not in {md}");
+    assert!(md.contains("on the headline metric, trimmed noise-corrected relMSE:"), "{md}");
+    assert!(
+        md.contains(
+            "| trimmed, noise-corrected (headline) | ppg (sd_tree_max=4000) | below reference noise | — | — | — |"
+        ),
+        "{md}"
+    );
+    assert!(md.contains(&format!(
+        "| trimmed, noise-corrected (headline) | vorba | {} | {} | {} |",
+        render_sci(expected.trimmed_corrected[1]),
+        x(measured),
+        x(gain)
+    )));
+    assert!(md.contains("halves `cbox/reference-a.exr`, `cbox/reference-b.exr`"), "{md}");
 
     // The page's data: every image, escaped so that no scene name can close the script.
     let html = std::fs::read_to_string(dir.join("index.html")).unwrap();
@@ -365,10 +462,31 @@ fn report_writes_a_page_that_checks_itself_ok() {
     assert!(dom.contains("src=\"cbox/reference.png\""));
     assert!(dom.contains("src=\"sky%20%231/path.png\""), "escaped path of the second scene");
     assert!(dom.contains("sky &lt;/script&gt; &amp; &lt;b&gt;co&lt;/b&gt;"), "scene name shown as text");
-    // Plots drawn (one polyline per run and metric for cbox), table with a highlighted best.
-    assert_eq!(dom.matches("<polyline").count(), 6, "convergence lines");
+    // Plots drawn: noise-corrected for cbox, one polyline per run and metric but for ppg, whose
+    // corrected values are below the reference's noise (≤ 0, off a log scale).
+    assert_eq!(dom.matches("<polyline").count(), 4, "convergence lines");
     assert_eq!(dom.matches("<svg class=\"plot\"").count(), 2);
+    assert!(dom.contains("data-kind=\"corrected\""), "cbox plots the noise-corrected relMSE");
     assert!(dom.contains("class=\"best\""));
+    // The tables: runs, errors by variant, and the decomposition with the numbers computed here.
+    for class in ["results runs", "results errors", "results decomposition"] {
+        assert!(dom.contains(&format!("<table class=\"{class}\">")), "{class} table missing");
+    }
+    assert_eq!(dom.matches("<table class=\"results errors\">").count(), 1, "no error table without a reference");
+    assert_eq!(dom.matches("<tr class=\"block-start\"").count(), 4, "four relMSE variants for cbox");
+    let row_start = dom.find("<table class=\"results decomposition\">").unwrap();
+    let table = &dom[row_start..row_start + dom[row_start..].find("</table>").unwrap()];
+    let vorba_row = &table[table.find("vorba").expect("a vorba row")..];
+    let vorba_row = &vorba_row[..vorba_row.find("</tr>").unwrap()];
+    let cells = [x(gain), x(cost), format!("{:.1} %", 100.0 * share), x(equal_time), x(measured)];
+    let want: String = cells
+        .iter()
+        .enumerate()
+        .map(|(i, c)| if i == 3 { format!("<td class=\"strong\">{c}</td>") } else { format!("<td>{c}</td>") })
+        .collect();
+    assert!(vorba_row.ends_with(&want), "decomposition row {vorba_row:?} should end with {want:?}");
+    assert!(dom.contains(">below reference noise<"), "ppg's corrected relMSE is below the reference's noise");
+    assert!(dom.contains("class=\"note below-noise\""));
     assert!(console_lines(&err).is_empty(), "console output: {:?}", console_lines(&err));
 
     // Images shown, maps hidden (first occurrence = the grid cell).
@@ -378,8 +496,11 @@ fn report_writes_a_page_that_checks_itself_ok() {
     }
 
     // Started in map mode and zoomed in 4×: still ok, maps shown, every view 4× larger.
-    let (dom4, err) = run_chromium(&chromium, &file_url(&index, "?mode=map&zoom=4&show=b"), &["--dump-dom"]);
+    let (dom4, err) = run_chromium(&chromium, &file_url(&index, "?mode=map&zoom=4&show=b&plot=plain"), &["--dump-dom"]);
     assert_eq!(body_status(&dom4).as_deref(), Some("ok"), "map mode; chromium stderr:\n{err}");
+    // The plain relMSE plot: every run's two lines.
+    assert_eq!(dom4.matches("<polyline").count(), 6, "plain convergence lines");
+    assert!(dom4.contains("data-kind=\"plain\"") && !dom4.contains("data-kind=\"corrected\""));
     for s in stems {
         assert!(img_tag(&dom4, &format!("{s}.png")).contains("class=\"hidden\""), "{s}.png shown in map mode");
         assert!(!img_tag(&dom4, &format!("{s}-relmse.png")).contains("hidden"), "{s} map hidden in map mode");
@@ -394,9 +515,17 @@ fn report_writes_a_page_that_checks_itself_ok() {
     let (dom, err) = run_chromium(&chromium, &file_url(&probe, ""), &["--dump-dom"]);
     assert_eq!(body_status(&dom).as_deref(), Some("ok"), "interaction page; chromium stderr:\n{err}");
     let result = attr(&dom, "data-interaction").unwrap_or_default();
-    for want in
-        ["zoom=true", "sync=true", "pan=true", "panSync=true", "flip=true", "maps=true", "exposure=true", "fit=true"]
-    {
+    for want in [
+        "zoom=true",
+        "sync=true",
+        "pan=true",
+        "panSync=true",
+        "flip=true",
+        "maps=true",
+        "exposure=true",
+        "fit=true",
+        "plotSwitch=true",
+    ] {
         assert!(result.split(',').any(|r| r == want), "{want} not in {result:?}");
     }
 

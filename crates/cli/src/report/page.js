@@ -48,6 +48,12 @@
   }
   const fixed = (x, d) => (finite(x) ? x.toFixed(d) : "—");
   const speed = (x) => (finite(x) ? x.toFixed(2) + "×" : "—");
+  const percent = (x) => (finite(x) ? (100 * x).toFixed(1) + " %" : "—");
+  /** A relMSE cell: the value, or the words for a noise-corrected value ≤ 0. */
+  const relText = (x) => (finite(x) && x <= 0 ? DATA.below_noise : sci(x));
+  /** A scene's headline variant (first listed) and whether some corrected value is ≤ 0. */
+  const headlineOf = (s) => s.variants[0];
+  const belowNoise = (s) => s.runs.some((r) => [r.relmse_corrected, r.relmse_trimmed_corrected].some((x) => finite(x) && x <= 0));
   const mb = (b) => (b / 1e6).toFixed(3);
   function budgetText(meta) {
     const b = String(meta.budget);
@@ -356,10 +362,17 @@
         const num = [];
         if (it.run) {
           num.push(it.run.spp + " spp");
-          if (finite(it.run.relmse)) num.push(sci(it.run.relmse));
-          if (finite(it.run.speedup)) num.push(speed(it.run.speedup));
+          // The headline metric (named in the cell's tooltip).
+          const h = headlineOf(s);
+          if (h) {
+            const e = it.run["relmse" + h.suffix], sp = it.run["speedup" + h.suffix];
+            if (finite(e)) num.push(relText(e));
+            if (finite(sp)) num.push(speed(sp));
+          }
         }
-        const cell = el("figure", { class: "cell", title: "click: show as A, shift-click: as B" },
+        const h = headlineOf(s);
+        const cell = el("figure", { class: "cell", title: "click: show as A, shift-click: as B" +
+          (it.run && h ? "; numbers: spp, " + h.name + ", its speed-up vs path" : "") },
           v.el,
           el("figcaption", {},
             el("span", { class: "name", title: it.label }, it.run ? el("span", { class: "dot", style: "background:" + colourOf(it.run.integrator) }) : null, it.label),
@@ -403,7 +416,27 @@
           this.flipButton,
           el("label", {}, hover, " hover shows B")),
         this.abView.el);
-      const plotPanel = el("div", { class: "panel" }, el("h3", { text: "convergence" }), this.plot());
+      // The plot shows one pair (solid and dashed trimmed): noise-corrected where the reference
+      // has halves, else plain; a choice switches between them.
+      const corrected = s.variants.some((v) => v.corrected);
+      this.plotKind = corrected && PARAMS.get("plot") !== "plain" ? "corrected" : "plain";
+      this.plotEl = this.plot();
+      const plotHead = el("h3", { text: "convergence" });
+      if (corrected) {
+        const pick = el("select", { class: "plot-kind", title: "which relMSE the plot shows" },
+          el("option", { value: "corrected", text: "noise-corrected" }),
+          el("option", { value: "plain", text: "plain" }));
+        pick.value = this.plotKind;
+        pick.addEventListener("change", () => {
+          this.plotKind = pick.value;
+          const fresh = this.plot();
+          this.plotEl.replaceWith(fresh);
+          this.plotEl = fresh;
+          pick.blur();
+        });
+        plotHead.append(" ", pick);
+      }
+      const plotPanel = el("div", { class: "panel" }, plotHead, this.plotEl);
       sec.append(el("div", { class: "lower" }, abPanel, plotPanel));
       sec.append(this.table());
       this.apply();
@@ -432,11 +465,16 @@
 
     /** The log-log convergence plot as inline SVG. */
     plot() {
-      const W = 640, H = 360, L = 58, Rm = 138, T = 26, B = 44;
+      const W = 640, H = 374, L = 58, Rm = 138, T = 26, B = 58;
+      const corr = this.plotKind === "corrected";
+      const KEY = corr ? "relmse_corrected" : "relmse", TKEY = corr ? "relmse_trimmed_corrected" : "relmse_trimmed";
+      const what = corr ? "noise-corrected relMSE" : "relMSE";
       const root = svg("svg", { class: "plot", viewBox: "0 0 " + W + " " + H, role: "img",
-        "aria-label": "relMSE against time, log-log" });
+        "aria-label": what + " against time, log-log", "data-kind": this.plotKind });
+      // Values ≤ 0 (below the reference's noise) have no place on a log scale: left out.
+      const positive = (p, k) => finite(p[k]) && p[k] > 0;
       const series = this.s.runs
-        .map((r) => ({ r, pts: r.convergence.filter((p) => p.seconds > 0 && p.relmse > 0 && finite(p.relmse)) }))
+        .map((r) => ({ r, pts: r.convergence.filter((p) => p.seconds > 0 && (positive(p, KEY) || positive(p, TKEY))) }))
         .filter((x) => x.pts.length > 0);
       if (series.length === 0) {
         root.append(svg("text", { x: W / 2, y: H / 2, "text-anchor": "middle", text:
@@ -446,8 +484,8 @@
       const xs = [], ys = [];
       for (const { pts } of series) for (const p of pts) {
         xs.push(p.seconds);
-        ys.push(p.relmse);
-        if (p.relmse_trimmed > 0 && finite(p.relmse_trimmed)) ys.push(p.relmse_trimmed);
+        if (positive(p, KEY)) ys.push(p[KEY]);
+        if (positive(p, TKEY)) ys.push(p[TKEY]);
       }
       const range = (v) => {
         let a = Math.log10(Math.min(...v)), b = Math.log10(Math.max(...v));
@@ -500,10 +538,16 @@
       }
       g.append(svg("line", { class: "axis", x1: L, x2: W - Rm, y1: H - B, y2: H - B }));
       g.append(svg("line", { class: "axis", x1: L, x2: L, y1: T, y2: H - B }));
-      g.append(svg("text", { x: (L + W - Rm) / 2, y: H - 8, "text-anchor": "middle", text: "time (s, training included)" }));
+      g.append(svg("text", { x: (L + W - Rm) / 2, y: H - B + 36, "text-anchor": "middle", text: "time (s, training included)" }));
       g.append(svg("text", { x: 14, y: (T + H - B) / 2, "text-anchor": "middle",
-        transform: "rotate(-90 14 " + (T + H - B) / 2 + ")", text: "relMSE" }));
-      g.append(svg("text", { class: "title", x: L, y: 16, text: "relMSE against time, log-log" }));
+        transform: "rotate(-90 14 " + (T + H - B) / 2 + ")", text: what }));
+      g.append(svg("text", { class: "title", x: L, y: 16, text: what + " against time, log-log" }));
+      // Say so when values below the reference's noise (≤ 0) had to be left out.
+      const dropped = this.s.runs.some((r) => r.convergence.some((p) => p.seconds > 0 && finite(p[KEY]) && p[KEY] <= 0 ||
+        finite(p[TKEY]) && p[TKEY] <= 0));
+      if (dropped) {
+        g.append(svg("text", { class: "plot-note", x: L, y: H - 5, text: "values ≤ 0 (below the reference's own noise) are left out" }));
+      }
       // Lines: solid relMSE, dashed trimmed.
       for (const { r, pts } of series) {
         const c = colourOf(r.integrator);
@@ -515,12 +559,12 @@
           for (const p of ok) {
             const dot = svg("circle", { cx: X(p.seconds).toFixed(1), cy: Y(p[key]).toFixed(1), r: dash ? 1.8 : 2.6, fill: c });
             dot.append(svg("title", { text: r.integrator + ": " + p.seconds.toFixed(2) + " s, " + p.spp + " spp, " +
-              (dash ? "trimmed " : "") + "relMSE " + sci(p[key]) }));
+              (dash ? "trimmed " : "") + what + " " + sci(p[key]) }));
             g.append(dot);
           }
         };
-        line("relmse", false);
-        line("relmse_trimmed", true);
+        line(KEY, false);
+        line(TKEY, true);
       }
       // Legend, top right.
       const rows = series.length + 2, lw = Rm - 14, lh = 16 * rows + 10;
@@ -533,56 +577,118 @@
       });
       const y2 = ly + 14 + 16 * series.length;
       leg.append(svg("line", { x1: lx + 8, x2: lx + 30, y1: y2 - 4, y2: y2 - 4, stroke: "#c8c8cc", "stroke-width": 2 }));
-      leg.append(svg("text", { class: "legend", x: lx + 36, y: y2, text: "relMSE" }));
+      leg.append(svg("text", { class: "legend", x: lx + 36, y: y2, text: corr ? "corrected" : "relMSE" }));
       leg.append(svg("line", { x1: lx + 8, x2: lx + 30, y1: y2 + 12, y2: y2 + 12, stroke: "#c8c8cc", "stroke-width": 1.4, "stroke-dasharray": "5 4" }));
       leg.append(svg("text", { class: "legend", x: lx + 36, y: y2 + 16, text: "trimmed" }));
       root.append(leg);
       return root;
     }
 
-    /** The results table, best value per column highlighted. */
+    /** The scene's tables: how each run spent its time, then its errors and speed-ups by relMSE
+     * variant (headline first); best value per column (per variant block) highlighted. */
     table() {
       const runs = this.s.runs;
       // [the value as shown (ties and zeros as the reader sees them), which is best ("min"/"max"/
       // null), whether only values > 0 compete, text]
       const shown = (x, d) => (finite(x) ? Number(x.toFixed(d)) : null);
-      const cols = [
+      const perSpp = (r) => (r.spp > 0 ? 1e3 * r.seconds_rendering / r.spp : null);
+      const runCols = [
         [(r) => r.spp, "max", false, (r) => String(r.spp)],
         [(r) => shown(r.seconds_training, 2), "min", true, (r) => fixed(r.seconds_training, 2)],
         [(r) => shown(r.seconds_total, 2), "min", false, (r) => fixed(r.seconds_total, 2)],
-        [(r) => (finite(r.relmse) ? Number(r.relmse.toPrecision(4)) : null), "min", false, (r) => sci(r.relmse)],
-        [(r) => (finite(r.relmse_trimmed) ? Number(r.relmse_trimmed.toPrecision(4)) : null), "min", false, (r) => sci(r.relmse_trimmed)],
-        [(r) => shown(r.speedup, 2), "max", false, (r) => speed(r.speedup)],
-        [(r) => shown(r.speedup_trimmed, 2), "max", false, (r) => speed(r.speedup_trimmed)],
+        [(r) => shown(r.training_share, 3), "min", true, (r) => percent(r.training_share)],
+        [(r) => shown(perSpp(r), 3), "min", false, (r) => fixed(perSpp(r), 3)],
+        [(r) => shown(r.cost_ratio, 2), "min", false, (r) => speed(r.cost_ratio)],
         [(r) => shown(r.guiding_memory_bytes / 1e6, 3), "min", true, (r) => mb(r.guiding_memory_bytes)],
         [(r) => r.cache_records, null, false, (r) => String(r.cache_records)],
-        [(r) => r.nonfinite_samples, null, false, (r) => String(r.nonfinite_samples)],
+        [(r) => r.nonfinite_samples, null, false, (r) => String(r.nonfinite_samples), "warn"],
       ];
-      const best = cols.map(([get, dir, positive]) => {
+      const bestOf = (cols, rows) => cols.map(([get, dir, positive]) => {
         if (!dir) return null;
-        const v = runs.map(get).filter((x) => finite(x) && (!positive || x > 0));
+        const v = rows.map(get).filter((x) => finite(x) && (!positive || x > 0));
         // Nothing to single out with fewer than two values or when all are equal.
         if (v.length < 2 || Math.min(...v) === Math.max(...v)) return null;
         return dir === "min" ? Math.min(...v) : Math.max(...v);
       });
-      const thead = el("thead", {}, el("tr", {}, DATA.columns.map((c) => el("th", { text: c }))));
-      const tbody = el("tbody", {});
-      for (const r of runs) {
-        const tr = el("tr", {}, el("td", {}, el("span", { class: "dot", style: "background:" + colourOf(r.integrator) }), r.integrator,
-          r.opts.length ? el("span", { class: "opts", text: r.opts.join(" ") }) : null));
-        cols.forEach(([get, , , text], i) => {
-          const v = get(r);
-          const cls = best[i] !== null && v === best[i] ? "best" : i === 9 && v > 0 ? "warn" : null;
-          tr.append(el("td", { class: cls, text: text(r) }));
-        });
-        tbody.append(tr);
+      const nameCell = (r) => el("td", {}, el("span", { class: "dot", style: "background:" + colourOf(r.integrator) }), r.integrator,
+        r.opts.length ? el("span", { class: "opts", text: r.opts.join(" ") }) : null);
+      const cellsOf = (cols, best, r) => cols.map(([get, , , text, warn], i) => {
+        const v = get(r);
+        const cls = best[i] !== null && v === best[i] ? "best" : warn && v > 0 ? "warn" : null;
+        return el("td", { class: cls, text: text(r) });
+      });
+
+      const runBest = bestOf(runCols, runs);
+      const runBody = el("tbody", {});
+      for (const r of runs) runBody.append(el("tr", {}, nameCell(r), cellsOf(runCols, runBest, r)));
+      const runTable = el("table", { class: "results runs" },
+        el("thead", {}, el("tr", {}, DATA.run_columns.map((c) => el("th", { text: c })))), runBody);
+
+      const parts = [runTable];
+      if (this.s.reference_png && runs.length) {
+        const errBody = el("tbody", {});
+        for (const v of this.s.variants) {
+          const rel = (r) => r["relmse" + v.suffix];
+          const errCols = [
+            // A corrected value ≤ 0 (below the reference's noise) is the lowest error: it competes.
+            [(r) => (finite(rel(r)) ? Number(rel(r).toPrecision(4)) : null), "min", false, (r) => relText(rel(r))],
+            [(r) => shown(r["speedup" + v.suffix], 2), "max", false, (r) => speed(r["speedup" + v.suffix])],
+            [(r) => shown(r["per_sample_gain" + v.suffix], 2), "max", false, (r) => speed(r["per_sample_gain" + v.suffix])],
+            [(r) => shown(r["equal_time_speedup" + v.suffix], 2), "max", false, (r) => speed(r["equal_time_speedup" + v.suffix])],
+          ];
+          const best = bestOf(errCols, runs);
+          runs.forEach((r, i) => {
+            const tr = el("tr", { class: i === 0 ? "block-start" : null, "data-variant": v.suffix || "plain" },
+              el("td", { class: "metric", text: i === 0 ? v.label : "" }), nameCell(r), cellsOf(errCols, best, r));
+            errBody.append(tr);
+          });
+        }
+        parts.push(el("table", { class: "results errors" },
+          el("thead", {}, el("tr", {}, DATA.error_columns.map((c) => el("th", { text: c })))), errBody));
+        if (belowNoise(this.s)) parts.push(el("p", { class: "note below-noise" }, emphasis(DATA.below_noise_note.replace(/\*/g, "**"))));
       }
-      return el("div", { class: "table-wrap" },
-        el("table", { class: "results" }, thead, tbody),
+      return el("div", { class: "table-wrap" }, parts,
         el("p", { class: "definition" }, emphasis(DATA.metric),
-          " Highlighted: the best value of each column (lowest error, time and memory — training time and memory among the runs that have them — highest spp and speed-up). Memory in MB = 10⁶ bytes. Recorded definition: " +
+          " Highlighted: the best value of each column (lowest error, time, cost and memory — training time, share and memory among the runs that have them — highest spp, speed-up and gain). Memory in MB = 10⁶ bytes. Recorded definition: " +
           DATA.meta.relmse_definition));
     }
+  }
+
+  /** The budget's decomposition table: per scene and method, the measured speed-up on the
+   * headline metric in its three factors. */
+  function buildSummary() {
+    const rows = [];
+    let below = false;
+    DATA.scenes.forEach((s, i) => {
+      const h = headlineOf(s);
+      if (!s.reference_png || !h) return;
+      below = below || belowNoise(s);
+      const mixed = DATA.scenes.some((o) => o.reference_png && headlineOf(o) && headlineOf(o).corrected) &&
+        DATA.scenes.some((o) => o.reference_png && headlineOf(o) && !headlineOf(o).corrected);
+      for (const r of s.runs) {
+        if (r.integrator === "path") continue;
+        rows.push(el("tr", {},
+          el("td", {}, el("a", { href: "#" + idOf(s.name, i), text: s.name + (mixed && !h.corrected ? " *" : "") })),
+          el("td", {}, el("span", { class: "dot", style: "background:" + colourOf(r.integrator) }), r.integrator,
+            r.opts.length ? el("span", { class: "opts", text: r.opts.join(" ") }) : null),
+          el("td", { text: speed(r["per_sample_gain" + h.suffix]) }),
+          el("td", { text: speed(r.cost_ratio) }),
+          el("td", { text: percent(r.training_share) }),
+          el("td", { class: "strong", text: speed(r["equal_time_speedup" + h.suffix]) }),
+          el("td", { text: speed(r["speedup" + h.suffix]) })));
+      }
+    });
+    if (!rows.length) return null;
+    const notes = [el("p", { class: "note" }, DATA.equal_time_note)];
+    if (below) notes.push(el("p", { class: "note below-noise" }, emphasis(DATA.below_noise_note.replace(/\*/g, "**"))));
+    return el("section", { class: "summary", id: "decomposition" },
+      el("h2", { text: "Where the time goes" }),
+      el("p", { class: "caption" }, DATA.decomposition_caption),
+      el("div", { class: "table-wrap" },
+        el("table", { class: "results decomposition" },
+          el("thead", {}, el("tr", {}, DATA.decomposition_columns.map((c) => el("th", { text: c })))),
+          el("tbody", {}, rows))),
+      notes);
   }
 
   function setActive(view) {
@@ -635,6 +741,8 @@
 
   buildHeader();
   const main = document.getElementById("scenes");
+  const summary = buildSummary();
+  if (summary) main.append(summary);
   DATA.scenes.forEach((s, i) => {
     const v = new SceneView(s, i);
     scenes.push(v);

@@ -5,8 +5,11 @@ use serde::Serialize;
 
 use super::colormap;
 use super::images::{SceneImages, MAP_RANGE_PERCENTILES};
-use super::markdown::{metric_definition, COLUMNS};
-use super::{BenchResults, Meta, RunResult};
+use super::markdown::{
+    below_noise_note, decomposition_caption, equal_time_note, metric_definition, variant_label, BELOW_NOISE,
+    DECOMPOSITION_COLUMNS, ERROR_COLUMNS, RUN_COLUMNS,
+};
+use super::{BenchResults, Meta, RunResult, SceneResult, Variant};
 
 const TEMPLATE: &str = include_str!("page.html");
 const CSS: &str = include_str!("page.css");
@@ -18,7 +21,16 @@ struct PageData<'a> {
     meta: &'a Meta,
     /// The metric in words (HTML-free Markdown-ish text; the page strips the `**`).
     metric: String,
-    columns: [&'static str; 11],
+    run_columns: [&'static str; 10],
+    error_columns: [&'static str; 6],
+    decomposition_columns: [&'static str; 7],
+    /// The decomposition table's caption (names the headline metric).
+    decomposition_caption: String,
+    /// How the equal-time and measured speed-ups relate in this bench's mode.
+    equal_time_note: &'static str,
+    /// The cell text for a noise-corrected relMSE ≤ 0, and the note that explains it.
+    below_noise: &'static str,
+    below_noise_note: &'static str,
     /// Viridis anchors as CSS colours.
     colormap: Vec<String>,
     map_percentiles: [f64; 2],
@@ -35,7 +47,31 @@ struct PageScene<'a> {
     map_range: Option<[f64; 2]>,
     nonfinite_pixels: u64,
     reference_png: Option<&'a str>,
+    reference_halves: Option<&'a [String; 2]>,
+    /// The relMSE variants the scene has, headline first.
+    variants: Vec<PageVariant>,
     runs: Vec<PageRun<'a>>,
+}
+
+/// One relMSE variant as the page names it; `suffix` completes the run's field names.
+#[derive(Serialize)]
+struct PageVariant {
+    suffix: &'static str,
+    name: &'static str,
+    label: String,
+    corrected: bool,
+}
+
+fn page_variants(s: &SceneResult) -> Vec<PageVariant> {
+    Variant::of_scene(s)
+        .into_iter()
+        .map(|v| PageVariant {
+            suffix: v.suffix(),
+            name: v.name(),
+            label: variant_label(v, s),
+            corrected: v.corrected(),
+        })
+        .collect()
 }
 
 #[derive(Serialize)]
@@ -63,7 +99,13 @@ pub fn render_html(results: &BenchResults, scenes: &[SceneImages]) -> Result<Str
     let data = PageData {
         meta: &results.meta,
         metric: metric_definition(),
-        columns: COLUMNS,
+        run_columns: RUN_COLUMNS,
+        error_columns: ERROR_COLUMNS,
+        decomposition_columns: DECOMPOSITION_COLUMNS,
+        decomposition_caption: decomposition_caption(&results.scenes),
+        equal_time_note: equal_time_note(&results.meta.mode),
+        below_noise: BELOW_NOISE,
+        below_noise_note: below_noise_note(),
         colormap: colormap::css_stops(),
         map_percentiles: [MAP_RANGE_PERCENTILES.0 * 100.0, MAP_RANGE_PERCENTILES.1 * 100.0],
         scenes: results
@@ -79,6 +121,8 @@ pub fn render_html(results: &BenchResults, scenes: &[SceneImages]) -> Result<Str
                 map_range: img.map_range,
                 nonfinite_pixels: img.nonfinite_pixels,
                 reference_png: img.reference_png.as_deref(),
+                reference_halves: s.reference_halves.as_ref(),
+                variants: page_variants(s),
                 runs: s
                     .runs
                     .iter()
