@@ -269,7 +269,7 @@ fn render_run(results: &BenchResults, titled: bool, out: &mut Vec<String>) {
     out.push(String::new());
     out.push(decomposition_caption(&results.scenes));
     out.push(String::new());
-    table_head(&DECOMPOSITION_COLUMNS, 2, out);
+    let mut rows = Vec::new();
     let mut any_below = false;
     for s in &results.scenes {
         if s.reference.is_none() {
@@ -288,8 +288,14 @@ fn render_run(results: &BenchResults, titled: bool, out: &mut Vec<String>) {
                 fmt::speed(v.equal_time_speedup(r)),
                 fmt::speed(v.speedup(r)),
             ];
-            out.push(format!("| {} |", cells.join(" | ")));
+            rows.push(format!("| {} |", cells.join(" | ")));
         }
+    }
+    if rows.is_empty() {
+        out.push("(no scene with a reference and a method other than path)".to_string());
+    } else {
+        table_head(&DECOMPOSITION_COLUMNS, 2, out);
+        out.extend(rows);
     }
     out.push(String::new());
     out.push(equal_time_note(&m.mode).to_string());
