@@ -13,6 +13,8 @@ Render and measure the error against a reference::
     result.image            # (128, 128, 3) float32 numpy array
     result.stats["seconds_total"]
     pathguide.relmse(result.image, pathguide.read_exr("reference.exr"))
+    # The reference's own noise removed, with its two independent halves:
+    pathguide.relmse(result.image, "reference.exr", trimmed=True, halves=("reference-a.exr", "reference-b.exr"))
 
 Train a guiding cache once, render from it many times::
 

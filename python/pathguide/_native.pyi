@@ -15,7 +15,7 @@ __version__: str
 STATS_KEYS: Tuple[str, ...]
 #: Names ``render(integrator=...)`` accepts.
 INTEGRATORS: Tuple[str, ...]
-#: The definitions of relMSE and trimmed relMSE, in words.
+#: The definitions of relMSE, trimmed and noise-corrected relMSE, in words.
 RELMSE_DEFINITION: str
 
 class PathguideError(RuntimeError):
@@ -99,7 +99,16 @@ def train(
     load_guiding: Optional[PathLike] = None,
     **options: OptionValue,
 ) -> Guiding: ...
-def relmse(test: ImageLike, reference: ImageLike, trimmed: bool = False) -> float: ...
-def compare(test: ImageLike, reference: ImageLike) -> Dict[str, Any]: ...
+def relmse(
+    test: ImageLike,
+    reference: ImageLike,
+    trimmed: bool = False,
+    halves: Optional[Tuple[ImageLike, ImageLike]] = None,
+) -> float: ...
+def compare(
+    test: ImageLike,
+    reference: ImageLike,
+    halves: Optional[Tuple[ImageLike, ImageLike]] = None,
+) -> Dict[str, Any]: ...
 def read_exr(path: PathLike) -> npt.NDArray[np.float32]: ...
 def write_exr(path: PathLike, array: npt.ArrayLike) -> None: ...

@@ -9,8 +9,9 @@ import pytest
 import pathguide
 from conftest import cli_binary
 
-COMPARE_KEYS = {"test", "reference", "relmse", "relmse_trimmed", "relmse_definition", "mse", "mape",
-                "mean_ratio", "mean_test", "mean_reference", "nonfinite_values"}
+COMPARE_KEYS = {"test", "reference", "relmse", "relmse_trimmed", "relmse_corrected", "relmse_trimmed_corrected",
+                "reference_halves", "relmse_definition", "mse", "mape", "mean_ratio", "mean_test", "mean_reference",
+                "nonfinite_values"}
 
 
 def images(seed=0, shape=(20, 30, 3)):
@@ -72,6 +73,93 @@ def test_compare_keys_equal_the_clis(tmp_path):
     assert set(cli) == set(py) == COMPARE_KEYS
     for key in COMPARE_KEYS:
         assert cli[key] == py[key], key
+    assert py["relmse_corrected"] is None and py["reference_halves"] is None
+
+    # With halves, given to both.
+    _, _, a, b = measurement(3, (20, 30, 3))
+    pathguide.write_exr(tmp_path / "a.exr", a)
+    pathguide.write_exr(tmp_path / "b.exr", b)
+    halves = (str(tmp_path / "a.exr"), str(tmp_path / "b.exr"))
+    out = subprocess.run([binary, "compare", str(tmp_path / "t.exr"), str(tmp_path / "r.exr"), "--halves", *halves,
+                          "--json"], check=True, capture_output=True, text=True).stdout
+    cli = json.loads(out)
+    py = pathguide.compare(str(tmp_path / "t.exr"), str(tmp_path / "r.exr"), halves=halves)
+    assert set(cli) == set(py) == COMPARE_KEYS
+    for key in COMPARE_KEYS:
+        assert cli[key] == py[key], key
+    assert py["reference_halves"] == list(halves)
+
+
+def measurement(seed, shape, sigma_i=0.3, sigma_r=0.1):
+    """A true image T, halves A and B = T + independent N(0, 2 sigma_r^2), R = (A+B)/2, and a test
+    image I = T + N(0, sigma_i^2); returned as float32 (I, R, A, B)."""
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(1.0, 3.0, shape)
+    a = (t + rng.normal(0.0, np.sqrt(2) * sigma_r, shape)).astype(np.float32)
+    b = (t + rng.normal(0.0, np.sqrt(2) * sigma_r, shape)).astype(np.float32)
+    r = ((a.astype(np.float64) + b) / 2).astype(np.float32)
+    i = (t + rng.normal(0.0, sigma_i, shape)).astype(np.float32)
+    return i, r, a, b
+
+
+def corrected_errors(test, ref, a, b):
+    i, r, a, b = (np.asarray(x, np.float32).astype(np.float64) for x in (test, ref, a, b))
+    return ((i - r) ** 2 - (a - b) ** 2 / 4) / (r ** 2 + 0.01)
+
+
+def test_noise_corrected_relmse_against_numpy():
+    test, ref, a, b = measurement(5, (40, 50, 3))  # 6000 values: 6 dropped by the trimmed means
+    test[7, 8, 2] += 1e3  # an outlier of the render, dropped by the trimmed means
+    plain = errors(test, ref).ravel()
+    corr = corrected_errors(test, ref, a, b).ravel()
+    assert pathguide.relmse(test, ref, halves=(a, b)) == pytest.approx(corr.mean(), rel=1e-12)
+    # Trimmed: the largest 0.1 % of the plain errors dropped, the corrected ones averaged over the rest.
+    kept = np.argsort(-plain, kind="stable")[6:]
+    assert pathguide.relmse(test, ref, trimmed=True, halves=(a, b)) == pytest.approx(corr[kept].mean(), rel=1e-12)
+    assert pathguide.relmse(test, ref, trimmed=True) == pytest.approx(plain[kept].mean(), rel=1e-12)
+    c = pathguide.compare(test, ref, halves=(a, b))
+    assert c["relmse_corrected"] == pytest.approx(corr.mean(), rel=1e-12)
+    assert c["relmse_trimmed_corrected"] == pytest.approx(corr[kept].mean(), rel=1e-12)
+    assert c["reference_halves"] == [None, None]
+    # Identical halves: no noise, the plain values exactly.
+    assert pathguide.relmse(test, ref, halves=(a, a)) == pathguide.relmse(test, ref)
+    assert pathguide.relmse(test, ref, trimmed=True, halves=(a, a)) == pathguide.relmse(test, ref, trimmed=True)
+
+
+def test_noise_corrected_relmse_removes_the_references_part():
+    # sigma_r is a third of sigma_i: the plain relMSE carries about 1/9 more, many standard errors.
+    # (Values of 1 to 3 keep the denominator's own noise, R instead of T, negligible.)
+    test, ref, a, b = measurement(6, (150, 150, 3), sigma_i=0.15, sigma_r=0.05)
+    r = ref.astype(np.float64)
+    target = (0.15 ** 2 / (r ** 2 + 0.01)).mean()
+    reference_part = (0.05 ** 2 / (r ** 2 + 0.01)).mean()
+    corr = corrected_errors(test, ref, a, b).ravel()
+    se = corr.std(ddof=1) / np.sqrt(corr.size)
+    plain_se = errors(test, ref).std(ddof=1) / np.sqrt(corr.size)
+    assert reference_part > 10 * plain_se
+    corrected = pathguide.relmse(test, ref, halves=(a, b))
+    assert abs(corrected - target) < 4 * se
+    assert abs(pathguide.relmse(test, ref) - target - reference_part) < 4 * plain_se
+
+
+def test_halves_from_files_and_bad_halves(tmp_path):
+    test, ref, a, b = measurement(7, (12, 16, 3))
+    pathguide.write_exr(tmp_path / "a.exr", a)
+    pathguide.write_exr(tmp_path / "b.exr", b)
+    from_files = pathguide.relmse(test, ref, halves=(tmp_path / "a.exr", str(tmp_path / "b.exr")))
+    assert from_files == pathguide.relmse(test, ref, halves=(a, b))
+    assert pathguide.compare(test, ref, halves=[str(tmp_path / "a.exr"), b])["reference_halves"] == \
+        [str(tmp_path / "a.exr"), None]
+    with pytest.raises(ValueError, match=r"halves\[1\] and reference differ in shape: \(12, 15, 3\) vs \(12, 16, 3\)"):
+        pathguide.relmse(test, ref, halves=(a, b[:, :15]))
+    pathguide.write_exr(tmp_path / "small.exr", b[:, :15])
+    with pytest.raises(ValueError, match="small.exr"):
+        pathguide.compare(test, ref, halves=(a, tmp_path / "small.exr"))
+    with pytest.raises(pathguide.PathguideError, match="nothere.exr"):
+        pathguide.relmse(test, ref, halves=(a, tmp_path / "nothere.exr"))
+    for bad in [(a,), (a, b, b), "ab", a]:
+        with pytest.raises(ValueError, match="pair"):
+            pathguide.relmse(test, ref, halves=bad)
 
 
 def test_shape_mismatch_is_a_value_error():

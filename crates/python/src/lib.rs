@@ -22,6 +22,7 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use render::film::Image;
 use render::integrator::stats::{stats_fields, StatValue, StatsContext, STATS_KEYS};
 use render::integrator::{self, check_budget, Cancel, Integrator, RenderSettings};
+use render::metrics::ReferenceNoise;
 use render::scene::Scene;
 
 create_exception!(
@@ -486,43 +487,118 @@ fn render_py(
     })
 }
 
+/// The `halves` argument of `relmse`/`compare`: a pair `(a, b)` of arrays or paths of the
+/// reference's size, and the noise estimate from them; the files they were read from.
+fn halves_arg(
+    py: Python<'_>,
+    halves: Option<&Bound<'_, PyAny>>,
+    reference: &Image,
+) -> PyResult<Option<(ReferenceNoise, [Option<String>; 2])>> {
+    let Some(h) = halves.filter(|h| !h.is_none()) else { return Ok(None) };
+    let pair: Vec<Bound<'_, PyAny>> = match h.extract() {
+        Ok(v) if !h.is_instance_of::<PyString>() => v,
+        _ => return Err(PyValueError::new_err("halves must be a pair (a, b) of arrays or paths")),
+    };
+    if pair.len() != 2 {
+        return Err(PyValueError::new_err(format!(
+            "halves must be a pair (a, b) of arrays or paths, got {} items",
+            pair.len()
+        )));
+    }
+    let mut images = Vec::with_capacity(2);
+    for (k, obj) in pair.iter().enumerate() {
+        let what = format!("halves[{k}]");
+        let (img, path) = image_arg(py, obj, &what)?;
+        if (img.width, img.height) != (reference.width, reference.height) {
+            return Err(PyValueError::new_err(format!(
+                "{}{what} and reference differ in shape: ({}, {}, 3) vs ({}, {}, 3)",
+                path.as_ref().map(|p| format!("{p}: ")).unwrap_or_default(),
+                img.height,
+                img.width,
+                reference.height,
+                reference.width
+            )));
+        }
+        images.push((img, path));
+    }
+    let noise =
+        ReferenceNoise::from_halves(&images[0].0, &images[1].0).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let [(_, pa), (_, pb)]: [ImageArg; 2] = images.try_into().map_err(|_| PyValueError::new_err("two halves"))?;
+    Ok(Some((noise, [pa, pb])))
+}
+
 /// relMSE of ``test`` against ``reference``: the mean over pixels and channels of
 /// (I−R)²/(R²+0.01), the renderer's own metric (``render::metrics``, what ``pathguide compare``
 /// and ``pathguide bench`` report). With ``trimmed=True`` the largest 0.1 % of the per-value errors
 /// are dropped first (Ruppert et al. 2020).
 ///
-/// ``test`` and ``reference`` are ``(height, width, 3)`` arrays (float32 or float64; computed
-/// from their float32 values) or paths to OpenEXR files. Non-finite values count as an error of 0.
+/// With ``halves=(a, b)``, the reference's two independent halves (R = (a+b)/2, each with half
+/// its samples), the result is the *noise-corrected* relMSE, the reference's own noise removed:
+/// the mean of ((I−R)² − (a−b)²/4)/(R²+0.01) (trimmed: over the values the trimmed relMSE keeps,
+/// i.e. the largest 0.1 % of the plain per-value errors dropped). It can be ≤ 0 when the render's
+/// error is below the reference's noise. Unlike ``pathguide compare``, nothing is looked for
+/// beside a reference file: pass the halves.
+///
+/// ``test``, ``reference`` and the halves are ``(height, width, 3)`` arrays (float32 or float64;
+/// computed from their float32 values) or paths to OpenEXR files. Non-finite values count as an
+/// error of 0.
 ///
 /// Raises:
-///     ValueError: when the shapes differ or are not ``(height, width, 3)``.
+///     ValueError: when the shapes differ or are not ``(height, width, 3)``, or ``halves`` is not
+///         a pair.
 #[pyfunction]
-#[pyo3(signature = (test, reference, trimmed = false))]
-fn relmse(py: Python<'_>, test: &Bound<'_, PyAny>, reference: &Bound<'_, PyAny>, trimmed: bool) -> PyResult<f64> {
+#[pyo3(signature = (test, reference, trimmed = false, halves = None))]
+fn relmse(
+    py: Python<'_>,
+    test: &Bound<'_, PyAny>,
+    reference: &Bound<'_, PyAny>,
+    trimmed: bool,
+    halves: Option<&Bound<'_, PyAny>>,
+) -> PyResult<f64> {
     let ((t, _), (r, _)) = image_pair(py, test, reference)?;
-    let m = if trimmed { render::metrics::relmse_trimmed(&t, &r) } else { render::metrics::relmse(&t, &r) };
-    m.map_err(|e| PyValueError::new_err(e.to_string()))
+    let noise = halves_arg(py, halves, &r)?;
+    let m = render::metrics::relmse_all(&t, &r, noise.as_ref().map(|n| &n.0))
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(match (trimmed, noise.is_some()) {
+        (false, false) => m.plain,
+        (true, false) => m.trimmed,
+        (false, true) => m.corrected.unwrap_or(f64::NAN),
+        (true, true) => m.trimmed_corrected.unwrap_or(f64::NAN),
+    })
 }
 
 /// All the metrics of ``pathguide compare --json``, as a dict with the same keys: ``test`` and
 /// ``reference`` (the file paths, ``None`` for arrays), ``relmse``, ``relmse_trimmed``,
-/// ``relmse_definition``, ``mse`` (mean (I−R)²), ``mape`` (mean \|I−R\|/(\|R\|+0.01)),
-/// ``mean_ratio``, ``mean_test``, ``mean_reference`` (per channel) and ``nonfinite_values``.
+/// ``relmse_corrected`` and ``relmse_trimmed_corrected`` (noise-corrected, see :func:`relmse`;
+/// ``None`` without ``halves``), ``reference_halves`` (``None`` without halves, else the two
+/// file paths, ``None`` for arrays), ``relmse_definition``, ``mse`` (mean (I−R)²), ``mape`` (mean
+/// \|I−R\|/(\|R\|+0.01)), ``mean_ratio``, ``mean_test``, ``mean_reference`` (per channel) and
+/// ``nonfinite_values``.
 ///
 /// Arguments as for :func:`relmse`. Raises ``ValueError`` when the shapes differ.
 #[pyfunction]
+#[pyo3(signature = (test, reference, halves = None))]
 fn compare<'py>(
     py: Python<'py>,
     test: &Bound<'py, PyAny>,
     reference: &Bound<'py, PyAny>,
+    halves: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let ((t, tp), (r, rp)) = image_pair(py, test, reference)?;
-    let c = render::metrics::compare(&t, &r).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let noise = halves_arg(py, halves, &r)?;
+    let c = render::metrics::compare_with_noise(&t, &r, noise.as_ref().map(|n| &n.0))
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
     let d = PyDict::new(py);
     d.set_item("test", tp)?;
     d.set_item("reference", rp)?;
     d.set_item("relmse", c.relmse)?;
     d.set_item("relmse_trimmed", c.relmse_trimmed)?;
+    d.set_item("relmse_corrected", c.relmse_corrected)?;
+    d.set_item("relmse_trimmed_corrected", c.relmse_trimmed_corrected)?;
+    match &noise {
+        Some((_, paths)) => d.set_item("reference_halves", PyList::new(py, paths.clone())?)?,
+        None => d.set_item("reference_halves", py.None())?,
+    }
     // One constant with `pathguide compare --json`.
     d.set_item("relmse_definition", render::metrics::COMPARE_DEFINITION)?;
     d.set_item("mse", c.mse)?;
