@@ -11,8 +11,9 @@
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{criterion_group, BatchSize, Criterion};
 use guiding::{
-    product_into, prune, reduce, Bounds, BsdfTable, Component, Dir, EmConfig, EmState, FieldConfig, Frame, Gmm,
-    GuidingField, LambertDisk, Particle, ProductGmm, Sample, TableConfig,
+    product_into, prune, reduce, Bounds, BsdfTable, Component, Dir, EmConfig, EmState, FieldConfig, Frame,
+    FrozenField, FrozenMixture, Gmm, GuideMixture, GuidingField, LambertDisk, LobeMixture, Mixture, Particle,
+    ProductGmm, ProductTerms, Sample, TableConfig,
 };
 use std::hint::black_box;
 
@@ -71,7 +72,7 @@ impl Rng {
 }
 
 /// A mixture of `k` random anisotropic components spread over the Lambert disk (radius √2).
-fn random_mixture(k: usize, seed: u64) -> Gmm {
+fn random_mixture<const N: usize>(k: usize, seed: u64) -> Mixture<N> {
     let mut rng = Rng(seed);
     let cs: Vec<Component> = (0..k)
         .map(|_| {
@@ -84,7 +85,7 @@ fn random_mixture(k: usize, seed: u64) -> Gmm {
             Component { weight: 0.2 + rng.f32(), mean: [r * phi.cos(), r * phi.sin()], cov }
         })
         .collect();
-    Gmm::from_components(&cs).expect("valid components")
+    Mixture::<N>::from_components(&cs).expect("valid components")
 }
 
 /// Points over the disk at which densities are evaluated.
@@ -95,17 +96,23 @@ fn points(n: usize) -> Vec<[f32; 2]> {
 
 fn mixtures<M: Measurement + 'static>(c: &mut Criterion<M>) {
     let pts = points(256);
-    for k in [8, 16] {
-        let g = random_mixture(k, k as u64);
-        let mut i = 0;
-        c.bench_function(&format!("pdf/{k}"), |b| {
-            b.iter(|| {
-                i = (i + 1) & 255;
-                black_box(&g).pdf(black_box(pts[i]))
-            })
-        });
-    }
-    let g = random_mixture(8, 8);
+    let g8 = random_mixture::<8>(8, 8);
+    let mut i = 0;
+    c.bench_function("pdf/8", |b| {
+        b.iter(|| {
+            i = (i + 1) & 255;
+            black_box(&g8).pdf(black_box(pts[i]))
+        })
+    });
+    // 16 components (as a product of 4 × 4).
+    let g16 = random_mixture::<16>(16, 16);
+    c.bench_function("pdf/16", |b| {
+        b.iter(|| {
+            i = (i + 1) & 255;
+            black_box(&g16).pdf(black_box(pts[i]))
+        })
+    });
+    let g = random_mixture::<8>(8, 8);
     let mut rng = Rng(5);
     c.bench_function("sample/8", |b| b.iter(|| black_box(&g).sample(black_box(rng.u3()))));
     c.bench_function("sample_dir+pdf_dir/8", |b| {
@@ -116,9 +123,59 @@ fn mixtures<M: Measurement + 'static>(c: &mut Criterion<M>) {
     });
 }
 
+/// The render-time distributions of a guided vertex (`guiding::distribution`): a radiance
+/// mixture's density (4 and 8 components), the product terms of a 4-component radiance mixture
+/// with a 2-component lobe rotated into its chart, their density and a sample.
+fn vertex<M: Measurement + 'static>(c: &mut Criterion<M>) {
+    let dirs: Vec<Dir> = {
+        let mut rng = Rng(7);
+        (0..256)
+            .map(|_| {
+                let (z, phi) = (rng.f32(), std::f32::consts::TAU * rng.f32());
+                let r = (1.0 - z * z).sqrt();
+                [r * phi.cos(), r * phi.sin(), z]
+            })
+            .collect()
+    };
+    let g8 = GuideMixture::<8>::from_mixture(&random_mixture::<8>(8, 8)).expect("8 components");
+    let four: Vec<Component> = random_mixture::<8>(4, 4).components().collect();
+    let g4 = GuideMixture::<4>::from_mixture(&Mixture::<4>::from_components(&four).expect("4 components"))
+        .expect("4 components");
+    let lobe = LobeMixture::from_mixture(&random_mixture::<8>(2, 2)).expect("a lobe");
+    let mut i = 0;
+    c.bench_function("guide_pdf_dir/4", |b| {
+        b.iter(|| {
+            i = (i + 1) & 255;
+            black_box(&g4).pdf_dir(black_box(dirs[i]))
+        })
+    });
+    c.bench_function("guide_pdf_dir/8", |b| {
+        b.iter(|| {
+            i = (i + 1) & 255;
+            black_box(&g8).pdf_dir(black_box(dirs[i]))
+        })
+    });
+    let (s, co) = 0.7f32.sin_cos();
+    let mut terms = ProductTerms::default();
+    c.bench_function("product_terms/4x2", |b| {
+        b.iter(|| black_box(&mut terms).compute(black_box(&g4), black_box(&lobe), [co, s]))
+    });
+    terms.compute(&g4, &lobe, [co, s]);
+    c.bench_function("product_terms_pdf_dir/4x2", |b| {
+        b.iter(|| {
+            i = (i + 1) & 255;
+            black_box(&terms).pdf_dir(&g4, &lobe, black_box(dirs[i]))
+        })
+    });
+    let mut rng = Rng(5);
+    c.bench_function("product_terms_sample_dir/4x2", |b| {
+        b.iter(|| black_box(&terms).sample_dir(&g4, &lobe, black_box(rng.u3())))
+    });
+}
+
 fn em<M: Measurement + 'static>(c: &mut Criterion<M>) {
     // A state that has absorbed a batch fit, then one on-line sample per iteration.
-    let truth = random_mixture(8, 3);
+    let truth = random_mixture::<8>(8, 3);
     let mut rng = Rng(11);
     let data: Vec<Sample> = (0..4096)
         .filter_map(|_| truth.sample_in(&LambertDisk, rng.u3()).map(|p| Sample { point: p, weight: 0.5 + rng.f32() }))
@@ -137,8 +194,8 @@ fn em<M: Measurement + 'static>(c: &mut Criterion<M>) {
 fn products<M: Measurement + 'static>(c: &mut Criterion<M>) {
     let mut rng = Rng(17);
     for k in [4, 8] {
-        let (l, _) = reduce(&random_mixture(16, 100 + k as u64), k, 0.0);
-        let (f, _) = reduce(&random_mixture(16, 200 + k as u64), k, 0.0);
+        let (l, _) = reduce(&random_mixture::<16>(16, 100 + k as u64), k, 0.0);
+        let (f, _) = reduce(&random_mixture::<16>(16, 200 + k as u64), k, 0.0);
         assert_eq!((l.len(), f.len()), (k, k));
         let mut out = ProductGmm::new();
         c.bench_function(&format!("product+sample/{k}x{k}"), |b| {
@@ -177,7 +234,7 @@ fn products<M: Measurement + 'static>(c: &mut Criterion<M>) {
 }
 
 fn reduction<M: Measurement + 'static>(c: &mut Criterion<M>) {
-    let g = random_mixture(16, 42);
+    let g = random_mixture::<16>(16, 42);
     c.bench_function("reduce/16to8", |b| {
         b.iter_batched(|| g, |g| reduce(black_box(&g), 8, 0.0), BatchSize::SmallInput)
     });
@@ -240,7 +297,7 @@ fn tables<M: Measurement + 'static>(c: &mut Criterion<M>) {
     c.bench_function("bsdf_table/from_bytes_96_bins", |b| b.iter(|| BsdfTable::from_bytes(black_box(&bytes))));
     // The per-vertex pipeline: lobe lookup, product with a reduced 8-component radiance
     // mixture, one sample.
-    let (radiance, _) = reduce(&random_mixture(16, 77), 8, 0.0);
+    let (radiance, _) = reduce(&random_mixture::<16>(16, 77), 8, 0.0);
     let mut out = ProductGmm::new();
     c.bench_function("bsdf_table/lookup+product+sample", |b| {
         b.iter(|| {
@@ -407,6 +464,15 @@ fn cache_lookup<M: Measurement + 'static>(c: &mut Criterion<M>) {
             black_box(&field).lookup(black_box(p), black_box(n)).map(|r| r.index)
         })
     });
+    // The frozen field rendering reads, same queries.
+    let frozen: FrozenField<4> = field.freeze(FrozenMixture::Reduced);
+    c.bench_function("frozen_lookup/random", |b| {
+        b.iter(|| {
+            i = (i + 1) & (N - 1);
+            let (p, n) = qs[i];
+            black_box(&frozen).lookup(black_box(p), black_box(n)).map(|r| r.index)
+        })
+    });
     // Coherent order, as neighbouring pixels query neighbouring points: sorted by 1/64 cells.
     qs.sort_by_key(|q| ((q.0[0] * 64.0) as i32, (q.0[1] * 64.0) as i32, (q.0[2] * 64.0) as i32));
     c.bench_function("cache_lookup/sorted", |b| {
@@ -414,6 +480,13 @@ fn cache_lookup<M: Measurement + 'static>(c: &mut Criterion<M>) {
             i = (i + 1) & (N - 1);
             let (p, n) = qs[i];
             black_box(&field).lookup(black_box(p), black_box(n)).map(|r| r.index)
+        })
+    });
+    c.bench_function("frozen_lookup/sorted", |b| {
+        b.iter(|| {
+            i = (i + 1) & (N - 1);
+            let (p, n) = qs[i];
+            black_box(&frozen).lookup(black_box(p), black_box(n)).map(|r| r.index)
         })
     });
 }
@@ -425,14 +498,14 @@ fn cpu_time(clock: libc::clockid_t) -> Criterion<CpuTime> {
 criterion_group! {
     name = cpu_benches;
     config = cpu_time(libc::CLOCK_THREAD_CPUTIME_ID);
-    targets = mixtures, em, products, reduction, tables, cache_lookup
+    targets = mixtures, vertex, em, products, reduction, tables, cache_lookup
 }
 criterion_group! {
     name = cpu_fit;
     config = cpu_time(libc::CLOCK_PROCESS_CPUTIME_ID);
     targets = table_fit
 }
-criterion_group!(wall_benches, mixtures, em, products, reduction, tables, cache_lookup, table_fit);
+criterion_group!(wall_benches, mixtures, vertex, em, products, reduction, tables, cache_lookup, table_fit);
 
 fn main() {
     if std::env::var_os("GUIDING_BENCH_WALL").is_some() {

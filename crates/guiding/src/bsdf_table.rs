@@ -469,20 +469,22 @@ impl BsdfTable {
         bin_centre(&self.config, theta, phi)
     }
 
-    /// The lobe for the fixed direction `wi` (local frame, unit, z ≥ 0) and `roughness`
-    /// (clamped to the rows' range): the nearest θ bin and φ bin, rows interpolated, rotated
-    /// about the normal to φ of `wi`. `None` for `wi` below the tangent plane or not finite, or
-    /// where the lobe has no mass in the upper hemisphere.
-    pub fn lookup(&self, roughness: f32, wi: Dir) -> Option<Lobe> {
+    /// Where the fixed direction `wi` (upper hemisphere) falls: the index `φ bin · θ bins + θ
+    /// bin` of its bin within a roughness row, and the cosine and sine of the rotation about the
+    /// normal from the bin's azimuth to that of `wi` (the rotation [`BsdfTable::lookup`] applies
+    /// to the bin's mixture). `None` for a direction below the horizon or not finite.
+    #[inline]
+    pub fn locate(&self, wi: Dir) -> Option<(usize, f32, f32)> {
         if !(wi[2] >= 0.0) || !wi[0].is_finite() || !wi[1].is_finite() || !wi[2].is_finite() {
             return None;
         }
         let c = &self.config;
         let (nt, np) = (c.theta_bins, c.phi_bins);
         let st = (wi[0] * wi[0] + wi[1] * wi[1]).sqrt();
-        // θ bin by comparing cos θ with the edges (no inverse trigonometry).
+        // θ bin by comparing cos θ with the edges (no inverse trigonometry): the edges descend,
+        // so the bin is the number of edges at or above cos θ, counted without branches.
         let z = wi[2] / (st * st + wi[2] * wi[2]).sqrt();
-        let t = self.cos_edges.partition_point(|&c| c >= z).min(nt - 1);
+        let t = self.cos_edges.iter().map(|&c| (c >= z) as usize).sum::<usize>().min(nt - 1);
         // cos φ, sin φ of wi (φ = 0 at the pole).
         let (cp, sp) = if st > 0.0 { (wi[0] / st, wi[1] / st) } else { (1.0, 0.0) };
         // The φ bin and the rotation (cos, sin) by φ − φ_c.
@@ -495,11 +497,21 @@ impl BsdfTable {
             let (sc, cc) = (p as f32 * step).sin_cos();
             (p, cp * cc + sp * sc, sp * cc - cp * sc)
         };
+        Some((p * nt + t, rc, rs))
+    }
+
+    /// The lobe for the fixed direction `wi` (local frame, unit, z ≥ 0) and `roughness`
+    /// (clamped to the rows' range): the nearest θ bin and φ bin, rows interpolated, rotated
+    /// about the normal to φ of `wi`. `None` for `wi` below the tangent plane or not finite, or
+    /// where the lobe has no mass in the upper hemisphere.
+    pub fn lookup(&self, roughness: f32, wi: Dir) -> Option<Lobe> {
+        let (cell, rc, rs) = self.locate(wi)?;
+        let c = &self.config;
+        let (nt, np) = (c.theta_bins, c.phi_bins);
         let rows = &c.roughness;
         let r = if roughness.is_finite() { roughness.clamp(rows[0], rows[rows.len() - 1]) } else { rows[0] };
         // Row segment: the last row ≤ r (rows ascending), and the weight of the next one.
         let s = rows.partition_point(|&x| x <= r).saturating_sub(1);
-        let cell = p * nt + t;
         let (mixture, albedo) = if s + 1 >= rows.len() {
             let b = &self.bins[s * np * nt + cell];
             (b.mixture, b.albedo)

@@ -9,8 +9,8 @@
 //! * [`GuideMixture<N>`]: a radiance mixture, structure of arrays in lanes of four (the width
 //!   the baseline x86-64 and AArch64 vector units take), so that every size is on the
 //!   vectorised path.
-//! * [`LobeMixture`]: a BSDF lobe mixture, an array of components (a product loop broadcasts
-//!   one lobe component against four radiance lanes), rotatable about the normal.
+//! * [`LobeMixture`]: a BSDF lobe mixture in the same layout, rotatable about the normal; a
+//!   product broadcasts each lobe component against the four radiance lanes.
 //! * [`ProductTerms`]: the product of a radiance mixture of four lanes with a lobe, in the
 //!   form that costs least per vertex. With N_a·N_b = z·N_c (z = N(μa | μb, Σa + Σb)), the
 //!   normalised product's density at x is L(x)·F(x)/M with M = Σ λ_i φ_j z_ij, so a vertex
@@ -23,9 +23,9 @@
 //! [`LambertDisk`] chart: samples outside the disk fail (`None`), densities are the untruncated
 //! ones inside it and zero outside.
 
-use crate::bsdf_table::{LobeGmm, MAX_LOBE_COMPONENTS};
+use crate::bsdf_table::MAX_LOBE_COMPONENTS;
 use crate::chart::{Chart, Dir, LambertDisk, Point};
-use crate::gmm::{fast_exp, spd_inverse, Mixture};
+use crate::gmm::{fast_ln, spd_inverse, Mixture};
 use std::f32::consts::PI;
 
 /// Lanes of one vector step.
@@ -56,6 +56,42 @@ impl<const N: usize> Default for GuideMixture<N> {
     }
 }
 
+/// e^x for the render-time densities: [`crate::gmm::fast_exp`]'s range reduction and flushing
+/// (0 below e⁻⁸⁷, ∞ above f32::MAX, NaN for NaN) with a shorter polynomial evaluated with a
+/// short dependency chain (Estrin's scheme): the Taylor polynomial of degree 6, whose
+/// truncation error is below r⁷/7! ≤ 1.2e−7 for |r| ≤ ln 2/2. A vertex evaluates a handful of
+/// these per density, one after the other, so the latency of the chain is what it pays. The
+/// relative error stays below 4e−7 (tested against f64).
+#[inline(always)]
+fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    const ROUND: f32 = 12_582_912.0; // 1.5·2²³
+    let xc = if x < -87.0 { -87.0 } else { x };
+    let xc = if xc > 88.722_84 { 88.722_84 } else { xc };
+    let t = xc * LOG2E + ROUND;
+    let n = t - ROUND;
+    let r = (xc - n * LN2_HI) - n * LN2_LO;
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let p01 = 1.0 + r;
+    let p23 = 0.5 + r * (1.0 / 6.0);
+    let p45 = 1.0 / 24.0 + r * (1.0 / 120.0);
+    let p = (p01 + r2 * p23) + r4 * (p45 + r2 * (1.0 / 720.0));
+    let ni = t.to_bits() as i32 - ROUND.to_bits() as i32;
+    let h = ni >> 1;
+    let s1 = f32::from_bits(((h + 127) as u32) << 23);
+    let s2 = f32::from_bits(((ni - h + 127) as u32) << 23);
+    let y = p * s1 * s2;
+    let y = if x < -87.0 { 0.0 } else { y };
+    if x > 88.722_84 {
+        f32::INFINITY
+    } else {
+        y
+    }
+}
+
 /// Lanes `4g .. 4g + 4` of `a`.
 #[inline(always)]
 fn lanes<const N: usize>(a: &[f32; N], g: usize) -> [f32; LANES] {
@@ -63,12 +99,30 @@ fn lanes<const N: usize>(a: &[f32; N], g: usize) -> [f32; LANES] {
     [a[o], a[o + 1], a[o + 2], a[o + 3]]
 }
 
+/// sin and cos of 2πu for u in [0, 1] without a library call: the quarter turn nearest to u, and
+/// Taylor polynomials over the remaining |angle| ≤ π/4 (errors below 0.785⁹/9! ≈ 3.1e−7 and
+/// 0.785¹⁰/10! ≈ 2.5e−8).
+#[inline(always)]
+fn sin_cos_2pi(u: f32) -> (f32, f32) {
+    let q = (4.0 * u + 0.5) as i32;
+    let a = 2.0 * PI * (u - 0.25 * q as f32);
+    let a2 = a * a;
+    let sin = a * (1.0 + a2 * (-1.0 / 6.0 + a2 * (1.0 / 120.0 + a2 * (-1.0 / 5040.0))));
+    let cos = 1.0 + a2 * (-0.5 + a2 * (1.0 / 24.0 + a2 * (-1.0 / 720.0 + a2 * (1.0 / 40320.0))));
+    match q & 3 {
+        0 => (sin, cos),
+        1 => (cos, -sin),
+        2 => (-sin, -cos),
+        _ => (-cos, sin),
+    }
+}
+
 /// Draws a point of N(μ, Λ⁻¹) from `u1`, `u2` by Box–Muller and the Cholesky factor of the
 /// covariance computed from the precision (pivoting on y, as [`Mixture::sample`]).
 #[inline]
 fn gaussian_sample(mean: Point, prec: [f32; 3], u1: f32, u2: f32) -> Option<Point> {
-    let r = (-2.0 * (1.0 - u1).max(f32::MIN_POSITIVE).ln()).sqrt();
-    let (s, c) = (2.0 * PI * u2).sin_cos();
+    let r = (-2.0 * fast_ln((1.0 - u1).max(f32::MIN_POSITIVE))).sqrt();
+    let (s, c) = sin_cos_2pi(u2);
     let (z0, z1) = (r * c, r * s);
     let (pxx, pxy, pyy) = (prec[0], prec[1], prec[2]);
     let det = pxx * pyy - pxy * pxy;
@@ -142,8 +196,8 @@ impl<const N: usize> GuideMixture<N> {
     }
 
     /// The untruncated density over the plane at `p` (0 for a non-finite point), four lanes at a
-    /// time, each term one `fast_exp`.
-    #[inline]
+    /// time, each term one exponential.
+    #[inline(always)]
     pub fn pdf(&self, p: Point) -> f32 {
         if !p[0].is_finite() || !p[1].is_finite() {
             return 0.0;
@@ -157,7 +211,7 @@ impl<const N: usize> GuideMixture<N> {
                 let dx = x - mx[l];
                 let dy = y - my[l];
                 let q = pxx[l] * dx * dx + 2.0 * pxy[l] * dx * dy + pyy[l] * dy * dy;
-                acc[l] += fast_exp(ls[l] - 0.5 * q);
+                acc[l] += exp(ls[l] - 0.5 * q);
             }
         }
         let sum = (acc[0] + acc[2]) + (acc[1] + acc[3]);
@@ -204,185 +258,108 @@ impl<const N: usize> GuideMixture<N> {
         LambertDisk.to_dir(self.sample(u)?)
     }
 
+    /// This mixture rotated about the origin by the angle of cosine `c` and sine `s`
+    /// (c² + s² = 1), written into `out`: μ' = Rμ, Λ' = RΛRᵀ, Σ' = RΣRᵀ. In the Lambert disk a
+    /// rotation of the plane is exactly a rotation of the directional distribution about the
+    /// normal. Only the lanes in use are written (whole groups of four).
+    #[inline]
+    pub fn rotate_into(&self, c: f32, s: f32, out: &mut Self) {
+        out.len = self.len;
+        let (cc, cs, ss) = (c * c, c * s, s * s);
+        for k in 0..(self.len.div_ceil(LANES) * LANES).min(N) {
+            out.weight[k] = self.weight[k];
+            out.log_weight[k] = self.log_weight[k];
+            out.log_scale[k] = self.log_scale[k];
+            let (x, y) = (self.mean_x[k], self.mean_y[k]);
+            out.mean_x[k] = c * x - s * y;
+            out.mean_y[k] = s * x + c * y;
+            let (a, b, d) = (self.prec_xx[k], self.prec_xy[k], self.prec_yy[k]);
+            out.prec_xx[k] = cc * a - 2.0 * cs * b + ss * d;
+            out.prec_xy[k] = cs * (a - d) + (cc - ss) * b;
+            out.prec_yy[k] = ss * a + 2.0 * cs * b + cc * d;
+            let (a, b, d) = (self.cov_xx[k], self.cov_xy[k], self.cov_yy[k]);
+            out.cov_xx[k] = cc * a - 2.0 * cs * b + ss * d;
+            out.cov_xy[k] = cs * (a - d) + (cc - ss) * b;
+            out.cov_yy[k] = ss * a + 2.0 * cs * b + cc * d;
+        }
+    }
+
     /// Memory of one mixture in bytes.
     pub const fn bytes() -> usize {
         std::mem::size_of::<Self>()
     }
 }
 
-/// One component of a [`LobeMixture`].
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct LobeComponent {
-    /// Weight (the weights of a mixture sum to one).
-    pub weight: f32,
-    /// ln of the weight.
-    pub log_weight: f32,
-    /// ln weight + ln normaliser: the density is exp(log_scale − ½ qᵀΛq).
-    pub log_scale: f32,
-    /// Mean.
-    pub mean: Point,
-    /// Precision `[xx, xy, yy]`.
-    pub prec: [f32; 3],
-    /// Covariance `[xx, xy, yy]`.
-    pub cov: [f32; 3],
-}
-
-impl LobeComponent {
-    /// The component rotated by the angle of cosine `c` and sine `s` about the origin:
-    /// μ' = Rμ, Λ' = RΛRᵀ, Σ' = RΣRᵀ.
-    #[inline(always)]
-    fn rotated(&self, c: f32, s: f32) -> LobeComponent {
-        let rot = |m: [f32; 3]| {
-            let (a, b, d) = (m[0], m[1], m[2]);
-            [
-                c * c * a - 2.0 * c * s * b + s * s * d,
-                c * s * (a - d) + (c * c - s * s) * b,
-                s * s * a + 2.0 * c * s * b + c * c * d,
-            ]
-        };
-        let (x, y) = (self.mean[0], self.mean[1]);
-        LobeComponent { mean: [c * x - s * y, s * x + c * y], prec: rot(self.prec), cov: rot(self.cov), ..*self }
-    }
-
-    #[inline(always)]
-    fn density(&self, x: f32, y: f32) -> f32 {
-        let dx = x - self.mean[0];
-        let dy = y - self.mean[1];
-        let q = self.prec[0] * dx * dx + 2.0 * self.prec[1] * dx * dy + self.prec[2] * dy * dy;
-        fast_exp(self.log_scale - 0.5 * q)
-    }
-}
-
-/// A BSDF lobe mixture of at most [`MAX_LOBE_COMPONENTS`] components laid out for products (see
-/// the module docs).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct LobeMixture {
-    len: usize,
-    components: [LobeComponent; MAX_LOBE_COMPONENTS],
-}
-
-impl LobeMixture {
-    /// The lobe `m` in this layout (`None` if it is empty or a precision is not invertible).
-    pub fn from_mixture(m: &LobeGmm) -> Option<LobeMixture> {
-        if m.is_empty() {
-            return None;
-        }
-        let mut out = LobeMixture::default();
-        for i in 0..m.len() {
-            let prec = m.precision(i);
-            let (cov, _) = spd_inverse(prec)?;
-            out.components[i] = LobeComponent {
-                weight: m.weight[i],
-                log_weight: m.log_weight[i],
-                log_scale: m.log_weight[i] + m.log_norm[i],
-                mean: m.mean(i),
-                prec,
-                cov,
-            };
-        }
-        out.len = m.len();
-        Some(out)
-    }
-
-    /// Number of components.
-    #[inline]
-    pub fn len(&self) -> usize {
-        self.len
-    }
-
-    /// Whether the lobe has no component.
-    #[inline]
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
-    /// The components.
-    #[inline]
-    pub fn components(&self) -> &[LobeComponent] {
-        &self.components[..self.len]
-    }
-
-    /// This lobe rotated about the normal by the angle of cosine `c` and sine `s` (c² + s² = 1),
-    /// written into `out`: in the Lambert disk a rotation of the plane is exactly a rotation of
-    /// the directional distribution.
-    #[inline]
-    pub fn rotate_into(&self, c: f32, s: f32, out: &mut LobeMixture) {
-        out.len = self.len;
-        for (o, comp) in out.components.iter_mut().zip(&self.components[..self.len]) {
-            *o = comp.rotated(c, s);
-        }
-    }
-
-    /// The untruncated density over the plane at `p`.
-    #[inline]
-    pub fn pdf(&self, p: Point) -> f32 {
-        if !p[0].is_finite() || !p[1].is_finite() {
-            return 0.0;
-        }
-        let sum: f32 = self.components[..self.len].iter().map(|c| c.density(p[0], p[1])).sum();
-        if sum.is_finite() {
-            sum
-        } else {
-            0.0
-        }
-    }
-
-    /// Density per steradian at the local direction `d`; zero below the horizon.
-    #[inline]
-    pub fn pdf_dir(&self, d: Dir) -> f32 {
-        match chart_point(d) {
-            Some(p) if LambertDisk.domain().contains(p) => self.pdf(p),
-            _ => 0.0,
-        }
-    }
-}
+/// A BSDF lobe mixture of at most [`MAX_LOBE_COMPONENTS`] components in the same layout as the
+/// radiance mixtures; a vertex rotates it about the normal into the record's chart
+/// ([`GuideMixture::rotate_into`]).
+pub type LobeMixture = GuideMixture<MAX_LOBE_COMPONENTS>;
 
 /// Most terms of a product: four radiance lanes times the largest lobe.
 pub const PRODUCT_TERMS: usize = LANES * MAX_LOBE_COMPONENTS;
 
-/// The product of a radiance mixture of four lanes with a lobe, as its terms λ_i φ_j z_ij (see
-/// the module docs): term `4·j + i` pairs radiance component i with lobe component j.
+/// R·m·Rᵀ for the symmetric `[xx, xy, yy]` and the rotation of cosine `c`, sine `s`.
+#[inline(always)]
+fn rotate_sym(c: f32, s: f32, m: [f32; 3]) -> [f32; 3] {
+    let (a, b, d) = (m[0], m[1], m[2]);
+    let (cc, cs, ss) = (c * c, c * s, s * s);
+    [cc * a - 2.0 * cs * b + ss * d, cs * (a - d) + (cc - ss) * b, ss * a + 2.0 * cs * b + cc * d]
+}
+
+/// The product of a radiance mixture of four lanes with a lobe rotated about the normal, as its
+/// terms λ_i φ_j z_ij (see the module docs): term `4·j + i` pairs radiance component i with lobe
+/// component j. The lobe is not copied: the rotation is applied to the few quantities each step
+/// needs (the means and covariances of the terms, the point a density is evaluated at, the one
+/// component a sample draws from).
 #[derive(Clone, Copy, Debug)]
 pub struct ProductTerms {
     terms: [f32; PRODUCT_TERMS],
     count: usize,
     mass: f32,
     inv_mass: f32,
+    rotation: [f32; 2],
 }
 
 impl Default for ProductTerms {
     fn default() -> Self {
-        ProductTerms { terms: [0.0; PRODUCT_TERMS], count: 0, mass: 0.0, inv_mass: 0.0 }
+        ProductTerms { terms: [0.0; PRODUCT_TERMS], count: 0, mass: 0.0, inv_mass: 0.0, rotation: [1.0, 0.0] }
     }
 }
 
 impl ProductTerms {
-    /// The terms of `radiance` × `lobe`; `false` (and the terms unusable) when the mass
-    /// ∫ L·F = Σ terms is not positive and finite (factors that do not overlap at all).
+    /// The terms of `radiance` × `lobe` rotated by the angle of cosine and sine `rotation`
+    /// (c² + s² = 1); `false` (and the terms unusable) when the mass ∫ L·F = Σ terms is not
+    /// positive and finite (factors that do not overlap at all).
     #[inline]
-    pub fn compute(&mut self, radiance: &GuideMixture<4>, lobe: &LobeMixture) -> bool {
+    pub fn compute(&mut self, radiance: &GuideMixture<4>, lobe: &LobeMixture, rotation: [f32; 2]) -> bool {
         let a = radiance;
+        let [c, s] = rotation;
+        self.rotation = rotation;
         let mut total = [0f32; LANES];
         // 1/(2π) of z = exp(−½ q)/(2π √det(A + B)).
         const INV_2PI: f32 = 1.0 / (2.0 * PI);
-        for (j, b) in lobe.components().iter().enumerate() {
+        let k = lobe.len().min(MAX_LOBE_COMPONENTS);
+        for j in 0..k {
+            let [bcx, bcy, bcz] = rotate_sym(c, s, [lobe.cov_xx[j], lobe.cov_xy[j], lobe.cov_yy[j]]);
+            let (x, y) = (lobe.mean_x[j], lobe.mean_y[j]);
+            let (bmx, bmy, blw) = (c * x - s * y, s * x + c * y, lobe.log_weight[j]);
             let row = &mut self.terms[j * LANES..j * LANES + LANES];
             for i in 0..LANES {
-                let sxx = a.cov_xx[i] + b.cov[0];
-                let sxy = a.cov_xy[i] + b.cov[1];
-                let syy = a.cov_yy[i] + b.cov[2];
-                let det = sxx * syy - sxy * sxy;
-                let dx = a.mean_x[i] - b.mean[0];
-                let dy = a.mean_y[i] - b.mean[1];
-                let q = (syy * dx * dx - 2.0 * sxy * dx * dy + sxx * dy * dy) / det;
-                let t = fast_exp(a.log_weight[i] + b.log_weight - 0.5 * q) * (INV_2PI / det.sqrt());
+                let sxx = a.cov_xx[i] + bcx;
+                let sxy = a.cov_xy[i] + bcy;
+                let syy = a.cov_yy[i] + bcz;
+                let inv_det = 1.0 / (sxx * syy - sxy * sxy);
+                let dx = a.mean_x[i] - bmx;
+                let dy = a.mean_y[i] - bmy;
+                let q = (syy * dx * dx - 2.0 * sxy * dx * dy + sxx * dy * dy) * inv_det;
+                let t = exp(a.log_weight[i] + blw - 0.5 * q) * (INV_2PI * inv_det.sqrt());
                 // Unused radiance lanes have ln λ = −∞ (t = 0); a degenerate pair is dropped.
                 let t = if t.is_finite() { t } else { 0.0 };
                 row[i] = t;
                 total[i] += t;
             }
         }
-        self.count = lobe.len() * LANES;
+        self.count = k * LANES;
         let mass = (total[0] + total[2]) + (total[1] + total[3]);
         self.mass = mass;
         self.inv_mass = 1.0 / mass;
@@ -395,10 +372,12 @@ impl ProductTerms {
         self.mass
     }
 
-    /// The normalised product's density at `p`: L(p)·F(p)/M.
-    #[inline]
+    /// The normalised product's density at `p`: L(p)·F(R⁻¹p)/M.
+    #[inline(always)]
     pub fn pdf(&self, radiance: &GuideMixture<4>, lobe: &LobeMixture, p: Point) -> f32 {
-        let v = radiance.pdf(p) * lobe.pdf(p) * self.inv_mass;
+        let [c, s] = self.rotation;
+        let q = [c * p[0] + s * p[1], c * p[1] - s * p[0]];
+        let v = radiance.pdf(p) * lobe.pdf(q) * self.inv_mass;
         if v.is_finite() {
             v
         } else {
@@ -407,7 +386,7 @@ impl ProductTerms {
     }
 
     /// [`ProductTerms::pdf`] at the local direction `d`; zero below the horizon.
-    #[inline]
+    #[inline(always)]
     pub fn pdf_dir(&self, radiance: &GuideMixture<4>, lobe: &LobeMixture, d: Dir) -> f32 {
         match chart_point(d) {
             Some(p) if LambertDisk.domain().contains(p) => self.pdf(radiance, lobe, p),
@@ -433,13 +412,18 @@ impl ProductTerms {
         while self.terms[k] == 0.0 && k > 0 {
             k -= 1;
         }
-        let (i, b) = (k % LANES, &lobe.components[k / LANES]);
+        let (i, j) = (k % LANES, (k / LANES).min(MAX_LOBE_COMPONENTS - 1));
         let a = radiance;
-        let (pxx, pxy, pyy) = (a.prec_xx[i] + b.prec[0], a.prec_xy[i] + b.prec[1], a.prec_yy[i] + b.prec[2]);
+        // The lobe component, rotated into the chart.
+        let [c, s] = self.rotation;
+        let [bxx, bxy, byy] = rotate_sym(c, s, [lobe.prec_xx[j], lobe.prec_xy[j], lobe.prec_yy[j]]);
+        let (x, y) = (lobe.mean_x[j], lobe.mean_y[j]);
+        let (bx, by) = (c * x - s * y, s * x + c * y);
+        let (pxx, pxy, pyy) = (a.prec_xx[i] + bxx, a.prec_xy[i] + bxy, a.prec_yy[i] + byy);
         // Information vectors Λμ of both factors, summed; the mean solves Λc μc = ηc.
         let (ax, ay) = (a.mean_x[i], a.mean_y[i]);
-        let tx = a.prec_xx[i] * ax + a.prec_xy[i] * ay + b.prec[0] * b.mean[0] + b.prec[1] * b.mean[1];
-        let ty = a.prec_xy[i] * ax + a.prec_yy[i] * ay + b.prec[1] * b.mean[0] + b.prec[2] * b.mean[1];
+        let tx = a.prec_xx[i] * ax + a.prec_xy[i] * ay + bxx * bx + bxy * by;
+        let ty = a.prec_xy[i] * ax + a.prec_yy[i] * ay + bxy * bx + byy * by;
         let inv_det = 1.0 / (pxx * pyy - pxy * pxy);
         let mean = [(pyy * tx - pxy * ty) * inv_det, (pxx * ty - pxy * tx) * inv_det];
         gaussian_sample(mean, [pxx, pxy, pyy], u[1], u[2])
@@ -457,6 +441,7 @@ mod tests {
     use super::*;
     use crate::gmm::tests::{comp, cov_rot, disk_mixtures, iso, pdf64};
     use crate::gmm::Component;
+    use crate::bsdf_table::LobeGmm;
     use crate::product::product;
 
     fn random_mixture<const N: usize>(seed: u64, k: usize) -> (Mixture<N>, Vec<Component>) {
@@ -472,6 +457,41 @@ mod tests {
         let m = Mixture::<N>::from_components(&cs).unwrap();
         let normalised = m.components().collect();
         (m, normalised)
+    }
+
+    #[test]
+    fn sin_cos_of_a_turn_fraction() {
+        for i in 0..=100_000 {
+            let u = i as f32 / 100_000.0;
+            let (s, c) = sin_cos_2pi(u);
+            let a = 2.0 * std::f64::consts::PI * u as f64;
+            assert!((s as f64 - a.sin()).abs() < 1e-6 && (c as f64 - a.cos()).abs() < 1e-6, "{u}: {s} {c}");
+        }
+    }
+
+    #[test]
+    fn exp_has_a_small_relative_error() {
+        let mut worst = 0f64;
+        let n = 2_000_000;
+        for i in 0..=n {
+            let x = -87.0 + (88.7 + 87.0) * i as f32 / n as f32;
+            worst = worst.max((exp(x) as f64 / (x as f64).exp() - 1.0).abs());
+        }
+        for k in -125..=127 {
+            for d in [-1e-4f32, -1e-7, 0.0, 1e-7, 1e-4] {
+                let x = k as f32 * std::f32::consts::LN_2 + d;
+                let want = (x as f64).exp();
+                if x >= -87.0 && want < f32::MAX as f64 {
+                    worst = worst.max((exp(x) as f64 / want - 1.0).abs());
+                }
+            }
+        }
+        assert!(worst < 4e-7, "worst relative error {worst}");
+        assert_eq!(exp(-87.5), 0.0);
+        assert_eq!(exp(f32::NEG_INFINITY), 0.0);
+        assert_eq!(exp(89.0), f32::INFINITY);
+        assert!(exp(f32::NAN).is_nan());
+        assert_eq!(exp(0.0), 1.0);
     }
 
     #[test]
@@ -529,7 +549,7 @@ mod tests {
     fn product_terms_agree_with_the_closed_form_product() {
         let (g, lobe, l, f) = lobe_and_radiance();
         let mut t = ProductTerms::default();
-        assert!(t.compute(&g, &lobe));
+        assert!(t.compute(&g, &lobe, [1.0, 0.0]));
         let p = product(&l, &f).unwrap();
         // The mass is ∫ L·F (the closed-form product's, computed in log space).
         assert!((t.mass() as f64 / p.mass() as f64 - 1.0).abs() < 1e-5, "{} vs {}", t.mass(), p.mass());
@@ -546,17 +566,27 @@ mod tests {
     fn chi2_sampling_the_product_terms() {
         let (g, lobe, _, _) = lobe_and_radiance();
         let mut t = ProductTerms::default();
-        assert!(t.compute(&g, &lobe));
+        assert!(t.compute(&g, &lobe, [1.0, 0.0]));
         let cfg = chi2::Config { res_x: 60, res_y: 30, test_count: 2, ..chi2::Config::default() };
         chi2::test_directions(&cfg, |u| t.sample_dir(&g, &lobe, u), |d| t.pdf_dir(&g, &lobe, d) as f64)
             .unwrap_or_else(|e| panic!("{e}"));
-        // The same lobe rotated by 70° about the normal.
+        // The same lobe rotated by 70° about the normal: as terms of the unrotated lobe, and as
+        // terms of the lobe rotated beforehand (the same density).
         let (s, c) = 70f32.to_radians().sin_cos();
+        assert!(t.compute(&g, &lobe, [c, s]));
+        chi2::test_directions(&cfg, |u| t.sample_dir(&g, &lobe, u), |d| t.pdf_dir(&g, &lobe, d) as f64)
+            .unwrap_or_else(|e| panic!("rotated: {e}"));
         let mut rotated = LobeMixture::default();
         lobe.rotate_into(c, s, &mut rotated);
-        assert!(t.compute(&g, &rotated));
-        chi2::test_directions(&cfg, |u| t.sample_dir(&g, &rotated, u), |d| t.pdf_dir(&g, &rotated, d) as f64)
-            .unwrap_or_else(|e| panic!("rotated: {e}"));
+        let mut t2 = ProductTerms::default();
+        assert!(t2.compute(&g, &rotated, [1.0, 0.0]));
+        assert!((t.mass() - t2.mass()).abs() <= 1e-5 * t2.mass());
+        let mut rng = chi2::Uniform::new(12);
+        for _ in 0..500 {
+            let q = [rng.next_f32() * 2.8 - 1.4, rng.next_f32() * 2.8 - 1.4];
+            let (a, b) = (t.pdf(&g, &lobe, q), t2.pdf(&g, &rotated, q));
+            assert!((a - b).abs() <= 1e-4 * b + 1e-7, "{a} vs {b}");
+        }
     }
 
     #[test]
@@ -584,6 +614,6 @@ mod tests {
         let l = Mixture::<4>::from_components(&[comp(1.0, [-1.2, 0.0], iso(0.01))]).unwrap();
         let f = LobeGmm::from_components(&[comp(1.0, [1.2, 0.0], iso(0.01))]).unwrap();
         let mut t = ProductTerms::default();
-        assert!(!t.compute(&GuideMixture::from_mixture(&l).unwrap(), &LobeMixture::from_mixture(&f).unwrap()));
+        assert!(!t.compute(&GuideMixture::from_mixture(&l).unwrap(), &LobeMixture::from_mixture(&f).unwrap(), [1.0, 0.0]));
     }
 }

@@ -48,7 +48,7 @@ pub use cache::{
     RecordRef,
 };
 pub use chart::{Chart, ConcentricSquare, Dir, Domain, LambertDisk, Point};
-pub use distribution::{GuideMixture, LobeComponent, LobeMixture, ProductTerms, PRODUCT_TERMS};
+pub use distribution::{GuideMixture, LobeMixture, ProductTerms, PRODUCT_TERMS};
 pub use em::{EmConfig, EmState, FitInfo, Sample};
 pub use gmm::{Component, Gmm, Mixture, MAX_COMPONENTS};
 pub use persist::PersistError;

@@ -8,10 +8,11 @@
 //! the rule of [`GuidingField::lookup`] (same candidates, score and tie-break), so a frozen field
 //! answers every query with the record the training field would have chosen.
 
-use super::grid::SphereGrid;
+use super::grid::{GridBuilder, SphereGrid};
 use super::math::Vec3;
-use super::{find_in, Entry, GuidingField};
+use super::{Entry, GuidingField};
 use crate::cache::record::Frame;
+use crate::distribution::GuideMixture;
 use crate::gmm::{Component, Mixture};
 use crate::reduce::reduce;
 
@@ -30,7 +31,7 @@ pub struct FrozenField<const N: usize> {
     entries: Vec<Entry>,
     grid: SphereGrid,
     inv_max_radius: f32,
-    mixtures: Vec<Mixture<N>>,
+    mixtures: Vec<GuideMixture<N>>,
 }
 
 /// A record of a frozen field.
@@ -40,8 +41,8 @@ pub struct FrozenRecord<'a, const N: usize> {
     pub index: u32,
     /// The local frame of the mixture's chart (z = the record's normal).
     pub frame: Frame,
-    /// The mixture in the Lambert disk of `frame`.
-    pub mixture: &'a Mixture<N>,
+    /// The mixture in the Lambert disk of `frame`, laid out for rendering.
+    pub mixture: &'a GuideMixture<N>,
 }
 
 /// `m` in a mixture of capacity `N`: copied lane by lane (bit for bit) when it fits, else
@@ -81,25 +82,70 @@ impl GuidingField {
                     FrozenMixture::Learnt => fit_capacity::<{ crate::gmm::MAX_COMPONENTS }, N>(r.mixture()),
                     FrozenMixture::Reduced => fit_capacity::<{ crate::gmm::MAX_COMPONENTS }, N>(r.reduced()),
                 };
-                m.unwrap_or_default()
+                m.and_then(|m| GuideMixture::from_mixture(&m)).unwrap_or_default()
             })
             .collect();
+        // A grid of its own, with sparse radius levels merged: fewer probes per query.
+        let spheres: Vec<(u32, Vec3, f32)> =
+            self.records.iter().enumerate().map(|(i, r)| (i as u32, r.position, r.radius)).collect();
+        let grid = GridBuilder::merged(self.params, &spheres).freeze();
         FrozenField {
             entries: self.entries.clone(),
-            grid: self.grid.clone(),
+            grid,
             inv_max_radius: self.derived.inv_max_radius,
             mixtures,
         }
     }
 }
 
+/// Candidates tested at once.
+const LANES: usize = 4;
+
 impl<const N: usize> FrozenField<N> {
     /// The record answering a query at `p` with unit normal `n` (the rule of
     /// [`GuidingField::lookup`]), or `None`. Lock-free.
     #[inline]
     pub fn lookup(&self, p: Vec3, n: Vec3) -> Option<FrozenRecord<'_, N>> {
-        let i = find_in(&self.entries, &self.grid, self.inv_max_radius, p, n)?;
-        let mixture = &self.mixtures[i as usize];
+        // The rule of `find_in` without its branches: a cell's candidates four at a time, each
+        // value computed in the same order (so the same record wins, bit for bit), the best per
+        // lane kept by selects and the lanes reduced at the end.
+        let mut best_score = [f32::INFINITY; LANES];
+        let mut best_index = [u32::MAX; LANES];
+        let inv_max = self.inv_max_radius;
+        self.grid.for_each_cell(p, |items| {
+            for group in items.chunks(LANES) {
+                // The group's spheres as lanes (structure of arrays); unused lanes hold no sphere.
+                let (mut cx, mut cy, mut cz, mut r2) = ([0f32; LANES], [0f32; LANES], [0f32; LANES], [-1f32; LANES]);
+                let (mut nx, mut ny, mut nz) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+                let mut index = [u32::MAX; LANES];
+                for (l, &i) in group.iter().enumerate() {
+                    let e = &self.entries[i as usize];
+                    (cx[l], cy[l], cz[l], r2[l]) = (e.center[0], e.center[1], e.center[2], e.radius2);
+                    (nx[l], ny[l], nz[l]) = (e.normal[0], e.normal[1], e.normal[2]);
+                    index[l] = i;
+                }
+                for l in 0..LANES {
+                    let (dx, dy, dz) = (p[0] - cx[l], p[1] - cy[l], p[2] - cz[l]);
+                    let d2 = dx * dx + dy * dy + dz * dz;
+                    let dn = n[0] * nx[l] + n[1] * ny[l] + n[2] * nz[l];
+                    let normal_term = 2.0 * (1.001 - dn).max(0.0).sqrt();
+                    let score = d2.sqrt() * inv_max + normal_term;
+                    let valid = (d2 <= r2[l]) & (normal_term <= 1.0);
+                    let better = valid
+                        & ((score < best_score[l]) | ((score == best_score[l]) & (index[l] < best_index[l])));
+                    best_score[l] = if better { score } else { best_score[l] };
+                    best_index[l] = if better { index[l] } else { best_index[l] };
+                }
+            }
+        });
+        let mut best = (best_score[0], best_index[0]);
+        for l in 1..LANES {
+            if best_score[l] < best.0 || (best_score[l] == best.0 && best_index[l] < best.1) {
+                best = (best_score[l], best_index[l]);
+            }
+        }
+        let i = best.1;
+        let mixture = self.mixtures.get(i as usize)?;
         if mixture.is_empty() {
             return None;
         }
@@ -121,7 +167,7 @@ impl<const N: usize> FrozenField<N> {
         std::mem::size_of::<Self>()
             + self.entries.capacity() * std::mem::size_of::<Entry>()
             + self.grid.memory_bytes()
-            + self.mixtures.capacity() * std::mem::size_of::<Mixture<N>>()
+            + self.mixtures.capacity() * std::mem::size_of::<GuideMixture<N>>()
     }
 }
 
@@ -147,15 +193,15 @@ mod tests {
                     assert_eq!(a.index, b.index);
                     assert_eq!(a.index, c.index);
                     assert_eq!(&b.frame, a.record.frame());
-                    assert_eq!(b.mixture, a.record.mixture());
+                    assert_eq!(b.mixture.len(), a.record.mixture().len());
                     // The reduced mixture fits capacity 4 unchanged (reduce_components = 4).
                     assert_eq!(c.mixture.len(), a.record.reduced().len());
                     for d in [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, -0.6, 0.8]] {
-                        let (pa, pc) = (
-                            a.record.reduced().pdf_dir(&crate::LambertDisk, d),
-                            c.mixture.pdf_dir(&crate::LambertDisk, d),
-                        );
+                        let (pa, pc) =
+                            (a.record.reduced().pdf_dir(&crate::LambertDisk, d), c.mixture.pdf_dir(d));
                         assert!((pa - pc).abs() <= 1e-5 * pa.max(1.0), "{pa} vs {pc}");
+                        let (pa, pb) = (a.record.mixture().pdf_dir(&crate::LambertDisk, d), b.mixture.pdf_dir(d));
+                        assert!((pa - pb).abs() <= 1e-5 * pa.max(1.0), "{pa} vs {pb}");
                     }
                 }
                 (None, None, None) => misses += 1,

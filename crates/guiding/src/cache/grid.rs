@@ -34,11 +34,16 @@ pub(crate) struct GridParams {
 
 impl GridParams {
     /// Levels for radii in `[min_radius, max_radius]` (both positive and finite, min ≤ max),
-    /// with cell coordinates counted from `origin`.
+    /// with cell coordinates counted from `origin`. The levels are anchored at the largest
+    /// radius: the top level's cells are `max_radius` wide, each level below half the one above,
+    /// the lowest no wider than `min_radius`. (Radii pile up at the clamp `max_radius`; anchored
+    /// at the smallest radius instead, those spheres would sit in cells up to twice their
+    /// radius, with half again as many candidates per query.)
     pub(crate) fn new(origin: Vec3, min_radius: f32, max_radius: f32) -> Self {
         let ratio = (max_radius / min_radius).max(1.0);
         let levels = (ratio.log2().ceil() as u32 + 1).clamp(1, MAX_LEVELS);
-        GridParams { origin, base_radius: min_radius, levels }
+        let base_radius = max_radius / (1u32 << (levels - 1)) as f32;
+        GridParams { origin, base_radius, levels }
     }
 
     #[cfg(test)]
@@ -70,7 +75,7 @@ impl GridParams {
     #[inline]
     fn fine(&self, p: Vec3) -> [i64; 3] {
         let inv = 1.0 / self.base_radius;
-        [0, 1, 2].map(|a| ((p[a] - self.origin[a]) * inv).floor() as i64)
+        [0, 1, 2].map(|a| floor_i64((p[a] - self.origin[a]) * inv))
     }
 
     /// The clamped key coordinate of an unclamped cell coordinate.
@@ -95,8 +100,12 @@ impl GridParams {
 
     /// Calls `f` with the key of every cell the sphere (c, r) overlaps, on its level (at most
     /// three cells per axis).
-    fn sphere_keys(&self, c: Vec3, r: f32, mut f: impl FnMut(u64)) {
-        let l = self.level(r);
+    fn sphere_keys(&self, c: Vec3, r: f32, f: impl FnMut(u64)) {
+        self.sphere_keys_at(c, r, self.level(r), f)
+    }
+
+    /// [`GridParams::sphere_keys`] on level `l` (at or above the sphere's own level).
+    fn sphere_keys_at(&self, c: Vec3, r: f32, l: u32, mut f: impl FnMut(u64)) {
         let s = self.cell_size(l);
         // Inflated a little against rounding in the cell computation of a query point.
         let ri = r * (1.0 + 1e-5) + 1e-5 * s;
@@ -133,6 +142,24 @@ impl GridParams {
     }
 }
 
+/// ⌊x⌋ as an integer (saturating; NaN gives 0), without the library call `f32::floor` is on
+/// x86-64 without SSE4.1: the conversion truncates towards zero, one less for a negative
+/// non-integer.
+#[inline(always)]
+fn floor_i64(x: f32) -> i64 {
+    let t = x as i64;
+    if (t as f32) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
+/// A level holding less than this share of a field's spheres is merged into the next one up
+/// in the lookup-only grid ([`GridBuilder::merged`]). Radii pile up at the largest radius, so a
+/// field's few smaller spheres would otherwise cost every query a probe of their own.
+pub(crate) const SPARSE_LEVEL: f64 = 0.25;
+
 /// The mutable grid: cells in a hash map.
 #[derive(Clone, Debug)]
 pub(crate) struct GridBuilder {
@@ -151,6 +178,39 @@ impl GridBuilder {
         self.levels_used |= 1 << self.params.level(r);
         let cells = &mut self.cells;
         self.params.sphere_keys(c, r, |k| cells.entry(k).or_default().push(index));
+    }
+
+    /// A grid of the spheres `(index, centre, radius)` for lookups alone: each level holding
+    /// less than [`SPARSE_LEVEL`] of the spheres is merged into the next level up (cells of twice
+    /// the size still hold its spheres), so that a query probes fewer levels. The candidates of a
+    /// point stay a superset of the spheres containing it.
+    pub(crate) fn merged(params: GridParams, spheres: &[(u32, Vec3, f32)]) -> Self {
+        let mut count = [0usize; MAX_LEVELS as usize];
+        for &(_, _, r) in spheres {
+            count[params.level(r) as usize] += 1;
+        }
+        let top = (0..params.levels).rev().find(|&l| count[l as usize] > 0).unwrap_or(0);
+        // Levels from the bottom: a run of sparse levels goes to the first level at or above it
+        // whose spheres, with those carried up, reach the share (the top level keeps the rest).
+        let mut dest = [0u32; MAX_LEVELS as usize];
+        let (mut first, mut carried) = (0u32, 0usize);
+        for l in 0..=top {
+            carried += count[l as usize];
+            if l == top || carried as f64 >= SPARSE_LEVEL * spheres.len() as f64 {
+                for d in &mut dest[first as usize..=l as usize] {
+                    *d = l;
+                }
+                (first, carried) = (l + 1, 0);
+            }
+        }
+        let mut b = GridBuilder::new(params);
+        for &(index, c, r) in spheres {
+            let l = dest[params.level(r) as usize];
+            b.levels_used |= 1 << l;
+            let cells = &mut b.cells;
+            params.sphere_keys_at(c, r, l, |k| cells.entry(k).or_default().push(index));
+        }
+        b
     }
 
     /// Calls `f` with every sphere listed in a cell containing `p` (each sphere once).
@@ -230,9 +290,10 @@ impl SphereGrid {
         GridBuilder::new(params).freeze()
     }
 
-    /// Calls `f` with every sphere listed in a cell containing `p` (each sphere once).
+    /// Calls `f` with the spheres listed in each cell containing `p`, one slice per level
+    /// (each sphere once in all).
     #[inline]
-    pub(crate) fn for_each_candidate(&self, p: Vec3, mut f: impl FnMut(u32)) {
+    pub(crate) fn for_each_cell(&self, p: Vec3, mut f: impl FnMut(&[u32])) {
         let fine = self.params.fine(p);
         let mut used = self.levels_used;
         while used != 0 {
@@ -248,9 +309,7 @@ impl SphereGrid {
             loop {
                 let s = self.table[h];
                 if s.key == key {
-                    for &i in &self.items[s.start as usize..(s.start + s.len) as usize] {
-                        f(i);
-                    }
+                    f(&self.items[s.start as usize..(s.start + s.len) as usize]);
                     break;
                 }
                 if s.key == EMPTY {
@@ -259,6 +318,12 @@ impl SphereGrid {
                 h = (h + 1) & self.mask;
             }
         }
+    }
+
+    /// Calls `f` with every sphere listed in a cell containing `p` (each sphere once).
+    #[inline]
+    pub(crate) fn for_each_candidate(&self, p: Vec3, mut f: impl FnMut(u32)) {
+        self.for_each_cell(p, |items| items.iter().for_each(|&i| f(i)));
     }
 
     /// Heap memory in bytes.
@@ -334,17 +399,79 @@ mod tests {
     }
 
     #[test]
+    fn floor_matches_the_library_floor() {
+        let mut rng = chi2::Uniform::new(11);
+        for _ in 0..100_000 {
+            let x = (rng.next_f32() - 0.5) * 2.0f32.powi((rng.next_f32() * 60.0) as i32 - 20);
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
+        for x in [0.0f32, -0.0, 1.0, -1.0, -0.5, 0.5, 8388607.5, -8388607.5, 1e30, -1e30] {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
+        assert_eq!(floor_i64(f32::NAN), 0);
+        assert_eq!(floor_i64(f32::INFINITY), i64::MAX);
+        assert_eq!(floor_i64(f32::NEG_INFINITY), i64::MIN);
+    }
+
+    #[test]
+    fn merged_levels_keep_every_containing_sphere() {
+        let params = GridParams::new([-1.0, -1.0, -1.0], 0.01, 0.16);
+        let mut rng = chi2::Uniform::new(6);
+        // Most spheres at the largest radius, a few much smaller (sparse levels).
+        let spheres: Vec<(u32, Vec3, f32)> = (0..3000u32)
+            .map(|i| {
+                let c = [rng.next_f32() * 2.0 - 1.0, rng.next_f32() * 2.0 - 1.0, rng.next_f32() * 0.2];
+                let r = if i % 20 == 0 { 0.01 + 0.05 * rng.next_f32() } else { 0.16 };
+                (i, c, r)
+            })
+            .collect();
+        let mut plain = GridBuilder::new(params);
+        for &(i, c, r) in &spheres {
+            plain.insert(i, c, r);
+        }
+        let merged = GridBuilder::merged(params, &spheres);
+        assert!(plain.levels_used.count_ones() > 1, "the test needs sparse levels");
+        assert_eq!(merged.levels_used.count_ones(), 1, "{:b}", merged.levels_used);
+        let g = merged.freeze();
+        for t in 0..20_000 {
+            let p = if t % 2 == 0 {
+                let (_, c, r) = spheres[t / 2 % spheres.len()];
+                [c[0] + r * (rng.next_f32() - 0.5), c[1] + r * (rng.next_f32() - 0.5), c[2]]
+            } else {
+                [rng.next_f32() * 2.2 - 1.1, rng.next_f32() * 2.2 - 1.1, rng.next_f32() * 0.3 - 0.05]
+            };
+            let mut candidates = Vec::new();
+            g.for_each_candidate(p, |i| candidates.push(i));
+            candidates.sort_unstable();
+            let n = candidates.len();
+            candidates.dedup();
+            assert_eq!(n, candidates.len(), "a sphere listed twice");
+            for &(i, c, r) in &spheres {
+                if dist2(p, c) <= r * r {
+                    assert!(candidates.binary_search(&i).is_ok(), "sphere {i} contains {p:?} but is no candidate");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn levels_cover_the_radius_range() {
         let p = GridParams::new([0.0; 3], 0.1, 1.0);
         assert_eq!(p.levels, 5); // ⌈log2 10⌉ + 1
-        assert_eq!(p.level(0.1), 0);
+        // Anchored at the largest radius: cells of 1/16, 1/8, 1/4, 1/2 and 1.
+        assert_eq!(p.cell_size(4), 1.0);
         assert_eq!(p.level(0.05), 0);
-        assert_eq!(p.level(0.2), 1);
-        assert_eq!(p.level(0.21), 2);
+        assert_eq!(p.level(0.0625), 0);
+        assert_eq!(p.level(0.1), 1);
+        assert_eq!(p.level(0.2), 2);
+        assert_eq!(p.level(0.25), 2);
+        assert_eq!(p.level(0.26), 3);
         assert_eq!(p.level(1.0), 4);
         assert_eq!(p.level(50.0), 4);
         for r in [0.1f32, 0.15, 0.2, 0.3, 0.5, 0.77, 1.0] {
-            assert!(p.cell_size(p.level(r)) >= r);
+            let s = p.cell_size(p.level(r));
+            // Each sphere sits in the tightest level that holds it.
+            assert!(s >= r && s < 2.0 * r, "radius {r}: cell {s}");
         }
     }
 }

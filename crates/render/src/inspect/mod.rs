@@ -17,7 +17,7 @@ mod tests;
 pub mod truth;
 pub mod views;
 
-use guiding::{LambertDisk, ProductGmm};
+use guiding::ProductTerms;
 use rayon::prelude::*;
 
 use crate::bsdf::{flags, TransportMode};
@@ -258,8 +258,8 @@ pub fn inspect(
     ];
 
     // Buffers the product guides are written into; they outlive the closures that read them.
-    let mut product_buffer = ProductGmm::new();
-    let mut sampling_buffer = ProductGmm::new();
+    let mut product_buffer = ProductTerms::default();
+    let mut sampling_buffer = ProductTerms::default();
     let product_state_owned;
     let densities = match field {
         LearntField::Guided { settings: g, field: trained, state } => {
@@ -286,13 +286,13 @@ pub fn inspect(
                 &product_state_owned
             };
             let lobe_table = product_state.lobes.has_table(vertex.bsdf);
-            let product_guide = vertex_guide(scene, &product_settings, product_state, &si, &mut product_buffer);
+            let product_guide = vertex_guide(&product_settings, product_state, &si, bsdf, vertex.bsdf, &mut product_buffer);
             let bsdf_mixture: Option<Box<dyn Fn(Vec3) -> f32 + Sync>> = match found {
                 Some(r) if product_state.lobes.has_table(vertex.bsdf) => {
                     let record_frame = frame_of(r.frame());
                     match product_state.lobes.lobe(vertex.bsdf, &si.sh, si.wi, &record_frame) {
                         Some(lobe) => Some(Box::new(move |d: Vec3| {
-                            lobe.pdf_dir(&LambertDisk, record_frame.to_local(d).to_array())
+                            lobe.pdf_dir(record_frame.to_local(d).to_array())
                         })),
                         None => None,
                     }
@@ -310,7 +310,7 @@ pub fn inspect(
                 Guide::None => None,
                 guide => Some(Box::new(move |d: Vec3| guide.pdf(d))),
             };
-            let sampling_guide = vertex_guide(scene, g, state, &si, &mut sampling_buffer);
+            let sampling_guide = vertex_guide(g, state, &si, bsdf, vertex.bsdf, &mut sampling_buffer);
             let guided = sampling_guide.is_some();
             let c = if guided { g.bsdf_fraction } else { 1.0 };
             let words = match (&sampling_guide, g.kind) {
@@ -318,7 +318,9 @@ pub fn inspect(
                     "BSDF sampling only (delta or near-delta lobe)".to_string()
                 }
                 (Guide::None, _) => "BSDF sampling only (no record)".to_string(),
-                (Guide::Radiance { .. }, _) => format!("{c} BSDF + {} learnt radiance mixture", 1.0 - c),
+                (Guide::Radiance { .. } | Guide::Learnt { .. }, _) => {
+                    format!("{c} BSDF + {} learnt radiance mixture", 1.0 - c)
+                }
                 (Guide::Reduced { .. }, _) => {
                     format!("{c} BSDF + {} reduced radiance mixture (diffuse: f constant)", 1.0 - c)
                 }

@@ -99,7 +99,7 @@ impl Integrator {
         state: Option<&GuidingState>,
         film_pos: Vec2,
         sampler: &mut Sampler,
-        scratch: &mut guiding::ProductGmm,
+        scratch: &mut guiding::ProductTerms,
     ) -> Rgb {
         let w = scene.film.width as f32;
         let h = scene.film.height as f32;
@@ -401,7 +401,7 @@ pub fn render_observed(
             settings.seed,
             done_spp as u64..(done_spp + this_pass) as u64,
             &nonfinite,
-            || Box::new(guiding::ProductGmm::new()),
+            || Box::<guiding::ProductTerms>::default(),
             |pos, sampler, scratch| integrator.sample(scene, state.as_ref(), pos, sampler, scratch),
         );
         check_cancel(&cancel)?;

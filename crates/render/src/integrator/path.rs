@@ -111,14 +111,15 @@ pub fn emission(
 
 /// Next-event estimation at `si` from the uniforms `u_sel`, `u_em`: one emitter sample and its
 /// shadow ray, times `throughput` and the MIS weight against the vertex's own sampling;
-/// `eval_pdf(d)` gives f·|cos| and that sampling density for the world direction `d`.
+/// `eval_pdf(d, need_pdf)` gives f·|cos| and that sampling density for the world direction `d`
+/// (the density only if `need_pdf`: a delta light's weight is 1 without it).
 pub fn next_event(
     scene: &Scene,
     si: &SurfaceInteraction,
     throughput: Rgb,
     u_sel: f32,
     u_em: Vec2,
-    eval_pdf: impl Fn(Vec3) -> (Rgb, f32),
+    eval_pdf: impl Fn(Vec3, bool) -> (Rgb, f32),
 ) -> Rgb {
     let Some((es, _)) = scene.sample_emitter_direction(si.p, u_sel, u_em) else { return Rgb::ZERO };
     if !(es.pdf > 0.0) || es.weight == Rgb::ZERO {
@@ -128,7 +129,7 @@ pub fn next_event(
     if scene.occluded(&shadow) {
         return Rgb::ZERO;
     }
-    let (f, pdf) = eval_pdf(es.d);
+    let (f, pdf) = eval_pdf(es.d, !es.is_delta);
     if f == Rgb::ZERO {
         return Rgb::ZERO;
     }

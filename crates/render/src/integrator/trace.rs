@@ -46,8 +46,9 @@ pub trait Scatter {
     type Note: Copy;
 
     /// f·|cos| and the density of [`Scatter::sample`] at the world direction `d` (non-delta
-    /// part), for the MIS weight of next-event estimation.
-    fn eval_pdf(&self, si: &SurfaceInteraction, d: Vec3) -> (Rgb, f32);
+    /// part), for the MIS weight of next-event estimation. Without `need_pdf` (a delta light:
+    /// the weight is 1) the density may be left out.
+    fn eval_pdf(&self, si: &SurfaceInteraction, d: Vec3, need_pdf: bool) -> (Rgb, f32);
 
     /// Draw the next direction (the routine takes its random numbers from `sampler`), or
     /// `None` to end the path.
@@ -178,7 +179,7 @@ pub fn trace<S: Strategy, T: Tally<S::Note>>(
             let u_sel = sampler.next_1d();
             let u_em = sampler.next_2d();
             if smooth {
-                let l = next_event(scene, &si, throughput, u_sel, u_em, |d| vertex.eval_pdf(&si, d));
+                let l = next_event(scene, &si, throughput, u_sel, u_em, |d, need_pdf| vertex.eval_pdf(&si, d, need_pdf));
                 result += l;
                 if T::FOUND && l != Rgb::ZERO {
                     tally.found(l);
@@ -237,7 +238,7 @@ impl Scatter for BsdfVertex<'_> {
     type Note = ();
 
     #[inline(always)]
-    fn eval_pdf(&self, si: &SurfaceInteraction, d: Vec3) -> (Rgb, f32) {
+    fn eval_pdf(&self, si: &SurfaceInteraction, d: Vec3, _need_pdf: bool) -> (Rgb, f32) {
         self.bsdf.eval_pdf(crate::bsdf::TransportMode::Radiance, si.uv, si.wi, si.to_local(d))
     }
 

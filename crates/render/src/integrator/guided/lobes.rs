@@ -10,7 +10,7 @@
 
 use std::sync::Arc;
 
-use guiding::{BsdfTable, LobeGmm, TableConfig, TableStore};
+use guiding::{BsdfTable, LobeMixture, TableConfig, TableStore};
 
 use crate::bsdf::{flags, Bsdf, TransportMode};
 use crate::error::{Error, Result};
@@ -39,11 +39,30 @@ impl Default for LobeConfig {
     }
 }
 
+/// A fitted table and its bins laid out for rendering ([`LobeMixture`], `None` for an empty
+/// bin), in the table's cell order (one roughness row).
+#[derive(Debug)]
+struct LobeTable {
+    table: Arc<BsdfTable>,
+    cells: Vec<Option<LobeMixture>>,
+}
+
+impl LobeTable {
+    fn new(table: Arc<BsdfTable>) -> LobeTable {
+        let c = table.config();
+        let cells = (0..c.phi_bins)
+            .flat_map(|p| (0..c.theta_bins).map(move |t| (p, t)))
+            .map(|(p, t)| LobeMixture::from_mixture(&table.bin(0, p, t).mixture))
+            .collect();
+        LobeTable { table, cells }
+    }
+}
+
 /// The lobe tables of a scene's materials: per material, one for each side (front: the
 /// shading normal's side, back: the other), `None` where that side has no glossy reflection.
 #[derive(Clone, Debug, Default)]
 pub struct MaterialLobes {
-    tables: Vec<[Option<Arc<BsdfTable>>; 2]>,
+    tables: Vec<[Option<Arc<LobeTable>>; 2]>,
 }
 
 /// The BSDF seen from `side` (0 front, 1 back), in the frame (s, ±t, ±n) that keeps the side's
@@ -109,10 +128,12 @@ impl MaterialLobes {
     /// Fit the tables of every glossy material side of `bsdfs` (identical materials share them).
     pub fn build(bsdfs: &[Bsdf], config: &LobeConfig) -> Result<MaterialLobes> {
         let store = TableStore::in_memory();
+        // Identical materials get the same fitted table from the store; they share its layout too.
+        let mut laid_out: Vec<Arc<LobeTable>> = Vec::new();
         let mut tables = Vec::with_capacity(bsdfs.len());
         for bsdf in bsdfs {
             let (sides, same) = glossy_sides(bsdf);
-            let mut pair: [Option<Arc<BsdfTable>>; 2] = [None, None];
+            let mut pair: [Option<Arc<LobeTable>>; 2] = [None, None];
             for side in 0..2 {
                 if !sides[side] {
                     continue;
@@ -121,7 +142,16 @@ impl MaterialLobes {
                     pair[1] = pair[0].clone();
                     continue;
                 }
-                pair[side] = Some(fit_side(&store, bsdf, side, config)?);
+                let fitted = fit_side(&store, bsdf, side, config)?;
+                let table = match laid_out.iter().find(|t| Arc::ptr_eq(&t.table, &fitted)) {
+                    Some(t) => t.clone(),
+                    None => {
+                        let t = Arc::new(LobeTable::new(fitted));
+                        laid_out.push(t.clone());
+                        t
+                    }
+                };
+                pair[side] = Some(table);
             }
             tables.push(pair);
         }
@@ -134,8 +164,8 @@ impl MaterialLobes {
     }
 
     /// Each table once (materials and sides may share one).
-    fn distinct(&self) -> Vec<&Arc<BsdfTable>> {
-        let mut seen: Vec<&Arc<BsdfTable>> = Vec::new();
+    fn distinct(&self) -> Vec<&Arc<LobeTable>> {
+        let mut seen: Vec<&Arc<LobeTable>> = Vec::new();
         for t in self.tables.iter().flatten().flatten() {
             if !seen.iter().any(|s| Arc::ptr_eq(s, t)) {
                 seen.push(t);
@@ -151,7 +181,10 @@ impl MaterialLobes {
 
     /// Bytes held by the tables (approximate: the mixtures).
     pub fn memory_bytes(&self) -> usize {
-        self.distinct().iter().map(|t| std::mem::size_of_val(t.bins())).sum()
+        self.distinct()
+            .iter()
+            .map(|t| std::mem::size_of_val(t.table.bins()) + std::mem::size_of_val(&t.cells[..]))
+            .sum()
     }
 
     /// Whether material `bsdf` has a table for either side.
@@ -161,27 +194,42 @@ impl MaterialLobes {
     }
 
     /// The normalised lobe mixture (of f, over directions towards the light) of material
-    /// `bsdf` for the fixed direction `wi` (shading frame `shading`), expressed in the chart of
-    /// the record frame `record` (z = the record's normal, on the side of `wi`). The tilt between
-    /// the shading and the record normal is ignored (the lobe is rotated about the normal only);
+    /// `bsdf` for the fixed direction `wi` (shading frame `shading`), as the table bin's mixture
+    /// and the rotation about the normal (cosine, sine) that takes it into the chart of the
+    /// record frame `record` (z = the record's normal, on the side of `wi`). The tilt between the
+    /// shading and the record normal is ignored (the lobe is rotated about the normal only);
     /// that costs variance, never bias. `None` without a table or a lobe.
-    pub fn lobe(&self, bsdf: u32, shading: &Frame, wi: Vec3, record: &Frame) -> Option<LobeGmm> {
+    ///
+    /// One rotation takes the bin's lobe to `wi`'s azimuth and into the record's frame: rotations
+    /// about the normal compose by multiplying their (cos, sin), so no angle is formed.
+    #[inline]
+    pub fn lobe_at(&self, bsdf: u32, shading: &Frame, wi: Vec3, record: &Frame) -> Option<(&LobeMixture, [f32; 2])> {
         let back = wi.z < 0.0;
         let table = self.tables.get(bsdf as usize)?[back as usize].as_ref()?;
         // The shading frame flipped to the side of wi, keeping it right-handed: (s, ±t, ±n).
         let side = if back { -1.0 } else { 1.0 };
         let t_axis = shading.t * side;
         let wi_side = Vec3::new(wi.x, wi.y * side, wi.z * side);
-        let lobe = table.lookup(0.0, wi_side.to_array())?;
-        // Rotate from the (s, ±t) axes to the record's (s_r, t_r).
+        let (cell, rc, rs) = table.table.locate(wi_side.to_array())?;
+        let lobe = table.cells[cell].as_ref()?;
+        // The rotation from the (s, ±t) axes to the record's (s_r, t_r): the average of its two
+        // estimates (exact when the normals agree), normalised.
         let sx = shading.s.dot(record.s);
         let sy = shading.s.dot(record.t);
         let tx = t_axis.dot(record.s);
         let ty = t_axis.dot(record.t);
-        // Average the two estimates of the rotation angle (exact when the normals agree).
-        let angle = (sy - tx).atan2(sx + ty);
-        let m = lobe.mixture.rotated(angle);
-        (!m.is_empty()).then_some(m)
+        let (a, b) = (sx + ty, sy - tx);
+        let norm = (a * a + b * b).sqrt();
+        let (cf, sf) = if norm > 0.0 && norm.is_finite() { (a / norm, b / norm) } else { (1.0, 0.0) };
+        Some((lobe, [cf * rc - sf * rs, sf * rc + cf * rs]))
+    }
+
+    /// [`MaterialLobes::lobe_at`] with the rotation applied: the lobe in the record's chart.
+    pub fn lobe(&self, bsdf: u32, shading: &Frame, wi: Vec3, record: &Frame) -> Option<LobeMixture> {
+        let (lobe, [c, s]) = self.lobe_at(bsdf, shading, wi, record)?;
+        let mut out = LobeMixture::default();
+        lobe.rotate_into(c, s, &mut out);
+        Some(out)
     }
 }
 

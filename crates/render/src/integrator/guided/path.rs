@@ -3,7 +3,7 @@
 //! weights of next-event estimation and of emitters hit by chance use the combined density of
 //! the guided routine.
 
-use guiding::{product_into, prune, ProductGmm};
+use guiding::ProductTerms;
 
 use super::train::frame_of;
 use super::vertex::{Guide, GuidedBsdf};
@@ -15,24 +15,17 @@ use crate::sampler::Sampler;
 use crate::scene::Scene;
 use crate::spectrum::Rgb;
 
-/// Product components lighter than this fraction of the heaviest are dropped: the pruned
-/// mixture is sampled and evaluated exactly (unbiased), and costs a fraction of the full one.
-const PRUNE_WEIGHT: f32 = 1e-3;
-
-/// Products of at most this many components are not pruned (pruning costs more than it saves).
-const PRUNE_ABOVE: usize = 16;
-
 /// The guide of a camera-path vertex: none for delta or near-delta lobes and where the frozen
-/// radiance field has no valid record. A product is written into `buffer`.
+/// radiance field has no valid record. A product's lobe and terms are written into `scratch`.
+#[inline]
 pub fn vertex_guide<'a>(
-    scene: &Scene,
     settings: &GuidedSettings,
     state: &'a GuidingState,
     si: &SurfaceInteraction,
-    buffer: &'a mut ProductGmm,
+    bsdf: &crate::bsdf::Bsdf,
+    bsdf_index: u32,
+    scratch: &'a mut ProductTerms,
 ) -> Guide<'a> {
-    let bsdf_index = scene.shapes[si.shape as usize].bsdf;
-    let bsdf = &scene.bsdfs[bsdf_index as usize];
     if !settings.guides(bsdf, si.uv, si.wi) {
         return Guide::None;
     }
@@ -40,29 +33,25 @@ pub fn vertex_guide<'a>(
     let p = si.p.to_array();
     if let Some(field) = &state.learnt {
         let Some(r) = field.lookup(p, n) else { return Guide::None };
-        return Guide::Radiance { frame: frame_of(&r.frame), mixture: r.mixture };
+        return Guide::Learnt { frame: frame_of(&r.frame), mixture: r.mixture };
     }
     let Some(field) = &state.reduced else { return Guide::None };
     let Some(r) = field.lookup(p, n) else { return Guide::None };
     let frame = frame_of(&r.frame);
-    if settings.kind == GuideKind::Product && state.lobes.has_table(bsdf_index) {
-        if let Some(lobe) = state.lobes.lobe(bsdf_index, &si.sh, si.wi, &frame) {
-            if product_into(r.mixture, &lobe, buffer).is_some_and(|m| m.is_finite()) && !buffer.is_empty() {
-                if buffer.len() > PRUNE_ABOVE {
-                    prune(buffer, PRUNE_WEIGHT);
-                }
-                return Guide::Product { frame, mixture: buffer };
+    if settings.kind == GuideKind::Product {
+        if let Some((lobe, rotation)) = state.lobes.lobe_at(bsdf_index, &si.sh, si.wi, &frame) {
+            if scratch.compute(r.mixture, lobe, rotation) {
+                return Guide::Product { frame, radiance: r.mixture, lobe, terms: scratch };
             }
         }
     }
-    // Diffuse lobes (f constant: the product is the radiance mixture) and failed products.
+    // Diffuse lobes (f constant: the product is the radiance mixture) and factors that do not
+    // overlap.
     Guide::Reduced { frame, mixture: r.mixture }
 }
 
 /// The guided integrators' vertices at render time: [`GuidedBsdf`] with the frozen field's guide.
 pub struct FrozenGuide<'s> {
-    /// The scene.
-    pub scene: &'s Scene,
     /// The integrator's settings.
     pub settings: &'s GuidedSettings,
     /// The frozen field and lobe tables.
@@ -71,7 +60,7 @@ pub struct FrozenGuide<'s> {
 
 impl Strategy for FrozenGuide<'_> {
     type Note = ();
-    type Scratch = ProductGmm;
+    type Scratch = ProductTerms;
     type Vertex<'a>
         = GuidedBsdf<'a>
     where
@@ -82,8 +71,8 @@ impl Strategy for FrozenGuide<'_> {
         &'a self,
         si: &SurfaceInteraction,
         bsdf: &'a Bsdf,
-        _bsdf_index: u32,
-        scratch: &'a mut ProductGmm,
+        bsdf_index: u32,
+        scratch: &'a mut ProductTerms,
     ) -> GuidedBsdf<'a> {
         GuidedBsdf {
             bsdf,
@@ -91,7 +80,7 @@ impl Strategy for FrozenGuide<'_> {
             uv: si.uv,
             shading: si.sh,
             wi: si.wi,
-            guide: vertex_guide(self.scene, self.settings, self.state, si, scratch),
+            guide: vertex_guide(self.settings, self.state, si, bsdf, bsdf_index, scratch),
             bsdf_fraction: self.settings.bsdf_fraction,
         }
     }
@@ -105,8 +94,8 @@ pub fn radiance(
     state: &GuidingState,
     ray: Ray,
     sampler: &mut Sampler,
-    scratch: &mut ProductGmm,
+    scratch: &mut ProductTerms,
 ) -> Rgb {
-    let strategy = FrozenGuide { scene, settings, state };
+    let strategy = FrozenGuide { settings, state };
     trace(scene, &settings.path, &strategy, scratch, &mut NoTally, ray, Rgb::ONE, sampler)
 }

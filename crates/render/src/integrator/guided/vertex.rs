@@ -11,7 +11,7 @@
 //! untruncated mixtures, so the estimator stays unbiased.
 
 use guiding::sdtree::DTree;
-use guiding::{Gmm, LambertDisk, Mixture, ProductGmm};
+use guiding::{Gmm, GuideMixture, LambertDisk, LobeMixture, ProductTerms};
 
 use crate::bsdf::{flags, Bsdf, TransportMode};
 use crate::geometry::SurfaceInteraction;
@@ -22,31 +22,43 @@ use crate::spectrum::Rgb;
 
 /// What guides a vertex: a mixture in a chart of its own frame (z = the record's normal), or a
 /// quadtree over the world sphere.
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 pub enum Guide<'a> {
     /// No guide: BSDF sampling alone.
     None,
-    /// The record's incident-radiance mixture (Vorba et al. 2014).
+    /// A record's incident-radiance mixture as training learns it (the photons and importons of
+    /// Vorba et al. 2014's passes, guided by the other field).
     Radiance {
         /// The chart's frame (world).
         frame: Frame,
         /// The mixture in the Lambert disk of `frame`.
         mixture: &'a Gmm,
     },
-    /// The record's reduced incident-radiance mixture (`product` at diffuse vertices: f is
+    /// A frozen record's incident-radiance mixture (`vorba`).
+    Learnt {
+        /// The chart's frame (world).
+        frame: Frame,
+        /// The mixture in the Lambert disk of `frame`.
+        mixture: &'a GuideMixture<{ guiding::MAX_COMPONENTS }>,
+    },
+    /// A frozen record's reduced incident-radiance mixture (`product` at diffuse vertices: f is
     /// constant there, so this is the product).
     Reduced {
         /// The chart's frame (world).
         frame: Frame,
         /// The mixture in the Lambert disk of `frame`.
-        mixture: &'a Mixture<4>,
+        mixture: &'a GuideMixture<4>,
     },
     /// The product of the reduced radiance mixture and the BSDF lobe (Herholz et al. 2016).
     Product {
         /// The chart's frame (world).
         frame: Frame,
-        /// The normalised product mixture in the Lambert disk of `frame`.
-        mixture: &'a ProductGmm,
+        /// The reduced radiance mixture in the Lambert disk of `frame`.
+        radiance: &'a GuideMixture<4>,
+        /// The lobe-table bin's mixture (rotated into the chart by `terms`).
+        lobe: &'a LobeMixture,
+        /// The product's terms.
+        terms: &'a ProductTerms,
     },
     /// A quadtree over the world sphere (`ppg`, Müller et al. 2017): no frame, world directions.
     Tree {
@@ -68,8 +80,11 @@ impl Guide<'_> {
         match self {
             Guide::None => 0.0,
             Guide::Radiance { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
-            Guide::Reduced { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
-            Guide::Product { frame, mixture } => mixture.pdf_dir(&LambertDisk, frame.to_local(d).to_array()),
+            Guide::Learnt { frame, mixture } => mixture.pdf_dir(frame.to_local(d).to_array()),
+            Guide::Reduced { frame, mixture } => mixture.pdf_dir(frame.to_local(d).to_array()),
+            Guide::Product { frame, radiance, lobe, terms } => {
+                terms.pdf_dir(radiance, lobe, frame.to_local(d).to_array())
+            }
             Guide::Tree { tree } => tree.pdf(d.to_array()),
         }
     }
@@ -98,8 +113,9 @@ impl Guide<'_> {
                 return d.is_finite().then_some(d);
             }
             Guide::Radiance { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
-            Guide::Reduced { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
-            Guide::Product { frame, mixture } => (frame, mixture.sample_dir(&LambertDisk, u)?),
+            Guide::Learnt { frame, mixture } => (frame, mixture.sample_dir(u)?),
+            Guide::Reduced { frame, mixture } => (frame, mixture.sample_dir(u)?),
+            Guide::Product { frame, radiance, lobe, terms } => (frame, terms.sample_dir(radiance, lobe, u)?),
         };
         let d = frame.to_world(Vec3::from(local));
         d.is_finite().then_some(d)
@@ -135,7 +151,8 @@ impl GuidedBsdf<'_> {
         }
     }
 
-    /// Sample a direction: `u_sel` chooses the strategy, `u1, u2` feed it.
+    /// Sample a direction: `u_sel` chooses the strategy, `u1, u2` feed it. One BSDF evaluation
+    /// per direction: a BSDF sample's f·|cos| is its weight times its density.
     pub fn sample(&self, u_sel: f32, u1: f32, u2: Vec2) -> Option<ScatterSample> {
         let c = self.c();
         if u_sel < c {
@@ -154,54 +171,68 @@ impl GuidedBsdf<'_> {
             if c >= 1.0 {
                 return Some(ScatterSample { d, wo: bs.wo, weight: bs.weight, pdf: bs.pdf, eta: bs.eta, delta: false });
             }
-            let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, bs.wo);
-            self.finish(d, bs.wo, f, bsdf_pdf, bs.eta)
+            // f/(c·p_bsdf + (1 − c)·p_guide) = weight·p_bsdf/that, at most weight/c.
+            let pdf = c * bs.pdf + (1.0 - c) * self.guide.pdf(d);
+            if !(pdf > 0.0) || !pdf.is_finite() {
+                return None;
+            }
+            let weight = bs.weight * (bs.pdf / pdf);
+            (crate::spectrum::is_finite(weight) && weight != Rgb::ZERO).then_some(ScatterSample {
+                d,
+                wo: bs.wo,
+                weight,
+                pdf,
+                eta: bs.eta,
+                delta: false,
+            })
         } else {
             let (d, guide_pdf) = self.guide.sample_with_pdf([u1, u2.x, u2.y])?;
             let wo = self.shading.to_local(d);
             let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, wo);
+            if f == Rgb::ZERO {
+                return None;
+            }
+            let pdf = c * bsdf_pdf + (1.0 - c) * guide_pdf.unwrap_or_else(|| self.guide.pdf(d));
+            if !(pdf > 0.0) || !pdf.is_finite() {
+                return None;
+            }
+            let weight = f / pdf;
             // η only steers Russian roulette (any value keeps it unbiased); guide directions lie
             // on the record's side, nearly always a reflection, so 1.
-            self.finish_with(d, wo, f, bsdf_pdf, 1.0, guide_pdf)
+            crate::spectrum::is_finite(weight).then_some(ScatterSample { d, wo, weight, pdf, eta: 1.0, delta: false })
         }
     }
 
-    fn finish(&self, d: Vec3, wo: Vec3, f: Rgb, bsdf_pdf: f32, eta: f32) -> Option<ScatterSample> {
-        self.finish_with(d, wo, f, bsdf_pdf, eta, None)
-    }
-
-    /// The sample at `d`; `guide_pdf` is the guide's density there when already known.
-    fn finish_with(
-        &self,
-        d: Vec3,
-        wo: Vec3,
-        f: Rgb,
-        bsdf_pdf: f32,
-        eta: f32,
-        guide_pdf: Option<f32>,
-    ) -> Option<ScatterSample> {
+    /// f·|cos| and the combined density of [`GuidedBsdf::sample`] at the world direction `d`
+    /// (non-delta part). The guide's density is only evaluated when `need_pdf` and f ≠ 0 (the
+    /// density is then unused: a delta light's MIS weight is 1, a zero f contributes nothing).
+    #[inline]
+    pub fn eval_pdf_if(&self, d: Vec3, need_pdf: bool) -> (Rgb, f32) {
+        let wo = self.shading.to_local(d);
+        let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, wo);
         let c = self.c();
-        let pdf = c * bsdf_pdf + (1.0 - c) * guide_pdf.unwrap_or_else(|| self.guide.pdf(d));
-        if !(pdf > 0.0) || !pdf.is_finite() || f == Rgb::ZERO {
-            return None;
+        if c >= 1.0 || !need_pdf || f == Rgb::ZERO {
+            return (f, bsdf_pdf);
         }
-        let weight = f / pdf;
-        crate::spectrum::is_finite(weight).then_some(ScatterSample { d, wo, weight, pdf, eta, delta: false })
+        (f, c * bsdf_pdf + (1.0 - c) * self.guide.pdf(d))
     }
 
     /// f·|cos| and the combined density of [`GuidedBsdf::sample`] at the world direction `d`
     /// (non-delta part).
     pub fn eval_pdf(&self, d: Vec3) -> (Rgb, f32) {
-        let wo = self.shading.to_local(d);
-        let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, wo);
-        let c = self.c();
-        let pdf = if c >= 1.0 { bsdf_pdf } else { c * bsdf_pdf + (1.0 - c) * self.guide.pdf(d) };
-        (f, pdf)
+        self.eval_pdf_if(d, true)
     }
 
     /// The combined density at the world direction `d`.
     pub fn pdf(&self, d: Vec3) -> f32 {
-        self.eval_pdf(d).1
+        let wo = self.shading.to_local(d);
+        let bsdf_pdf = self.bsdf.pdf(self.mode, self.uv, self.wi, wo);
+        let c = self.c();
+        if c >= 1.0 {
+            bsdf_pdf
+        } else {
+            c * bsdf_pdf + (1.0 - c) * self.guide.pdf(d)
+        }
     }
 }
 
@@ -209,8 +240,8 @@ impl Scatter for GuidedBsdf<'_> {
     type Note = ();
 
     #[inline(always)]
-    fn eval_pdf(&self, _si: &SurfaceInteraction, d: Vec3) -> (Rgb, f32) {
-        GuidedBsdf::eval_pdf(self, d)
+    fn eval_pdf(&self, _si: &SurfaceInteraction, d: Vec3, need_pdf: bool) -> (Rgb, f32) {
+        self.eval_pdf_if(d, need_pdf)
     }
 
     #[inline(always)]

@@ -112,8 +112,8 @@ impl Scatter for TreeVertex<'_> {
     type Note = LeafNote;
 
     #[inline(always)]
-    fn eval_pdf(&self, _si: &SurfaceInteraction, d: Vec3) -> (Rgb, f32) {
-        self.gb.eval_pdf(d)
+    fn eval_pdf(&self, _si: &SurfaceInteraction, d: Vec3, need_pdf: bool) -> (Rgb, f32) {
+        self.gb.eval_pdf_if(d, need_pdf)
     }
 
     #[inline(always)]
