@@ -18,12 +18,19 @@
 //!   (Mitsuba's omits the ratio of the unwidened to the widened D);
 //! - `thindielectric`'s straight-through lobe is `DELTA_TRANSMISSION` (Mitsuba: `Null`);
 //! - Mitsuba's `BackSide`, `Anisotropic` and `NonSymmetric` flags are not represented;
-//! - erf / erfinv (Beckmann visible-normal sampling) are our own f32 fits (≈1e-7).
+//! - erf / erfinv (Beckmann visible-normal sampling) are our own f32 fits (≈1e-7);
+//! - the same densities are computed in better-conditioned forms (equal but for f32 rounding):
+//!   `roughdielectric`'s reflection pdf with visible-normal sampling as D G1(wi) / (4 |cos θi|),
+//!   as Mitsuba's `roughconductor` writes it, instead of with the ratio |wi·m| / |wo·m| = 1 of
+//!   Mitsuba's `roughdielectric`; `plastic` and `roughplastic` compute the diffuse lobe's
+//!   selection probability as its own ratio instead of 1 − P(specular).
 //!
 //! INTERFACE CONTRACT — filled in by the BSDF work; the signatures below are used by the loader
 //! and the integrators and must not change without updating them.
 
 pub mod conductor;
+#[cfg(test)]
+mod consistency_tests;
 pub mod dielectric;
 pub mod diffuse;
 pub mod fresnel;

@@ -52,6 +52,18 @@ pub(crate) fn internal_scattering(diff: Rgb, fdr: f32, nonlinear: bool) -> Rgb {
     }
 }
 
+/// The probabilities (ps, pd) / (ps + pd) of two lobes with sampling weights `ps`, `pd`; (0, 1)
+/// when they are not finite.
+#[inline]
+pub(crate) fn lobe_probabilities(ps: f32, pd: f32) -> (f32, f32) {
+    let (s, d) = (ps / (ps + pd), pd / (ps + pd));
+    if s.is_finite() && d.is_finite() {
+        (s, d)
+    } else {
+        (0.0, 1.0)
+    }
+}
+
 /// Smooth plastic.
 #[derive(Clone, Debug)]
 pub struct Plastic {
@@ -91,17 +103,12 @@ impl Plastic {
         flags::DELTA_REFLECTION | flags::DIFFUSE_REFLECTION | flags::FRONT_SIDE
     }
 
-    /// Probability of choosing the specular lobe given F(θi).
+    /// Probabilities of choosing the specular and the diffuse lobe given F(θi), each computed
+    /// as its own ratio: near grazing the specular one tends to 1, and 1 − it would lose the
+    /// diffuse one's precision.
     #[inline]
-    fn prob_specular(&self, f_i: f32) -> f32 {
-        let ps = f_i * self.specular_sampling_weight;
-        let pd = (1.0 - f_i) * (1.0 - self.specular_sampling_weight);
-        let p = ps / (ps + pd);
-        if p.is_finite() {
-            p
-        } else {
-            0.0
-        }
+    fn lobe_probabilities(&self, f_i: f32) -> (f32, f32) {
+        lobe_probabilities(f_i * self.specular_sampling_weight, (1.0 - f_i) * (1.0 - self.specular_sampling_weight))
     }
 
     #[inline]
@@ -116,7 +123,7 @@ impl Plastic {
             return None;
         }
         let f_i = fresnel_dielectric(wi.z, self.eta).0;
-        let prob_specular = self.prob_specular(f_i);
+        let (prob_specular, prob_diffuse) = self.lobe_probabilities(f_i);
         if u1 < prob_specular {
             let spec = self.specular_reflectance.as_ref().map_or(Rgb::ONE, |t| t.eval(uv));
             let weight = spec * (f_i / prob_specular);
@@ -128,7 +135,6 @@ impl Plastic {
                 weight,
             })
         } else {
-            let prob_diffuse = 1.0 - prob_specular;
             let wo = warp::square_to_cosine_hemisphere(u2);
             let pdf = prob_diffuse * warp::square_to_cosine_hemisphere_pdf(wo);
             if pdf.is_nan() || pdf <= 0.0 {
@@ -156,7 +162,7 @@ impl Plastic {
             return 0.0;
         }
         let f_i = fresnel_dielectric(wi.z, self.eta).0;
-        warp::square_to_cosine_hemisphere_pdf(wo) * (1.0 - self.prob_specular(f_i))
+        warp::square_to_cosine_hemisphere_pdf(wo) * self.lobe_probabilities(f_i).1
     }
 
     /// `eval` and `pdf` together.
@@ -167,6 +173,6 @@ impl Plastic {
         let f_i = fresnel_dielectric(wi.z, self.eta).0;
         let f_o = fresnel_dielectric(wo.z, self.eta).0;
         let hemi = warp::square_to_cosine_hemisphere_pdf(wo);
-        (self.diffuse_value(uv, f_i, f_o) * hemi, hemi * (1.0 - self.prob_specular(f_i)))
+        (self.diffuse_value(uv, f_i, f_o) * hemi, hemi * self.lobe_probabilities(f_i).1)
     }
 }

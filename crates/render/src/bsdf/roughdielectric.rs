@@ -195,11 +195,19 @@ impl RoughDielectric {
         if dot_i * cos_theta_i <= 0.0 || dot_o * wo.z <= 0.0 {
             return (value, 0.0);
         }
-        let dwh_dwo = if reflect { 1.0 / (4.0 * dot_o) } else { eta * eta * dot_o / (dot_i + eta * dot_o).powi(2) };
-        let sd = Self::sampling_distr(&d, cos_theta_i);
-        let mut prob = sd.pdf(wi * 1.0f32.copysign(cos_theta_i), m);
+        let wi_up = wi * 1.0f32.copysign(cos_theta_i);
+        let pdf_wo = if reflect && d.sample_visible {
+            // D(m) G1(wi, m) |wi·m| / |cos θi| · dωh/dωo with dωh/dωo = 1 / (4 |wo·m|): wi·m = wo·m
+            // for the half vector, so the ratio is 1 (Mitsuba's roughconductor writes it so).
+            // Computed, it loses all precision when wi ≈ −wo at grazing angles, where the half
+            // vector comes from a cancelling sum: eval/pdf then reached 28 instead of ≤ 1.0032
+            // (Beckmann, α = 0.05, cos θi = 2e-4; see bsdf::consistency_tests).
+            d.eval(m) * d.smith_g1_exact(wi_up, m) / (4.0 * cos_theta_i.abs())
+        } else {
+            let dwh_dwo = if reflect { 1.0 / (4.0 * dot_o) } else { eta * eta * dot_o / (dot_i + eta * dot_o).powi(2) };
+            Self::sampling_distr(&d, cos_theta_i).pdf(wi_up, m) * dwh_dwo.abs()
+        };
         let f = fresnel_dielectric(dot_i, self.eta).0;
-        prob *= if reflect { f } else { 1.0 - f };
-        (value, prob * dwh_dwo.abs())
+        (value, pdf_wo * if reflect { f } else { 1.0 - f })
     }
 }

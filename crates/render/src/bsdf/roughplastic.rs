@@ -27,7 +27,7 @@ use rayon::prelude::*;
 use crate::bsdf::dielectric::relative_ior;
 use crate::bsdf::fresnel::fresnel_dielectric;
 use crate::bsdf::microfacet::{eval_reflectance, eval_transmittance, gauss_legendre, Microfacet, MicrofacetType};
-use crate::bsdf::plastic::{internal_scattering, specular_sampling_weight};
+use crate::bsdf::plastic::{internal_scattering, lobe_probabilities, specular_sampling_weight};
 use crate::bsdf::{flags, reflectance_texture, reflectance_texture_opt, BsdfSample};
 use crate::error::Result;
 use crate::math::{reflect, Vec2, Vec3, INV_PI};
@@ -173,16 +173,12 @@ impl RoughPlastic {
         v0 + (v1 - v0) * (x - index as f32)
     }
 
+    /// Probabilities of the specular and the diffuse lobe given T(θi), each its own ratio (as
+    /// in `plastic`: 1 − P(specular) would lose the diffuse one's precision near grazing).
     #[inline]
-    fn prob_specular(&self, t_i: f32) -> f32 {
-        let ps = (1.0 - t_i) * self.specular_sampling_weight;
-        let pd = t_i * (1.0 - self.specular_sampling_weight);
-        let p = ps / (ps + pd);
-        if p.is_finite() {
-            p
-        } else {
-            0.0
-        }
+    fn lobe_probabilities(&self, t_i: f32) -> (f32, f32) {
+        let w = self.specular_sampling_weight;
+        lobe_probabilities((1.0 - t_i) * w, t_i * (1.0 - w))
     }
 
     /// Choose the glossy lobe with `u1 < P(specular)`, else the diffuse one; the weight is the
@@ -192,7 +188,7 @@ impl RoughPlastic {
             return None;
         }
         let t_i = self.transmittance(wi.z);
-        let prob_specular = self.prob_specular(t_i);
+        let (prob_specular, _) = self.lobe_probabilities(t_i);
         let (wo, lobe) = if u1 < prob_specular {
             let (m, _) = self.distr.sample(wi, u2);
             (reflect(wi, m), flags::GLOSSY_REFLECTION)
@@ -222,13 +218,13 @@ impl RoughPlastic {
 
     #[inline]
     fn pdf_h(&self, wi: Vec3, wo: Vec3, h: Vec3, d: f32) -> f32 {
-        let prob_specular = self.prob_specular(self.transmittance(wi.z));
+        let (prob_specular, prob_diffuse) = self.lobe_probabilities(self.transmittance(wi.z));
         let spec = if self.distr.sample_visible {
             d * self.distr.smith_g1_exact(wi, h) / (4.0 * wi.z)
         } else {
             self.distr.pdf(wi, h) / (4.0 * wo.dot(h))
         };
-        spec * prob_specular + (1.0 - prob_specular) * warp::square_to_cosine_hemisphere_pdf(wo)
+        spec * prob_specular + prob_diffuse * warp::square_to_cosine_hemisphere_pdf(wo)
     }
 
     /// `eval` and `pdf` together.
