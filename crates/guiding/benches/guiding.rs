@@ -11,9 +11,9 @@
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{criterion_group, BatchSize, Criterion};
 use guiding::{
-    product_into, prune, reduce, Bounds, BsdfTable, Component, Dir, EmConfig, EmState, FieldConfig, Frame,
-    FrozenField, FrozenMixture, Gmm, GuideMixture, GuidingField, LambertDisk, LobeMixture, Mixture, Particle,
-    ProductGmm, ProductTerms, Sample, TableConfig,
+    product_into, prune, reduce, Bounds, BsdfTable, Component, Dir, EmConfig, EmState, FieldConfig, Frame, FrozenField,
+    FrozenMixture, Gmm, GuideMixture, GuidingField, LambertDisk, LobeMixture, Mixture, Particle, ProductGmm,
+    ProductTerms, Sample, TableConfig,
 };
 use std::hint::black_box;
 

@@ -30,15 +30,30 @@ fn main() {
     for rep in 0..3 {
         let t = Instant::now();
         let mut hits = 0u64;
-        for (p, n) in &qs { if field.lookup(*p, *n).is_some() { hits += 1; } }
-        println!("training-field lookup rep {rep}: {:.1} ns, hits {hits}", t.elapsed().as_nanos() as f64 / qs.len() as f64);
+        for (p, n) in &qs {
+            if field.lookup(*p, *n).is_some() {
+                hits += 1;
+            }
+        }
+        println!(
+            "training-field lookup rep {rep}: {:.1} ns, hits {hits}",
+            t.elapsed().as_nanos() as f64 / qs.len() as f64
+        );
     }
     // Shuffled order (random access), as a bound.
     let mut idx: Vec<usize> = (0..qs.len()).collect();
     let mut s = 12345u64;
-    for i in (1..idx.len()).rev() { s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407); let j = (s >> 33) as usize % (i + 1); idx.swap(i, j); }
+    for i in (1..idx.len()).rev() {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let j = (s >> 33) as usize % (i + 1);
+        idx.swap(i, j);
+    }
     let t = Instant::now();
     let mut hits = 0u64;
-    for &i in &idx { if frozen.lookup(qs[i].0, qs[i].1).is_some() { hits += 1; } }
+    for &i in &idx {
+        if frozen.lookup(qs[i].0, qs[i].1).is_some() {
+            hits += 1;
+        }
+    }
     println!("shuffled: {:.1} ns/lookup, hits {hits}", t.elapsed().as_nanos() as f64 / qs.len() as f64);
 }

@@ -25,7 +25,7 @@
 
 use crate::bsdf_table::MAX_LOBE_COMPONENTS;
 use crate::chart::{Chart, Dir, LambertDisk, Point};
-use crate::gmm::{fast_ln, spd_inverse, Mixture};
+use crate::gmm::{fast_ln, spd_inverse, Component, Mixture};
 use std::f32::consts::PI;
 
 /// Lanes of one vector step.
@@ -193,6 +193,15 @@ impl<const N: usize> GuideMixture<N> {
     #[inline]
     pub fn is_empty(&self) -> bool {
         self.len == 0
+    }
+
+    /// The components in covariance form (for inspection and tests).
+    pub fn components(&self) -> impl Iterator<Item = Component> + '_ {
+        (0..self.len).map(|i| Component {
+            weight: self.weight[i],
+            mean: [self.mean_x[i], self.mean_y[i]],
+            cov: [self.cov_xx[i], self.cov_xy[i], self.cov_yy[i]],
+        })
     }
 
     /// The untruncated density over the plane at `p` (0 for a non-finite point), four lanes at a
@@ -439,9 +448,8 @@ impl ProductTerms {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gmm::tests::{comp, cov_rot, disk_mixtures, iso, pdf64};
-    use crate::gmm::Component;
     use crate::bsdf_table::LobeGmm;
+    use crate::gmm::tests::{comp, cov_rot, disk_mixtures, iso, pdf64};
     use crate::product::product;
 
     fn random_mixture<const N: usize>(seed: u64, k: usize) -> (Mixture<N>, Vec<Component>) {
@@ -614,6 +622,10 @@ mod tests {
         let l = Mixture::<4>::from_components(&[comp(1.0, [-1.2, 0.0], iso(0.01))]).unwrap();
         let f = LobeGmm::from_components(&[comp(1.0, [1.2, 0.0], iso(0.01))]).unwrap();
         let mut t = ProductTerms::default();
-        assert!(!t.compute(&GuideMixture::from_mixture(&l).unwrap(), &LobeMixture::from_mixture(&f).unwrap(), [1.0, 0.0]));
+        assert!(!t.compute(
+            &GuideMixture::from_mixture(&l).unwrap(),
+            &LobeMixture::from_mixture(&f).unwrap(),
+            [1.0, 0.0]
+        ));
     }
 }

@@ -89,12 +89,7 @@ impl GuidingField {
         let spheres: Vec<(u32, Vec3, f32)> =
             self.records.iter().enumerate().map(|(i, r)| (i as u32, r.position, r.radius)).collect();
         let grid = GridBuilder::merged(self.params, &spheres).freeze();
-        FrozenField {
-            entries: self.entries.clone(),
-            grid,
-            inv_max_radius: self.derived.inv_max_radius,
-            mixtures,
-        }
+        FrozenField { entries: self.entries.clone(), grid, inv_max_radius: self.derived.inv_max_radius, mixtures }
     }
 }
 
@@ -131,8 +126,8 @@ impl<const N: usize> FrozenField<N> {
                     let normal_term = 2.0 * (1.001 - dn).max(0.0).sqrt();
                     let score = d2.sqrt() * inv_max + normal_term;
                     let valid = (d2 <= r2[l]) & (normal_term <= 1.0);
-                    let better = valid
-                        & ((score < best_score[l]) | ((score == best_score[l]) & (index[l] < best_index[l])));
+                    let better =
+                        valid & ((score < best_score[l]) | ((score == best_score[l]) & (index[l] < best_index[l])));
                     best_score[l] = if better { score } else { best_score[l] };
                     best_index[l] = if better { index[l] } else { best_index[l] };
                 }
@@ -197,8 +192,7 @@ mod tests {
                     // The reduced mixture fits capacity 4 unchanged (reduce_components = 4).
                     assert_eq!(c.mixture.len(), a.record.reduced().len());
                     for d in [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, -0.6, 0.8]] {
-                        let (pa, pc) =
-                            (a.record.reduced().pdf_dir(&crate::LambertDisk, d), c.mixture.pdf_dir(d));
+                        let (pa, pc) = (a.record.reduced().pdf_dir(&crate::LambertDisk, d), c.mixture.pdf_dir(d));
                         assert!((pa - pc).abs() <= 1e-5 * pa.max(1.0), "{pa} vs {pc}");
                         let (pa, pb) = (a.record.mixture().pdf_dir(&crate::LambertDisk, d), b.mixture.pdf_dir(d));
                         assert!((pa - pb).abs() <= 1e-5 * pa.max(1.0), "{pa} vs {pb}");

@@ -458,7 +458,7 @@ mod tests {
     fn levels_cover_the_radius_range() {
         let p = GridParams::new([0.0; 3], 0.1, 1.0);
         assert_eq!(p.levels, 5); // ⌈log2 10⌉ + 1
-        // Anchored at the largest radius: cells of 1/16, 1/8, 1/4, 1/2 and 1.
+                                 // Anchored at the largest radius: cells of 1/16, 1/8, 1/4, 1/2 and 1.
         assert_eq!(p.cell_size(4), 1.0);
         assert_eq!(p.level(0.05), 0);
         assert_eq!(p.level(0.0625), 0);

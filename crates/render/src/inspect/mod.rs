@@ -286,14 +286,13 @@ pub fn inspect(
                 &product_state_owned
             };
             let lobe_table = product_state.lobes.has_table(vertex.bsdf);
-            let product_guide = vertex_guide(&product_settings, product_state, &si, bsdf, vertex.bsdf, &mut product_buffer);
+            let product_guide =
+                vertex_guide(&product_settings, product_state, &si, bsdf, vertex.bsdf, &mut product_buffer);
             let bsdf_mixture: Option<Box<dyn Fn(Vec3) -> f32 + Sync>> = match found {
                 Some(r) if product_state.lobes.has_table(vertex.bsdf) => {
                     let record_frame = frame_of(r.frame());
                     match product_state.lobes.lobe(vertex.bsdf, &si.sh, si.wi, &record_frame) {
-                        Some(lobe) => Some(Box::new(move |d: Vec3| {
-                            lobe.pdf_dir(record_frame.to_local(d).to_array())
-                        })),
+                        Some(lobe) => Some(Box::new(move |d: Vec3| lobe.pdf_dir(record_frame.to_local(d).to_array()))),
                         None => None,
                     }
                 }

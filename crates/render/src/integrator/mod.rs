@@ -401,7 +401,7 @@ pub fn render_observed(
             settings.seed,
             done_spp as u64..(done_spp + this_pass) as u64,
             &nonfinite,
-            || Box::<guiding::ProductTerms>::default(),
+            Box::<guiding::ProductTerms>::default,
             |pos, sampler, scratch| integrator.sample(scene, state.as_ref(), pos, sampler, scratch),
         );
         check_cancel(&cancel)?;

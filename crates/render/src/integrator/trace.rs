@@ -179,7 +179,8 @@ pub fn trace<S: Strategy, T: Tally<S::Note>>(
             let u_sel = sampler.next_1d();
             let u_em = sampler.next_2d();
             if smooth {
-                let l = next_event(scene, &si, throughput, u_sel, u_em, |d, need_pdf| vertex.eval_pdf(&si, d, need_pdf));
+                let l =
+                    next_event(scene, &si, throughput, u_sel, u_em, |d, need_pdf| vertex.eval_pdf(&si, d, need_pdf));
                 result += l;
                 if T::FOUND && l != Rgb::ZERO {
                     tally.found(l);

@@ -81,13 +81,15 @@ fn side_vec(side: usize, v: [f32; 3]) -> Vec3 {
 /// side is the same function as the front one (two-sided without a distinct back).
 fn glossy_sides(bsdf: &Bsdf) -> ([bool; 2], bool) {
     let glossy = |b: &Bsdf| b.flags() & flags::GLOSSY_REFLECTION != 0;
+    // Transmissive materials are not guided (see `GuidedSettings::guides`): no table.
+    if bsdf.flags() & (flags::GLOSSY_TRANSMISSION | flags::DIFFUSE_TRANSMISSION) != 0 {
+        return ([false, false], false);
+    }
     match bsdf {
         Bsdf::TwoSided(t) => match &t.back {
             Some(back) => ([glossy(&t.front), glossy(back)], false),
             None => ([glossy(&t.front); 2], true),
         },
-        // Internal reflection inside a rough dielectric.
-        Bsdf::RoughDielectric(_) => ([true, true], false),
         // One-sided materials are black from below.
         other => ([glossy(other), false], false),
     }

@@ -159,10 +159,22 @@ impl GuidedSettings {
     }
 
     /// Whether a vertex of `bsdf` at `uv` with direction `wi` (shading frame) is guided: it has
-    /// a non-delta lobe, and is not a purely specular lobe smoother than `near_delta_roughness`.
+    /// a non-delta lobe, no transmission, and is not a purely specular lobe smoother than
+    /// `near_delta_roughness`.
+    ///
+    /// Transmissive materials are not guided: the guide is a mixture over the hemisphere on
+    /// `wi`'s side, so it can never propose the transmitted directions (and misses the narrow
+    /// internal reflections inside glass). Every BSDF sample there would carry 1/c, and along a
+    /// path through k such vertices these factors multiply: unbiased, but the second moment grows
+    /// as (1/c)^k. On a rough-glass caustic scene (scenes/caustic-glass) that made `vorba`'s plain
+    /// relMSE at 32 spp 1.29 (c = 0.5) against `path`'s 0.257; without guiding the glass it is
+    /// 0.185.
     #[inline]
     pub fn guides(&self, bsdf: &crate::bsdf::Bsdf, uv: crate::math::Vec2, wi: crate::math::Vec3) -> bool {
-        bsdf.flags() & crate::bsdf::flags::SMOOTH != 0
+        use crate::bsdf::flags;
+        let f = bsdf.flags();
+        f & flags::SMOOTH != 0
+            && f & (flags::GLOSSY_TRANSMISSION | flags::DIFFUSE_TRANSMISSION) == 0
             && lobes::specular_roughness(bsdf, uv, wi) >= self.near_delta_roughness
     }
 

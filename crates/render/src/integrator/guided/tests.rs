@@ -22,7 +22,7 @@ use std::sync::{Arc, OnceLock};
 
 use chi2::{test_directions, Config, Uniform};
 use guiding::sdtree::{DTree, DirectionalFilter, FractionLoss, SdRecord, SdTree};
-use guiding::{product, reduce, Chart, Component, Gmm, LambertDisk, Mixture};
+use guiding::{reduce, Chart, Component, Gmm, GuideMixture, LambertDisk, LobeMixture, Mixture, ProductTerms};
 
 use super::lobes::{LobeConfig, MaterialLobes};
 use super::vertex::{Guide, GuidedBsdf};
@@ -186,17 +186,33 @@ fn radiance_mixture(shading: &Frame, wi: Vec3, record: &Frame) -> Gmm {
     .expect("a valid mixture")
 }
 
-/// The product guide as the integrator builds it (the mixture is leaked: tests only): the reduced radiance mixture (as a record
-/// keeps it, at most 4 components, bound 1e-3) times the material's lobe in the record chart.
-fn product_guide(bsdf: usize, shading: &Frame, wi: Vec3, record: &Frame, radiance: &Gmm) -> Guide<'static> {
+/// The reduced radiance mixture as a frozen record keeps it (at most 4 components, bound 1e-3),
+/// leaked (tests only).
+fn reduced_guide_mixture(radiance: &Gmm) -> &'static GuideMixture<4> {
     let (reduced, _) = reduce(radiance, 4, 1e-3);
-    let lobe = fixture()
-        .lobes
-        .lobe(bsdf as u32, shading, wi, record)
-        .unwrap_or_else(|| panic!("material {bsdf} wi {wi}: no lobe"));
-    let p = product(&reduced, &lobe).unwrap_or_else(|| panic!("material {bsdf} wi {wi}: no product"));
-    assert!(p.log_mass.is_finite() && !p.mixture.is_empty(), "material {bsdf} wi {wi}: degenerate product");
-    Guide::Product { frame: *record, mixture: Box::leak(Box::new(p.mixture)) }
+    let reduced = Mixture::<4>::from_components(&reduced.components().collect::<Vec<_>>()).expect("4 components");
+    Box::leak(Box::new(GuideMixture::from_mixture(&reduced).expect("a valid mixture")))
+}
+
+/// The product guide as the integrator builds it (leaked: tests only): the reduced radiance
+/// mixture times the material's lobe rotated into the record chart, `None` if they do not
+/// overlap.
+fn try_product_guide(bsdf: usize, shading: &Frame, wi: Vec3, record: &Frame, radiance: &Gmm) -> Option<Guide<'static>> {
+    let (lobe, rotation) = fixture().lobes.lobe_at(bsdf as u32, shading, wi, record)?;
+    let reduced = reduced_guide_mixture(radiance);
+    let terms: &'static mut ProductTerms = Box::leak(Box::default());
+    terms.compute(reduced, lobe, rotation).then_some(Guide::Product { frame: *record, radiance: reduced, lobe, terms })
+}
+
+/// [`try_product_guide`], which must succeed.
+fn product_guide(bsdf: usize, shading: &Frame, wi: Vec3, record: &Frame, radiance: &Gmm) -> Guide<'static> {
+    try_product_guide(bsdf, shading, wi, record, radiance)
+        .unwrap_or_else(|| panic!("material {bsdf} wi {wi}: no lobe or no product"))
+}
+
+/// The frozen (render-time) form of a learnt mixture, leaked (tests only).
+fn learnt_guide_mixture(m: &Gmm) -> &'static GuideMixture<8> {
+    Box::leak(Box::new(GuideMixture::from_mixture(m).expect("a valid mixture")))
 }
 
 fn vertex<'a>(bsdf: &'a Bsdf, shading: Frame, wi: Vec3, guide: Guide<'a>, bsdf_fraction: f32) -> GuidedBsdf<'a> {
@@ -271,15 +287,23 @@ fn chi2_bsdf_only() {
 fn chi2_radiance(bsdf_fraction: f32) {
     let fx = fixture();
     let cases = cases();
-    let n = count_wis(&cases);
+    // Three forms of the radiance guide: as training learns it, frozen for `vorba`, and
+    // reduced and frozen (`product` at diffuse vertices).
+    let n = 3 * count_wis(&cases);
     let shading = shading_frame();
     for case in &cases {
         for &wi in &case.wis {
             let record = test_record(&shading, wi);
             let mixture = radiance_mixture(&shading, wi, &record);
-            let guide = Guide::Radiance { frame: record, mixture: &mixture };
-            let gb = vertex(&fx.bsdfs[case.bsdf], shading, wi, guide, bsdf_fraction);
-            chi2_vertex(&format!("{} (radiance guide)", case.name), &gb, n);
+            let guides = [
+                ("radiance guide", Guide::Radiance { frame: record, mixture: &mixture }),
+                ("frozen radiance guide", Guide::Learnt { frame: record, mixture: learnt_guide_mixture(&mixture) }),
+                ("reduced radiance guide", Guide::Reduced { frame: record, mixture: reduced_guide_mixture(&mixture) }),
+            ];
+            for (name, guide) in guides {
+                let gb = vertex(&fx.bsdfs[case.bsdf], shading, wi, guide, bsdf_fraction);
+                chi2_vertex(&format!("{} ({name})", case.name), &gb, n);
+            }
         }
     }
 }
@@ -391,17 +415,19 @@ fn only_glossy_materials_have_lobes() {
     let wi = dir(30.0, 10.0);
     let record = test_record(&shading, wi);
     for (i, b) in fx.bsdfs.iter().enumerate() {
-        let glossy = b.flags() & flags::GLOSSY_REFLECTION != 0;
+        // Transmissive materials are not guided, so they have no table.
+        let transmissive = b.flags() & (flags::GLOSSY_TRANSMISSION | flags::DIFFUSE_TRANSMISSION) != 0;
+        let glossy = b.flags() & flags::GLOSSY_REFLECTION != 0 && !transmissive;
         assert_eq!(fx.lobes.has_table(i as u32), glossy, "material {i}");
         // wi is on the front side: a lobe exists iff the front side itself is glossy.
         let front = match b {
             Bsdf::TwoSided(t) => &*t.front,
             other => other,
         };
-        let front_glossy = front.flags() & flags::GLOSSY_REFLECTION != 0;
+        let front_glossy = front.flags() & flags::GLOSSY_REFLECTION != 0 && !transmissive;
         assert_eq!(fx.lobes.lobe(i as u32, &shading, wi, &record).is_some(), front_glossy, "material {i}");
     }
-    assert_eq!(glossy_cases().len(), 5);
+    assert_eq!(glossy_cases().len(), 4);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -416,6 +442,8 @@ fn with_guides(case: &Case, wi: Vec3, mut run: impl FnMut(&str, Guide, f32)) {
     run("none", Guide::None, 1.0);
     for c in [0.5, 0.2] {
         run("radiance", Guide::Radiance { frame: record, mixture: &radiance }, c);
+        run("frozen radiance", Guide::Learnt { frame: record, mixture: learnt_guide_mixture(&radiance) }, c);
+        run("reduced radiance", Guide::Reduced { frame: record, mixture: reduced_guide_mixture(&radiance) }, c);
         run("quadtree", Guide::Tree { tree: tree_guide(&shading, wi) }, c);
         if fixture().lobes.has_table(case.bsdf as u32) {
             run("product", product_guide(case.bsdf, &shading, wi, &record, &radiance), c);
@@ -572,22 +600,20 @@ fn no_nan_or_inf_on_adversarial_input() {
                 let mut guides = vec![("none", usize::MAX, Guide::None)];
                 for (k, m) in mixtures.iter().enumerate() {
                     guides.push(("radiance", k, Guide::Radiance { frame: record, mixture: m }));
+                    guides.push((
+                        "frozen radiance",
+                        k,
+                        Guide::Learnt { frame: record, mixture: learnt_guide_mixture(m) },
+                    ));
                     if index != usize::MAX {
-                        let lobe = fx.lobes.lobe(index as u32, &shading, wi, &record);
-                        if let Some(p) = lobe.and_then(|l| product(&reduce(m, 4, 1e-3).0, &l)) {
-                            if p.log_mass.is_finite() && !p.mixture.is_empty() {
-                                guides.push((
-                                    "product",
-                                    k,
-                                    Guide::Product { frame: record, mixture: Box::leak(Box::new(p.mixture)) },
-                                ));
-                            }
+                        if let Some(g) = try_product_guide(index, &shading, wi, &record, m) {
+                            guides.push(("product", k, g));
                         }
                     }
                 }
                 for (kind, k, guide) in guides {
                     for c in [0.5, 0.05] {
-                        let gb = vertex(bsdf, shading, wi, guide.clone(), c);
+                        let gb = vertex(bsdf, shading, wi, guide, c);
                         let what = || format!("{bsdf:?} wi {wi} tilt {tilt} guide {kind} mixture {k} c {c}");
                         for &d in &probes {
                             let (f, pdf) = gb.eval_pdf(d);
@@ -628,7 +654,7 @@ fn no_nan_or_inf_on_adversarial_input() {
 // lobe rotation
 
 /// Mean and covariance `[xx, xy, yy]` of a mixture (untruncated, over the plane).
-fn mixture_moments<const N: usize>(m: &Mixture<N>) -> ([f64; 2], [f64; 3]) {
+fn mixture_moments(m: &LobeMixture) -> ([f64; 2], [f64; 3]) {
     let (mut mean, mut second) = ([0f64; 2], [0f64; 3]);
     for c in m.components() {
         let (w, mu, cov) = (c.weight as f64, c.mean.map(|v| v as f64), c.cov.map(|v| v as f64));
@@ -690,23 +716,27 @@ fn identity_record(shading: &Frame, wi: Vec3) -> Frame {
     rotated_record(shading, wi, 0.0)
 }
 
-/// `a` and `b` have the same components (means 1e-4 absolute, precisions 1e-4 relative).
-fn assert_same_mixture<const N: usize>(what: &str, a: &Mixture<N>, b: &Mixture<N>) {
+/// `a` and `b` have the same components (means 1e-4 absolute, covariances 1e-4 relative).
+fn assert_same_lobe(what: &str, a: &LobeMixture, b: &LobeMixture) {
     assert_eq!(a.len(), b.len(), "{what}");
-    for i in 0..a.len() {
-        let (ma, mb) = (a.mean(i), b.mean(i));
-        let (pa, pb) = (a.precision(i), b.precision(i));
-        let scale = pa[0].abs().max(pa[2].abs());
+    for (ca, cb) in a.components().zip(b.components()) {
+        let scale = ca.cov[0].abs().max(ca.cov[2].abs());
         assert!(
-            (a.weight(i) - b.weight(i)).abs() < 1e-6
-                && (ma[0] - mb[0]).abs() < 1e-4
-                && (ma[1] - mb[1]).abs() < 1e-4
-                && pa.iter().zip(&pb).all(|(x, y)| (x - y).abs() <= 1e-4 * scale),
-            "{what}: component {i}: {:?} vs {:?}",
-            a.component(i),
-            b.component(i)
+            (ca.weight - cb.weight).abs() < 1e-6
+                && (ca.mean[0] - cb.mean[0]).abs() < 1e-4
+                && (ca.mean[1] - cb.mean[1]).abs() < 1e-4
+                && ca.cov.iter().zip(&cb.cov).all(|(x, y)| (x - y).abs() <= 1e-4 * scale),
+            "{what}: {ca:?} vs {cb:?}"
         );
     }
+}
+
+/// `lobe` rotated by `angle` radians about the normal.
+fn rotated_lobe(lobe: &LobeMixture, angle: f32) -> LobeMixture {
+    let (s, c) = angle.sin_cos();
+    let mut out = LobeMixture::default();
+    lobe.rotate_into(c, s, &mut out);
+    out
 }
 
 /// With the record frame rotated about the normal relative to the shading frame, the lobe of an
@@ -739,7 +769,7 @@ fn lobe_of_isotropic_material_follows_the_mirror_direction() {
             let record = rotated_record(&shading, wi, angle);
             let lobe = fx.lobes.lobe(index as u32, &shading, wi, &record).expect("a lobe");
             let turn = if wi.z < 0.0 { angle } else { -angle };
-            assert_same_mixture(&what, &lobe, &unrotated.rotated(turn.to_radians()));
+            assert_same_lobe(&what, &lobe, &rotated_lobe(&unrotated, turn.to_radians()));
             let (mean, _) = mixture_moments(&lobe);
             let mirror = LambertDisk.to_chart(record.to_local(mirror_world(&shading, wi)).to_array()).expect("mirror");
             let mirror = mirror.map(|v| v as f64);
@@ -781,7 +811,7 @@ fn lobe_of_anisotropic_material_follows_the_tangent() {
     for wi in [Vec3::Z, dir(35.0, 0.0), dir(35.0, 90.0), dir(40.0, 45.0), dir(30.0, 225.0)] {
         let lobe = fx.lobes.lobe(ANISOTROPIC as u32, &shading, wi, &record).expect("a lobe");
         let unrotated = fx.lobes.lobe(ANISOTROPIC as u32, &shading, wi, &shading).expect("a lobe");
-        assert_same_mixture(&format!("wi {wi}"), &lobe, &unrotated.rotated(-std::f32::consts::FRAC_PI_2));
+        assert_same_lobe(&format!("wi {wi}"), &lobe, &rotated_lobe(&unrotated, -std::f32::consts::FRAC_PI_2));
         let (mean, cov) = mixture_moments(&lobe);
         let (s_mean, s_cov) = lobe_moments_sampled(&fx.bsdfs[ANISOTROPIC], &shading, wi, &record, 200_000);
         let what = format!("wi {wi}: lobe mean {mean:?} cov {cov:?}, sampled mean {s_mean:?} cov {s_cov:?}");
@@ -813,4 +843,112 @@ fn lobe_of_a_twosided_back_side_is_its_own() {
         assert!(dist(mean, mirror) < 0.1, "wi {wi}: lobe mean {mean:?} vs mirror {mirror:?}");
         assert!(dist(mean, sampled) < 0.06, "wi {wi}: lobe mean {mean:?} vs sampled centroid {sampled:?}");
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// weight bound and the materials that are guided
+
+/// Materials for the weight bound: the fixture's, and transmissive, two-sided and delta ones.
+fn bound_materials() -> Vec<(usize, Bsdf)> {
+    let mut out: Vec<(usize, Bsdf)> = fixture().bsdfs.iter().cloned().enumerate().collect();
+    let extra = [
+        make("roughdielectric", &[("alpha", fl(0.05)), ("distribution", st("ggx"))]),
+        make("roughdielectric", &[("alpha", fl(0.5)), ("distribution", st("beckmann")), ("int_ior", fl(2.4))]),
+        make("thindielectric", &[]),
+        make("dielectric", &[]),
+        make("twosided", &[("a", Value::Bsdf(Arc::new(make("roughplastic", &[("alpha", fl(0.1))]))))]),
+        make("roughconductor", &[("alpha", fl(0.02)), ("distribution", st("beckmann"))]),
+    ];
+    out.extend(extra.into_iter().map(|b| (usize::MAX, b)));
+    out
+}
+
+/// With one-sample MIS at fraction c a vertex's weight f/(c·p_bsdf + (1 − c)·p_guide) never
+/// exceeds 1/c times f/p_bsdf, what BSDF sampling alone gives at that direction, and where the
+/// guided routine returns a direction with f > 0 the BSDF's density there is positive. Over
+/// random inputs: every material family (transmissive, two-sided, delta), incident directions
+/// on both sides down to grazing, record frames tilted from the shading normal up to facing away
+/// from it (a shading normal that differs from the surface the record was made on), every guide
+/// (learnt, frozen, reduced, product, quadtree) and fractions from 0.05 to 0.9. A guide that
+/// proposed a direction a BSDF's `eval` covers but its `pdf` does not would break the bound.
+#[test]
+fn guided_weight_is_bounded_by_bsdf_sampling() {
+    let shading = shading_frame();
+    let mut rng = Uniform::new(0xb0_0d);
+    let materials = bound_materials();
+    let mut checked = 0usize;
+    for trial in 0..600 {
+        let (index, bsdf) = &materials[trial % materials.len()];
+        let theta = if trial % 7 == 0 { 89.9 } else { 85.0 * rng.next_f32() };
+        let mut wi = dir(theta, 360.0 * rng.next_f32());
+        if rng.next_f32() < 0.4 {
+            wi = flipz(wi);
+        }
+        let record = record_frame(&shading, wi, 175.0 * rng.next_f32() * rng.next_f32(), 360.0 * rng.next_f32());
+        let radiance = radiance_mixture(&shading, wi, &record);
+        let mut guides = vec![
+            ("radiance", Guide::Radiance { frame: record, mixture: &radiance }),
+            ("frozen radiance", Guide::Learnt { frame: record, mixture: learnt_guide_mixture(&radiance) }),
+            ("reduced radiance", Guide::Reduced { frame: record, mixture: reduced_guide_mixture(&radiance) }),
+            ("quadtree", Guide::Tree { tree: tree_guide(&shading, wi) }),
+        ];
+        if *index != usize::MAX {
+            guides.extend(try_product_guide(*index, &shading, wi, &record, &radiance).map(|g| ("product", g)));
+        }
+        let c = [0.05, 0.2, 0.5, 0.9][trial % 4];
+        for (kind, guide) in guides {
+            let gb = vertex(bsdf, shading, wi, guide, c);
+            for _ in 0..200 {
+                let u = [rng.next_f32(), rng.next_f32(), rng.next_f32(), rng.next_f32()];
+                let Some(s) = gb.sample(u[0], u[1], Vec2::new(u[2], u[3])) else { continue };
+                if s.delta {
+                    continue;
+                }
+                let (f, p_bsdf) = bsdf.eval_pdf(RAD, UV, wi, s.wo);
+                let what = || format!("{bsdf:?} wi {wi} c {c} guide {kind}: {s:?}, f {f}, p_bsdf {p_bsdf}");
+                if s.weight.max_element() > 0.0 {
+                    assert!(p_bsdf > 0.0, "{}: a direction with f > 0 that BSDF sampling cannot produce", what());
+                }
+                let bound = f / p_bsdf.max(f32::MIN_POSITIVE) / c;
+                assert!(s.weight.cmple(bound * (1.0 + 1e-4) + Rgb::splat(1e-12)).all(), "{}: above {bound}", what());
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 100_000, "{checked}");
+}
+
+/// Every material the guided integrators guide scatters only to the side of `wi`, the
+/// hemisphere the guide's chart covers (so a BSDF sample never carries an uncovered 1/c: see
+/// [`super::GuidedSettings::guides`]), and no transmissive material is guided.
+#[test]
+fn guided_materials_scatter_only_on_the_guide_side() {
+    let settings =
+        super::GuidedSettings::from_props(super::GuideKind::Product, &Properties::new("product", Location::default()))
+            .expect("default settings");
+    let mut rng = Uniform::new(0x51de);
+    let mut guided = 0;
+    for (_, bsdf) in bound_materials() {
+        let transmissive = bsdf.flags() & (flags::GLOSSY_TRANSMISSION | flags::DIFFUSE_TRANSMISSION) != 0;
+        for k in 0..40 {
+            let mut wi = dir(80.0 * rng.next_f32(), 360.0 * rng.next_f32());
+            if k % 2 == 1 {
+                wi = flipz(wi);
+            }
+            if !settings.guides(&bsdf, UV, wi) {
+                continue;
+            }
+            assert!(!transmissive, "{bsdf:?} is transmissive but guided");
+            guided += 1;
+            for _ in 0..2000 {
+                let u = [rng.next_f32(), rng.next_f32(), rng.next_f32()];
+                if let Some(bs) = bsdf.sample(RAD, UV, wi, u[0], Vec2::new(u[1], u[2])) {
+                    if bs.lobe & flags::DELTA == 0 {
+                        assert!(bs.wo.z * wi.z > 0.0, "{bsdf:?} wi {wi}: sampled {} on the other side", bs.wo);
+                    }
+                }
+            }
+        }
+    }
+    assert!(guided > 100, "{guided}");
 }

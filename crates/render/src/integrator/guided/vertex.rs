@@ -197,8 +197,10 @@ impl GuidedBsdf<'_> {
                 return None;
             }
             let weight = f / pdf;
-            // η only steers Russian roulette (any value keeps it unbiased); guide directions lie
-            // on the record's side, nearly always a reflection, so 1.
+            // η only steers Russian roulette (any value keeps it unbiased). The mixture guides
+            // cover wi's hemisphere and guide no transmissive material, so their directions are
+            // reflections: 1. (`ppg`'s quadtree spans the sphere; a transmitted direction it
+            // proposes gets 1 too, which only changes the survival probability.)
             crate::spectrum::is_finite(weight).then_some(ScatterSample { d, wo, weight, pdf, eta: 1.0, delta: false })
         }
     }
