@@ -38,6 +38,7 @@ pub mod product;
 pub mod reduce;
 mod rng;
 pub mod sdtree;
+mod simd;
 
 pub use bsdf_table::{
     BinFit, BsdfTable, Lobe, LobeGmm, MixtureLerp, TableConfig, TableError, TableSource, TableStore,

@@ -15,6 +15,7 @@ use crate::cache::record::Frame;
 use crate::distribution::GuideMixture;
 use crate::gmm::{Component, Mixture};
 use crate::reduce::reduce;
+use crate::simd::F4;
 
 /// Which mixture of each record a frozen field keeps.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -101,45 +102,52 @@ impl<const N: usize> FrozenField<N> {
     /// [`GuidingField::lookup`]), or `None`. Lock-free.
     #[inline]
     pub fn lookup(&self, p: Vec3, n: Vec3) -> Option<FrozenRecord<'_, N>> {
-        // The rule of `find_in` without its branches: a cell's candidates four at a time, each
-        // value computed in the same order (so the same record wins, bit for bit), the best per
-        // lane kept by selects and the lanes reduced at the end.
-        let mut best_score = [f32::INFINITY; LANES];
-        let mut best_index = [u32::MAX; LANES];
-        let inv_max = self.inv_max_radius;
+        // The rule of `find_in` without its branches: a cell's candidates four at a time (two
+        // loads per sphere, transposed into lanes), each value computed in the same order (so
+        // the same record wins, bit for bit), the best per lane kept by selects and the lanes
+        // reduced at the end. Indices are compared as i32 (records are far fewer than 2³¹);
+        // unused lanes hold a sphere no point is inside.
+        let mut best_score = F4::splat(f32::INFINITY);
+        let mut best_index = F4::from_bits([i32::MAX; LANES]);
+        let (px, py, pz) = (F4::splat(p[0]), F4::splat(p[1]), F4::splat(p[2]));
+        let (nx, ny, nz) = (F4::splat(n[0]), F4::splat(n[1]), F4::splat(n[2]));
+        let (inv_max, limit) = (F4::splat(self.inv_max_radius), F4::splat(1.001));
+        let (zero, one, two) = (F4::splat(0.0), F4::splat(1.0), F4::splat(2.0));
         self.grid.for_each_cell(p, |items| {
             for group in items.chunks(LANES) {
-                // The group's spheres as lanes (structure of arrays); unused lanes hold no sphere.
-                let (mut cx, mut cy, mut cz, mut r2) = ([0f32; LANES], [0f32; LANES], [0f32; LANES], [-1f32; LANES]);
-                let (mut nx, mut ny, mut nz) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
-                let mut index = [u32::MAX; LANES];
+                let mut rows = [[F4::new([0.0, 0.0, 0.0, -1.0]); LANES], [F4::splat(0.0); LANES]];
+                let mut index = [i32::MAX; LANES];
                 for (l, &i) in group.iter().enumerate() {
                     let e = &self.entries[i as usize];
-                    (cx[l], cy[l], cz[l], r2[l]) = (e.center[0], e.center[1], e.center[2], e.radius2);
-                    (nx[l], ny[l], nz[l]) = (e.normal[0], e.normal[1], e.normal[2]);
-                    index[l] = i;
+                    rows[0][l] = F4::new([e.center[0], e.center[1], e.center[2], e.radius2]);
+                    rows[1][l] = F4::new([e.normal[0], e.normal[1], e.normal[2], 0.0]);
+                    index[l] = i as i32;
                 }
-                for l in 0..LANES {
-                    let (dx, dy, dz) = (p[0] - cx[l], p[1] - cy[l], p[2] - cz[l]);
-                    let d2 = dx * dx + dy * dy + dz * dz;
-                    let dn = n[0] * nx[l] + n[1] * ny[l] + n[2] * nz[l];
-                    let normal_term = 2.0 * (1.001 - dn).max(0.0).sqrt();
-                    let score = d2.sqrt() * inv_max + normal_term;
-                    let valid = (d2 <= r2[l]) & (normal_term <= 1.0);
-                    let better =
-                        valid & ((score < best_score[l]) | ((score == best_score[l]) & (index[l] < best_index[l])));
-                    best_score[l] = if better { score } else { best_score[l] };
-                    best_index[l] = if better { index[l] } else { best_index[l] };
-                }
+                let [cx, cy, cz, r2] = F4::transpose(rows[0]);
+                let [ex, ey, ez, _] = F4::transpose(rows[1]);
+                let index = F4::from_bits(index);
+                let (dx, dy, dz) = (px - cx, py - cy, pz - cz);
+                let d2 = dx * dx + dy * dy + dz * dz;
+                let dn = nx * ex + ny * ey + nz * ez;
+                let normal_term = two * (limit - dn).max(zero).sqrt();
+                let score = d2.sqrt() * inv_max + normal_term;
+                let valid = d2.le(r2).and(normal_term.le(one));
+                let better = valid.and(score.lt(best_score).or(score.eq(best_score).and(index.lt_bits(best_index))));
+                best_score = F4::select(better, score, best_score);
+                best_index = F4::select(better, index, best_index);
             }
         });
+        let (best_score, best_index) = (best_score.to_array(), best_index.bits());
         let mut best = (best_score[0], best_index[0]);
         for l in 1..LANES {
             if best_score[l] < best.0 || (best_score[l] == best.0 && best_index[l] < best.1) {
                 best = (best_score[l], best_index[l]);
             }
         }
-        let i = best.1;
+        if best.1 == i32::MAX {
+            return None;
+        }
+        let i = best.1 as u32;
         let mixture = self.mixtures.get(i as usize)?;
         if mixture.is_empty() {
             return None;

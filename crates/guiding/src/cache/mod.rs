@@ -267,8 +267,10 @@ impl Query {
     }
 }
 
-/// The lookup data of a record, packed (32 bytes).
+/// The lookup data of a record, packed (32 bytes, two halves of four f32 the frozen lookup loads
+/// as lanes).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(16))]
 pub(crate) struct Entry {
     center: Vec3,
     radius2: f32,
