@@ -56,6 +56,7 @@
 use crate::chart::{Chart, ConcentricSquare, Domain, Point};
 use crate::gmm::{fast_exp, fast_ln, Gmm, MAX_COMPONENTS};
 use crate::rng::SplitMix64;
+use crate::simd::F4;
 
 /// A weighted point of a chart's plane: a training particle.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -145,6 +146,16 @@ pub struct FitInfo {
     pub log_likelihood: f64,
     /// Samples of the batch that were used (valid ones).
     pub samples: usize,
+}
+
+/// Groups of four lanes over the components.
+const GROUPS: usize = MAX_COMPONENTS / 4;
+
+/// Lanes `4g .. 4g + 4` of `a`.
+#[inline(always)]
+fn lanes(a: &[f32; MAX_COMPONENTS], g: usize) -> F4 {
+    let o = g * 4;
+    F4::new([a[o], a[o + 1], a[o + 2], a[o + 3]])
 }
 
 /// The state of one distribution's stepwise EM: the mixture and its sufficient statistics.
@@ -309,43 +320,60 @@ impl EmState {
     }
 
     /// One sample of the recursion; `false` if the sample was skipped.
+    #[inline]
     fn step(&mut self, s: &Sample) -> bool {
         if !is_valid(s) {
             return false;
         }
         let kc = self.mixture.len();
         let x = s.point;
-        // E-step in log space.
-        let mut post = [0f32; MAX_COMPONENTS];
+        // E-step in log space, four components at a time (lanes past K are masked to −∞).
+        let m = &self.mixture;
+        let (px, py) = (F4::splat(x[0]), F4::splat(x[1]));
+        let (two, half) = (F4::splat(2.0), F4::splat(0.5));
+        let mut log_post = [F4::splat(f32::NEG_INFINITY); GROUPS];
         let mut max = f32::NEG_INFINITY;
-        for (h, p) in post.iter_mut().enumerate().take(kc) {
-            *p = self.log_weight[h] + self.mixture.component_log_pdf(h, x);
-            max = max.max(*p);
+        for g in 0..kc.div_ceil(4) {
+            let dx = px - lanes(&m.mean_x, g);
+            let dy = py - lanes(&m.mean_y, g);
+            let q =
+                lanes(&m.prec_xx, g) * dx * dx + two * lanes(&m.prec_xy, g) * dx * dy + lanes(&m.prec_yy, g) * dy * dy;
+            let lp = lanes(&self.log_weight, g) + lanes(&m.log_norm, g) - half * q;
+            let used = F4::new(std::array::from_fn(|l| (g * 4 + l) as f32)).lt(F4::splat(kc as f32));
+            let lp = F4::select(used, lp, F4::splat(f32::NEG_INFINITY));
+            for v in lp.to_array() {
+                max = max.max(v);
+            }
+            log_post[g] = lp;
         }
         if !max.is_finite() {
             return false;
         }
-        let mut denom = 0.0;
-        // fast_exp/fast_ln: relative error below 1e−6, far inside what the statistics resolve,
-        // and a fraction of the cost of libm's (this loop dominates training).
-        for p in post.iter_mut().take(kc) {
-            *p = fast_exp(*p - max);
-            denom += *p;
+        let mut post = [F4::splat(0.0); GROUPS];
+        let mut denom = F4::splat(0.0);
+        for g in 0..kc.div_ceil(4) {
+            post[g] = (log_post[g] - F4::splat(max)).exp();
+            denom = denom + post[g];
         }
-        let inv_denom = 1.0 / denom;
+        let inv_denom = 1.0 / denom.sum();
         let eta = fast_exp(-self.config.alpha * fast_ln((self.k + 1) as f32));
         let keep = 1.0 - eta;
         let w = s.weight;
         self.mean_weight = keep * self.mean_weight + eta * w;
         let (xx, xy, yy) = (x[0] * x[0], x[0] * x[1], x[1] * x[1]);
-        for h in 0..kc {
-            let b = eta * w * post[h] * inv_denom;
-            self.s0[h] = keep * self.s0[h] + b;
-            self.s1x[h] = keep * self.s1x[h] + b * x[0];
-            self.s1y[h] = keep * self.s1y[h] + b * x[1];
-            self.s2xx[h] = keep * self.s2xx[h] + b * xx;
-            self.s2xy[h] = keep * self.s2xy[h] + b * xy;
-            self.s2yy[h] = keep * self.s2yy[h] + b * yy;
+        let (keep4, scale) = (F4::splat(keep), F4::splat(eta * w * inv_denom));
+        for g in 0..kc.div_ceil(4) {
+            let b = scale * post[g];
+            let update = |stat: &mut [f32; MAX_COMPONENTS], v: f32| {
+                let new = keep4 * lanes(stat, g) + b * F4::splat(v);
+                stat[g * 4..g * 4 + 4].copy_from_slice(&new.to_array());
+            };
+            update(&mut self.s0, 1.0);
+            update(&mut self.s1x, x[0]);
+            update(&mut self.s1y, x[1]);
+            update(&mut self.s2xx, xx);
+            update(&mut self.s2xy, xy);
+            update(&mut self.s2yy, yy);
         }
         self.k += 1;
         if self.k.is_multiple_of(self.config.batch_size as u64) {

@@ -27,7 +27,10 @@
 //! | `guide_direct` | false | the radiance field learns direct light too (photons deposit at their first hit); by default it learns the light NEE does not sample (see `train`) |
 //! | `record_size` | 0.02 | the unit of validity radii as a fraction of the scene's bounding-box diagonal (Vorba's `globalSizeMult`, 0.01 in his code); radii range over [0.1, 1] of it. With 1e5 photons per pass, 0.01 gave records of ~50 particles (undersampled) and 3.5× the records of 0.02; 0.02 gave lower relMSE (cbox-glossy vorba 6.29e−3 vs 6.90e−3 trimmed, 64 spp), a third of the memory and faster lookups |
 //! | `fit_sweeps` | 10 | most sweeps of the batch EM fit of a new record (Vorba: 250; it stops earlier at a relative log-likelihood change below 1e−3). The refreshes of later passes continue the same statistics, so the first fit matters little: on cbox-glossy 8 and 250 sweeps gave the same relMSE (0.0178 vs 0.0180 trimmed at 32 spp) while training took 9.9 s instead of 22.7 s |
-//! | `max_training_fraction` | 0.3 | with `--time`: training stops after the pass that ends past this share of the budget (never before pass 2) |
+//! | `max_training_fraction` | 0.15 | with `--time`: a training pass is not started when, taking as long as the previous one, it would end past this share of the budget (the first two passes always run) |
+//! | `importance_components` | 4 | Gaussian components per importance mixture (the field that only guides the photons) |
+//! | `importance_fit_sweeps` | 3 | most sweeps of the batch EM fit of a new importance record |
+//! | `importance_record_size` | `record_size` | the unit of the importance field's validity radii |
 //!
 //! `PATHGUIDE_DEBUG=1` in the environment prints the time and record count of every training
 //! pass on stderr.
@@ -93,6 +96,12 @@ pub struct GuidedSettings {
     pub max_training_fraction: f32,
     /// Most sweeps of a new record's batch fit.
     pub fit_sweeps: u32,
+    /// Components per importance mixture (the field that guides photons).
+    pub importance_components: usize,
+    /// Most sweeps of a new importance record's batch fit.
+    pub importance_fit_sweeps: u32,
+    /// Unit of the importance field's validity radii, as a fraction of the scene's diagonal.
+    pub importance_record_size: f32,
     /// Unit of the validity radii, as a fraction of the scene's diagonal.
     pub record_size: f32,
     /// The radiance field learns direct light too.
@@ -118,6 +127,8 @@ impl GuidedSettings {
         let bsdf_components = int_in("bsdf_components", 2, 1, guiding::MAX_LOBE_COMPONENTS as i64)? as usize;
         let training_seed = int_in("training_seed", 0, 0, i64::MAX)? as u64;
         let fit_sweeps = int_in("fit_sweeps", 10, 1, 10_000)? as u32;
+        let importance_components = int_in("importance_components", 4, 1, guiding::MAX_COMPONENTS as i64)? as usize;
+        let importance_fit_sweeps = int_in("importance_fit_sweeps", 3, 1, 10_000)? as u32;
         let bsdf_fraction = props.float("bsdf_fraction", 0.5)?;
         if !(bsdf_fraction > 0.0 && bsdf_fraction <= 1.0) {
             return Err(props.error("bsdf_fraction", "must be in (0, 1]"));
@@ -130,7 +141,11 @@ impl GuidedSettings {
         if !(record_size > 0.0 && record_size <= 1.0) {
             return Err(props.error("record_size", "must be in (0, 1]"));
         }
-        let max_training_fraction = props.float("max_training_fraction", 0.3)?;
+        let importance_record_size = props.float("importance_record_size", record_size)?;
+        if !(importance_record_size > 0.0 && importance_record_size <= 1.0) {
+            return Err(props.error("importance_record_size", "must be in (0, 1]"));
+        }
+        let max_training_fraction = props.float("max_training_fraction", 0.15)?;
         if !(max_training_fraction > 0.0 && max_training_fraction <= 1.0) {
             return Err(props.error("max_training_fraction", "must be in (0, 1]"));
         }
@@ -153,6 +168,9 @@ impl GuidedSettings {
             training_seed,
             max_training_fraction,
             fit_sweeps,
+            importance_components,
+            importance_fit_sweeps,
+            importance_record_size,
             record_size,
             guide_direct: props.bool("guide_direct", false)?,
         })
@@ -192,6 +210,15 @@ impl GuidedSettings {
         config.reduce_components = self.reduced_components;
         config.reduce_tau = self.reduction_bound;
         config.seed = self.training_seed;
+        config
+    }
+
+    /// The field configuration of the importance field, which guides the photons.
+    pub fn importance_config(&self) -> FieldConfig {
+        let mut config = self.field_config();
+        config.em.components = self.importance_components;
+        config.em.max_sweeps = self.importance_fit_sweeps;
+        config.size_mult = self.importance_record_size;
         config
     }
 

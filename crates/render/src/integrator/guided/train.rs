@@ -88,10 +88,11 @@ enum Kind {
     Photon,
 }
 
-/// Train the radiance field of `scene` (and fit the lobe tables for `product`). `progress`
-/// receives the fraction of passes done. With a `time_limit` (seconds), training stops after
-/// the first pass that ends past it, but never before the second pass (the first creates no
-/// radiance records: they are made from the previous pass's photons). The field is returned
+/// Train the radiance field of `scene` (and fit the lobe tables for `product`, beside the
+/// passes). `progress` receives the fraction of passes done. With a `time_limit` (seconds), a
+/// pass is not started when, taking as long as the previous one, it would end past the limit;
+/// the first two passes always run (the first creates no radiance records: they are made from
+/// the previous pass's photons). The field is returned
 /// with its training data released (records only), ready to save or freeze. The calling
 /// thread's [`Cancel`] flag, once set, stops the particle batches not yet started and makes
 /// training return the error `"interrupted"` after the current half pass.
@@ -103,45 +104,56 @@ pub fn train(
 ) -> Result<(GuidingField, MaterialLobes, TrainingReport)> {
     let start = Instant::now();
     let bounds = scene_bounds(scene);
-    let config = settings.field_config();
     let field_error = |e: guiding::FieldError| Error::msg(format!("cannot build the guiding cache: {e}"));
-    let mut radiance = GuidingField::new(config.clone(), bounds).map_err(field_error)?;
-    let mut importance = GuidingField::new(config, bounds).map_err(field_error)?;
-    let lobes = match settings.kind {
-        GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config())?,
-        GuideKind::Vorba => MaterialLobes::default(),
-    };
+    let mut radiance = GuidingField::new(settings.field_config(), bounds).map_err(field_error)?;
+    let mut importance = GuidingField::new(settings.importance_config(), bounds).map_err(field_error)?;
     let mut report = TrainingReport::default();
     let cancel = Cancel::current();
     check_cancel(&cancel)?;
-    for pass in 0..settings.passes {
-        let t0 = Instant::now();
-        report.particles.1 += trace(scene, settings, pass, Kind::Importon, &radiance, &importance, &cancel);
-        check_cancel(&cancel)?;
-        let t1 = Instant::now();
-        importance.end_pass();
-        let t2 = Instant::now();
-        report.particles.0 += trace(scene, settings, pass, Kind::Photon, &importance, &radiance, &cancel);
-        check_cancel(&cancel)?;
-        let t3 = Instant::now();
-        radiance.end_pass();
-        if std::env::var_os("PATHGUIDE_DEBUG").is_some() {
-            eprintln!(
-                "pass {pass}: importons {:.2}s, importance end_pass {:.2}s ({} records), photons {:.2}s, radiance end_pass {:.2}s ({} records)",
-                (t1 - t0).as_secs_f64(),
-                (t2 - t1).as_secs_f64(),
-                importance.records().len(),
-                (t3 - t2).as_secs_f64(),
-                t3.elapsed().as_secs_f64(),
-                radiance.records().len()
-            );
-        }
-        report.passes = pass + 1;
-        progress((pass + 1) as f64 / settings.passes as f64);
-        if pass >= 1 && time_limit.is_some_and(|t| start.elapsed().as_secs_f64() >= t) {
-            break;
-        }
-    }
+    // The lobe tables (`product`) depend on the materials alone: they are fitted beside the
+    // passes, whose sequential steps (record creation rounds, radius clamping) leave cores idle.
+    let (lobes, passes) = rayon::join(
+        || match settings.kind {
+            GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config()),
+            GuideKind::Vorba => Ok(MaterialLobes::default()),
+        },
+        || -> Result<()> {
+            for pass in 0..settings.passes {
+                let t0 = Instant::now();
+                report.particles.1 += trace(scene, settings, pass, Kind::Importon, &radiance, &importance, &cancel);
+                check_cancel(&cancel)?;
+                let t1 = Instant::now();
+                importance.end_pass();
+                let t2 = Instant::now();
+                report.particles.0 += trace(scene, settings, pass, Kind::Photon, &importance, &radiance, &cancel);
+                check_cancel(&cancel)?;
+                let t3 = Instant::now();
+                radiance.end_pass();
+                if std::env::var_os("PATHGUIDE_DEBUG").is_some() {
+                    eprintln!(
+                        "pass {pass}: importons {:.2}s, importance end_pass {:.2}s ({} records), photons {:.2}s, radiance end_pass {:.2}s ({} records)",
+                        (t1 - t0).as_secs_f64(),
+                        (t2 - t1).as_secs_f64(),
+                        importance.records().len(),
+                        (t3 - t2).as_secs_f64(),
+                        t3.elapsed().as_secs_f64(),
+                        radiance.records().len()
+                    );
+                }
+                report.passes = pass + 1;
+                progress((pass + 1) as f64 / settings.passes as f64);
+                // Within a time limit, a pass is not started when, taking as long as this one,
+                // it would end past the limit (the first two always run).
+                let (elapsed, last) = (start.elapsed().as_secs_f64(), t0.elapsed().as_secs_f64());
+                if pass >= 1 && time_limit.is_some_and(|t| elapsed + last > t) {
+                    break;
+                }
+            }
+            Ok(())
+        },
+    );
+    passes?;
+    let lobes = lobes?;
     drop(importance);
     radiance.release_training_data();
     report.records = radiance.records().len() as u64;
