@@ -161,8 +161,10 @@ pub fn russian_roulette(
     true
 }
 
-/// Radiance along a camera ray: the shared path loop with BSDF sampling at every vertex.
-#[inline]
+/// Radiance along a camera ray: the shared path loop with BSDF sampling at every vertex. (Not
+/// inlined into the render driver: each integrator's loop stays a function of its own, which
+/// keeps `path` as fast as its hand-written loop was.)
+#[inline(never)]
 pub fn radiance(scene: &Scene, settings: &PathSettings, ray: Ray, sampler: &mut Sampler) -> Rgb {
     trace(scene, settings, &BsdfSampling, &mut (), &mut NoTally, ray, Rgb::ONE, sampler)
 }

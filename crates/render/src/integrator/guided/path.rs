@@ -87,7 +87,7 @@ impl Strategy for FrozenGuide<'_> {
 }
 
 /// Radiance along a camera ray; `scratch` holds the products of its vertices.
-#[inline]
+#[inline(never)]
 pub fn radiance(
     scene: &Scene,
     settings: &GuidedSettings,
