@@ -36,7 +36,20 @@ enum Command {
     Report(report::ReportArgs),
 }
 
+/// Output piped into a reader that stops early (`pathguide compare A B | head -1`) ends the
+/// process quietly, as it does for other Unix tools, instead of failing the next `println!`.
+#[cfg(unix)]
+fn default_sigpipe() {
+    // SAFETY: restoring the default disposition of SIGPIPE has no preconditions; no handler of
+    // ours is installed.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    #[cfg(unix)]
+    default_sigpipe();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

@@ -774,3 +774,22 @@ fn bad_bench_input_gives_one_line_errors() {
 fn equal_time_note_spp() -> &'static str {
     "This bench is at equal samples: the measured speed-up compares equal spp"
 }
+
+/// Output piped into a reader that closes early ends the process without a panic message.
+#[test]
+#[cfg(unix)]
+fn a_closed_pipe_is_not_a_panic() {
+    use std::process::Stdio;
+    let reference = repo().join("scenes/cbox/reference.exr");
+    let mut child = bin()
+        .args(["compare", reference.to_str().unwrap(), reference.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn pathguide");
+    // Close the reading end before the command writes its lines.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("wait");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+}
