@@ -288,6 +288,66 @@ fn living_room_matches_mitsuba() {
     full_check("living-room", "path", 128, 8);
 }
 
+/// The mean and block tests of [`full_check`] on scenes/caustic-glass (the convergence of
+/// relMSE is checked below on the plain relMSE: at 8 and 32 spp the trimmed relMSE of this
+/// caustic falls by only 0.57 even for `path`, the trimming removing most of the error the
+/// caustic's rare bright samples make at low sample counts).
+fn caustic_check(integrator: &str, spp: u32) {
+    let name = "caustic-glass";
+    let scene = load(name);
+    let renderer = Renderer::new(&scene, integrator, "caustic-mean");
+    let out = renderer.train_and_render(spp, 7);
+    let label = format!("{name} [{integrator}]");
+    assert_eq!(out.nonfinite_samples, 0, "{label}: non-finite samples");
+    check_mean(name, &label, &out);
+    check_blocks(name, &label, &out, 8);
+}
+
+#[test]
+fn caustic_glass_matches_mitsuba() {
+    caustic_check("path", 128);
+}
+
+#[test]
+fn vorba_caustic_glass_matches_mitsuba() {
+    caustic_check("vorba", GUIDED_SPP);
+}
+
+#[test]
+fn product_caustic_glass_matches_mitsuba() {
+    caustic_check("product", GUIDED_SPP);
+}
+
+/// On a caustic seen through rough glass (scenes/caustic-glass: a GGX 0.05 glass blob on
+/// vertex normals focusing a small bright sun), the *plain* relMSE of the guided integrators
+/// falls with the sample count as `path`'s does: from 16 to 64 spp (means over three seeds
+/// each, independent of the training's), the ratio lies in [0.15, 0.45] for all three. Plain
+/// relMSE is what rare, very bright samples show: when guided glass vertices multiplied their
+/// BSDF samples' weights by 1/c along the glass, `vorba`'s plain relMSE at c = 0.5 fell from 64
+/// to 256 spp by only 0.07 (means over four seeds: 12.9 → 0.97, one seed at 50).
+#[test]
+fn guided_plain_relmse_falls_like_path_on_a_glass_caustic() {
+    let name = "caustic-glass";
+    let scene = load(name);
+    let reference = exr(name, "reference.exr");
+    let mean_relmse = |r: &Renderer, spp: u32, train: bool| -> f64 {
+        let mut sum = 0.0;
+        for (k, seed) in [11u64, 12, 13].into_iter().enumerate() {
+            let out = if train && k == 0 { r.train_and_render(spp, seed) } else { r.render(spp, seed) };
+            sum += metrics::relmse(&out.image, &reference).unwrap();
+        }
+        sum / 3.0
+    };
+    for integrator in ["path", "vorba", "product"] {
+        let r = Renderer::new(&scene, integrator, "caustic-plain");
+        let lo = mean_relmse(&r, 16, true);
+        let hi = mean_relmse(&r, 64, false);
+        let ratio = hi / lo;
+        eprintln!("{name} [{integrator}]: plain relMSE 16 spp {lo:.4e}, 64 spp {hi:.4e}, ratio {ratio:.3}");
+        assert!((0.15..=0.45).contains(&ratio), "{name} [{integrator}]: plain relMSE ratio {ratio:.3} for 4x spp");
+    }
+}
+
 #[test]
 fn vorba_cbox_matches_mitsuba() {
     full_check("cbox", "vorba", GUIDED_SPP, 8);
