@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # The runs behind docs/RESULTS.md: every shared scene with path, vorba, product and ppg at 60 s
 # and 120 s of wall-clock time per render (training included), 2 threads, seed 0, one render after
-# another. Run it on an otherwise idle machine (about 50 minutes). The HTML reports land in
+# another. Run it on an otherwise idle machine (about 60 minutes). The HTML reports land in
 # out/bench-60/index.html and out/bench-120/index.html; docs/RESULTS.md is regenerated from both
 # results.json files (its hand-written "## Analysis" section is kept).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -p pathguide
-scenes=(scenes/cbox/scene.xml scenes/cbox-glossy/scene.xml scenes/living-room/scene.xml scenes/veach-mis/scene.xml)
+scenes=(scenes/cbox/scene.xml scenes/cbox-glossy/scene.xml scenes/living-room/scene.xml scenes/veach-mis/scene.xml
+    scenes/caustic-glass/scene.xml)
 for t in 60 120; do
     ./target/release/pathguide bench "${scenes[@]}" --integrators path,vorba,product,ppg \
         --time "$t" --threads 2 --out "out/bench-$t" --quiet
