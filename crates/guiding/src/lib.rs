@@ -20,6 +20,8 @@
 //!   validity radii, progressive refresh, lock-free lookups; and the [`FrozenField`] rendering
 //!   reads (the lookup structure and one mixture per record, nothing of training).
 //! * [`persist`]: saving and loading a trained field (versioned, checksummed binary format).
+//! * `simd` (internal): four f32 lanes (SSE2 on x86-64, arrays elsewhere) for the render-time
+//!   kernels and the stepwise EM.
 //! * [`sdtree`]: the SD-tree of Müller et al. 2017 (Practical Path Guiding): a spatial binary
 //!   tree ([`SdTree`]) of directional quadtrees over the sphere ([`DTree`]) with the learnt BSDF
 //!   sampling fraction ([`Adam`]).

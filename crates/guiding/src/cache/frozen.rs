@@ -2,11 +2,14 @@
 //!
 //! Training needs per record the stepwise-EM statistics, the particle statistics and the
 //! particle set; rendering needs only the lookup structure and one mixture per record. A
-//! [`FrozenField`] keeps the validity spheres (centre, radius, normal), the hashed grid over
-//! them and, per record, either the learnt mixture or its up-front reduction, in a mixture of
-//! capacity `N` (8 for the learnt mixtures, 4 for the reduced ones). Lookups follow exactly
-//! the rule of [`GuidingField::lookup`] (same candidates, score and tie-break), so a frozen field
-//! answers every query with the record the training field would have chosen.
+//! [`FrozenField`] keeps the validity spheres (centre, radius, normal), a hashed grid over them
+//! of its own and, per record, either the learnt mixture or its up-front reduction as a
+//! render-time [`GuideMixture`] of capacity `N` (8 for the learnt mixtures, 4 for the reduced
+//! ones). Lookups follow exactly the rule of [`GuidingField::lookup`] (same score and
+//! tie-break), so a frozen field answers every query with the record the training field would
+//! have chosen; they cost less: the grid merges radius levels holding few spheres into the next
+//! one up (one probe where the training grid makes two or three), and a cell's candidates are
+//! tested four at a time without branches.
 
 use super::grid::{GridBuilder, SphereGrid};
 use super::math::Vec3;

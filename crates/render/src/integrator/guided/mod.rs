@@ -6,7 +6,8 @@
 //! runs a path tracer (next-event estimation with MIS as in `path`) whose vertices sample with
 //! [`vertex::GuidedBsdf`]: one-sample MIS of BSDF sampling (probability `bsdf_fraction`) and
 //! the guide, the record's learnt mixture (`vorba`) or its product with the material's lobe
-//! mixture (`product`). Delta and near-delta lobes, and vertices without a record, use BSDF
+//! mixture (`product`). Delta and near-delta lobes, transmissive materials (the guides cover
+//! only wi's hemisphere, see [`GuidedSettings::guides`]) and vertices without a record use BSDF
 //! sampling alone.
 //!
 //! # Parameters (integrator XML properties and `--opt key=value`)

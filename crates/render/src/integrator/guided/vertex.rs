@@ -9,6 +9,13 @@
 //! one-sample estimator is the BSDF's alone (Vorba's `GuidedBRDF`). Guide samples that leave the
 //! chart count as failed samples (zero contribution), and the guide densities are those of the
 //! untruncated mixtures, so the estimator stays unbiased.
+//!
+//! What a vertex costs is what decides whether guiding wins at equal time, so the routine does
+//! the least it can: one BSDF evaluation per direction (a BSDF sample's f·|cos| is its weight
+//! times its density), no guide density where the MIS weight does not need one (a delta light,
+//! or f = 0), and the frozen guides in their render-time form ([`guiding::distribution`]): for
+//! `product`, the pair terms of the product, whose density is L·F/M and which are sampled by
+//! picking a pair and drawing from its Gaussian, instead of forming every product component.
 
 use guiding::sdtree::DTree;
 use guiding::{Gmm, GuideMixture, LambertDisk, LobeMixture, ProductTerms};
