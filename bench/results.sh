@@ -9,8 +9,12 @@ cd "$(dirname "$0")/.."
 cargo build --release -p pathguide
 scenes=(scenes/cbox/scene.xml scenes/cbox-glossy/scene.xml scenes/living-room/scene.xml scenes/veach-mis/scene.xml
     scenes/caustic-glass/scene.xml)
-for t in 60 120; do
+# Budgets in seconds: the arguments (e.g. `bench/results.sh 60`), else 60 and 120.
+if [ $# -gt 0 ]; then budgets=("$@"); else budgets=(60 120); fi
+for t in "${budgets[@]}"; do
     ./target/release/pathguide bench "${scenes[@]}" --integrators path,vorba,product,ppg \
         --time "$t" --threads 2 --out "out/bench-$t" --quiet
 done
-./target/release/pathguide report out/bench-60 out/bench-120 --markdown docs/RESULTS.md
+dirs=()
+for t in "${budgets[@]}"; do dirs+=("out/bench-$t"); done
+./target/release/pathguide report "${dirs[@]}" --markdown docs/RESULTS.md
