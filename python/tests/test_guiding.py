@@ -167,3 +167,20 @@ def test_inspect_maps_agree_with_pdf(product):
     # Every map integrates to at most 1 (the truth to exactly 1, where light arrives).
     truth = float((np.nan_to_num(ins["latlong"]["truth_full"]) * solid_angle[:, None]).sum())
     assert abs(truth - 1.0) < 1e-3, truth
+
+
+def test_guided_learns_while_it_renders(scene, tmp_path):
+    # `guided` learns from its camera paths: its render saves the field it learnt, `train` learns
+    # the same field (it renders the same iterations), and a render from the saved field learns
+    # nothing more.
+    cache = tmp_path / "guided.pgc"
+    out = pathguide.render(scene, integrator="guided", spp=16, seed=3, save_guiding=cache)
+    assert out.stats["training_passes"] >= 3 and out.stats["cache_records"] > 0
+    field = pathguide.train(scene, integrator="guided", spp=16, seed=3)
+    assert field.integrator == "guided"
+    saved = tmp_path / "train.pgc"
+    field.save(saved)
+    assert saved.read_bytes() == cache.read_bytes()
+    loaded = pathguide.render(scene, integrator="guided", spp=8, seed=4, load_guiding=cache)
+    assert loaded.stats["training_passes"] == 0
+    assert np.isfinite(loaded.image).all()

@@ -15,7 +15,7 @@ use render::Error;
 pub struct RenderArgs {
     /// The Mitsuba 3 scene (XML).
     scene: PathBuf,
-    /// Integrator: path, vorba, product or ppg (default: the scene's, else path).
+    /// Integrator: path, vorba, product, guided or ppg (default: the scene's, else path).
     #[arg(long)]
     integrator: Option<String>,
     /// Samples per pixel (default: the scene's sampler sample_count).
@@ -162,7 +162,7 @@ pub fn run(a: RenderArgs) -> render::Result<()> {
     };
     if integrator.guided().is_none() && (a.load_guiding.is_some() || a.save_guiding.is_some()) {
         return Err(Error::msg(format!(
-            "--save-guiding and --load-guiding need a guided integrator (vorba or product), not '{}'",
+            "--save-guiding and --load-guiding need a guided integrator (vorba, product or guided), not '{}'",
             integrator.name()
         )));
     }

@@ -157,7 +157,10 @@ fn bad_requests_are_one_line_errors() {
     assert_one_line_error(&inspect(&["--pixel", "16,31", "--out", out]), "sees no surface");
     assert!(!dir.join("inspect.json").exists());
     assert_one_line_error(&inspect(&["--pixel", "4;3", "--out", out]), "--pixel");
-    assert_one_line_error(&inspect(&["--pixel", "4,3", "--integrator", "path", "--out", out]), "vorba, product or ppg");
+    assert_one_line_error(
+        &inspect(&["--pixel", "4,3", "--integrator", "path", "--out", out]),
+        "vorba, product, guided or ppg",
+    );
     assert_one_line_error(
         &inspect(&["--pixel", "4,3", "--integrator", "ppg", "--load-guiding", "x.pgc", "--out", out]),
         "--load-guiding",

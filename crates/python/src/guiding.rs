@@ -57,7 +57,7 @@ fn float32_array<'py>(py: Python<'py>, obj: &Bound<'py, PyAny>) -> PyResult<Boun
 
 /// A learnt guiding distribution, from :func:`train`.
 ///
-/// For ``vorba`` and ``product`` it is the trained radiance field (records with validity radii,
+/// For ``vorba``, ``product`` and ``guided`` it is the trained radiance field (records with validity radii,
 /// each holding a learnt mixture of incident radiance over the sphere of directions); for ``ppg``
 /// the SD-tree whose quadtrees guided the kept iteration. Positions, normals and directions are in
 /// world space; directions point away from the surface, towards where the light comes from.
@@ -69,14 +69,14 @@ pub struct PyGuiding {
 
 #[pymethods]
 impl PyGuiding {
-    /// The integrator that learnt it: ``"vorba"``, ``"product"`` or ``"ppg"``.
+    /// The integrator that learnt it: ``"vorba"``, ``"product"``, ``"guided"`` or ``"ppg"``.
     #[getter]
     fn integrator(&self) -> &'static str {
         self.field.name()
     }
 
     /// Write the field as a guiding cache file that ``render(..., load_guiding=path)`` and
-    /// ``pathguide render --load-guiding`` read (``vorba``/``product`` only: ``ppg`` has no cache
+    /// ``pathguide render --load-guiding`` read (``vorba``/``product``/``guided`` only: ``ppg`` has no cache
     /// format and raises ``PathguideError``).
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
         let (field, scene) = (self.field.clone(), self.scene.clone());
@@ -152,7 +152,7 @@ impl PyGuiding {
     }
 
     /// The spatial records: a dict of ``position`` ``(N, 3)``, ``normal`` ``(N, 3)`` and
-    /// ``radius`` ``(N,)`` float32 arrays. ``vorba``/``product``: the records' validity spheres;
+    /// ``radius`` ``(N,)`` float32 arrays. ``vorba``/``product``/``guided``: the records' validity spheres;
     /// ``ppg``: the S-tree leaves (box centre, normal 0, radius half the box diagonal).
     fn records<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let records = self.field.records();
@@ -242,8 +242,8 @@ impl PyGuiding {
 
 /// Learn the guiding distribution of ``integrator`` on ``scene`` as a render with the same
 /// arguments would, without rendering the final image: ``vorba`` and ``product`` run their
-/// photon/importon training passes (or read ``load_guiding``), ``ppg`` renders its iterations and
-/// keeps the SD-tree. ``path`` learns nothing: ``PathguideError``.
+/// photon/importon training passes (or read ``load_guiding``), ``guided`` renders (it learns from
+/// its camera paths) and keeps its field, ``ppg`` renders its iterations and keeps the SD-tree. ``path`` learns nothing: ``PathguideError``.
 ///
 /// Arguments as for :func:`render` (``time`` bounds the training as in a render with that
 /// budget; ``spp`` matters for ``ppg`` only). Returns a :class:`Guiding`. Interruptible with

@@ -258,7 +258,7 @@ pub(crate) fn prepare(
     })?;
     if integrator.guided().is_none() && (load_guiding.is_some() || save_guiding.is_some()) {
         return Err(error(render::Error::msg(format!(
-            "--save-guiding and --load-guiding need a guided integrator (vorba or product), not '{}'",
+            "--save-guiding and --load-guiding need a guided integrator (vorba, product or guided), not '{}'",
             integrator.name()
         ))));
     }
@@ -419,7 +419,7 @@ fn stats_dict<'py>(py: Python<'py>, fields: &[(&'static str, StatValue)]) -> PyR
 ///
 /// Args:
 ///     scene: a :class:`Scene`, or the path of a scene file to load.
-///     integrator: ``"path"``, ``"vorba"``, ``"product"`` or ``"ppg"`` (``None``: the scene's own).
+///     integrator: ``"path"``, ``"vorba"``, ``"product"``, ``"guided"`` or ``"ppg"`` (``None``: the scene's own).
 ///     spp: samples per pixel. With neither ``spp`` nor ``time`` the scene's sample count is
 ///         used, as by the CLI.
 ///     time: wall-clock budget in seconds, training included: whole passes are rendered until it

@@ -1,4 +1,4 @@
-//! The `path`, `vorba` and `product` integrators against the Mitsuba 3.9.1 references in
+//! The `path`, `vorba`, `product`, `guided` and `ppg` integrators against the Mitsuba 3.9.1 references in
 //! `scenes/`.
 //!
 //! For every scene of the test set and every integrator:
@@ -13,13 +13,16 @@
 //! The guided integrators train once per scene (cheap training: [`GUIDED_TRAINING`]) during the
 //! first render, which saves the cache; the later renders load it, so the convergence ratio is
 //! measured with one frozen cache. The guide only changes sampling densities, so a poorly
-//! trained cache must still give an unbiased image.
+//! trained cache must still give an unbiased image. `guided` learns from its own camera paths
+//! during its first render (no photon passes) and saves what it learnt; `ppg` learns in every
+//! render.
 //!
 //! Scenes and spp are chosen so the whole file runs in a few minutes on 2 cores.
 
 use std::path::PathBuf;
 
 use render::film::Image;
+use render::integrator::guided::GuideKind;
 use render::integrator::{self, Integrator, Options, RenderOutput, RenderSettings};
 use render::metrics;
 use render::scene::Scene;
@@ -63,7 +66,10 @@ impl<'a> Renderer<'a> {
             .map(|k| (k.to_string(), props.int(k, 0).unwrap().to_string()))
             .collect();
         let cache = (integrator != "path" && integrator != "ppg").then(|| {
-            opts.extend(GUIDED_TRAINING.iter().map(|(k, v)| (k.to_string(), v.to_string())));
+            // `guided` learns from its camera paths, without photon passes.
+            if integrator != "guided" {
+                opts.extend(GUIDED_TRAINING.iter().map(|(k, v)| (k.to_string(), v.to_string())));
+            }
             std::env::temp_dir().join(format!("pathguide-reference-{}-{tag}-{integrator}.cache", std::process::id()))
         });
         let integrator = Integrator::new(integrator, Some(props), &opts).unwrap_or_else(|e| panic!("{e}"));
@@ -87,7 +93,12 @@ impl<'a> Renderer<'a> {
         let out = self.run(spp, seed, true);
         if self.cache.is_some() && self.integrator.guided().is_some() {
             let g = self.integrator.guided().unwrap();
-            assert_eq!(out.training_passes, g.passes);
+            if g.kind == GuideKind::Guided {
+                // Its training iterations: all but the last of its schedule.
+                assert_eq!(out.training_passes as usize + 1, render::integrator::ppg::spp_schedule(spp).len());
+            } else {
+                assert_eq!(out.training_passes, g.passes);
+            }
             eprintln!(
                 "{}: trained in {:.2} s, {} records, {} bytes",
                 self.integrator.name(),
@@ -526,4 +537,97 @@ fn guided_same_seed_is_bit_identical_at_any_thread_count() {
         let other = r1.render(4, 4);
         assert_ne!(one.image, other.image, "{integrator}: a different seed must give a different image");
     }
+}
+
+/// `guided` on every shared scene: the mean and block tests on a render that learns from its
+/// own camera paths and combines its iterations by inverse-variance weights (the combination
+/// must stay unbiased), and the convergence of relMSE as 1/spp with the field it learnt, loaded.
+fn full_check_guided(name: &str) {
+    let scene = load(name);
+    let renderer = Renderer::new(&scene, "guided", name);
+    let out = renderer.train_and_render(GUIDED_SPP, 7);
+    let label = format!("{name} [guided]");
+    assert_eq!(out.nonfinite_samples, 0, "{label}: non-finite samples");
+    check_mean(name, &label, &out);
+    check_blocks(name, &label, &out, 8);
+    // Both with the learnt field, loaded: a learning render's early iterations guide worse, so
+    // its error per sample is not that of the loaded field's (see `guided_learning_renders_converge`).
+    let lo = renderer.render(8, 101);
+    let hi = renderer.render(32, 202);
+    check_convergence(name, &label, &lo, &hi);
+}
+
+#[test]
+fn guided_cbox_matches_mitsuba() {
+    full_check_guided("cbox");
+}
+
+#[test]
+fn guided_cbox_glossy_matches_mitsuba() {
+    full_check_guided("cbox-glossy");
+}
+
+#[test]
+fn guided_veach_mis_matches_mitsuba() {
+    full_check_guided("veach-mis");
+}
+
+#[test]
+fn guided_living_room_matches_mitsuba() {
+    full_check_guided("living-room");
+}
+
+#[test]
+fn guided_caustic_glass_matches_mitsuba() {
+    caustic_check("guided", GUIDED_SPP);
+}
+
+/// A learning `guided` render's relMSE falls at least as 1/spp: 16 against 64 spp, both
+/// learning from scratch (the larger learns longer, which can only lower its error further, so
+/// a bias floor, e.g. from the combination's weights, still shows as a ratio above 0.40), and
+/// both with `combine=last` and the default combination. The combination beats keeping the last
+/// iteration alone.
+#[test]
+fn guided_learning_renders_converge() {
+    let name = "cbox-glossy";
+    let scene = load(name);
+    let reference = exr(name, "reference.exr");
+    let mut at64 = Vec::new();
+    for combine in ["inverse_variance", "last"] {
+        let props = &scene.integrator.props;
+        let opts: Options = vec![("combine".into(), combine.into())];
+        let integrator = Integrator::new("guided", Some(props), &opts).unwrap_or_else(|e| panic!("{e}"));
+        let run = |spp, seed| {
+            let settings = RenderSettings { spp, seed, ..Default::default() };
+            integrator::render(&scene, &integrator, &settings, &|_| {}).unwrap_or_else(|e| panic!("{e}"))
+        };
+        let label = format!("{name} [guided, combine={combine}]");
+        let (lo, hi) = (run(16, 31), run(64, 32));
+        assert_eq!((lo.spp, hi.spp), (16, 64));
+        let e_lo = metrics::relmse_trimmed(&lo.image, &reference).unwrap();
+        let e_hi = metrics::relmse_trimmed(&hi.image, &reference).unwrap();
+        let ratio = e_hi / e_lo;
+        eprintln!("{label}: trimmed relMSE 16 spp {e_lo:.4e}, 64 spp {e_hi:.4e}, ratio {ratio:.3}");
+        assert!(ratio <= 0.40, "{label}: trimmed relMSE ratio {ratio:.3} for 4x spp is above 0.40");
+        at64.push(e_hi);
+    }
+    assert!(at64[0] < at64[1], "combining the iterations ({:.4e}) must beat the last alone ({:.4e})", at64[0], at64[1]);
+}
+
+/// `guided` learns and renders the same image at 1 and 2 threads, and saves the same field.
+#[test]
+fn guided_online_same_seed_is_bit_identical_at_any_thread_count() {
+    let scene = load("cbox-glossy");
+    let r1 = Renderer::new(&scene, "guided", "determinism-1");
+    let r2 = Renderer::new(&scene, "guided", "determinism-2");
+    let pool = |n| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+    let one = pool(1).install(|| r1.train_and_render(8, 3));
+    let two = pool(2).install(|| r2.train_and_render(8, 3));
+    let (c1, c2) = (r1.cache.as_ref().unwrap(), r2.cache.as_ref().unwrap());
+    let (b1, b2) = (std::fs::read(c1).unwrap(), std::fs::read(c2).unwrap());
+    assert!(!b1.is_empty() && b1 == b2, "guided: the learnt fields differ between 1 and 2 threads");
+    assert!(one.cache_records > 0, "guided: learning created no records");
+    assert!(bit_identical(&one.image, &two.image), "guided: images differ between 1 and 2 threads");
+    let other = r1.render(8, 4);
+    assert_ne!(one.image, other.image, "guided: a different seed must give a different image");
 }

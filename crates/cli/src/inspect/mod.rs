@@ -27,11 +27,11 @@ pub struct InspectArgs {
     /// The pixel to look through, X,Y (0,0 = top left).
     #[arg(long, value_name = "X,Y")]
     pixel: String,
-    /// Integrator whose learnt distribution is shown: vorba, product or ppg (default: the
+    /// Integrator whose learnt distribution is shown: vorba, product, guided or ppg (default: the
     /// scene's if it is one of these, else product).
     #[arg(long)]
     integrator: Option<String>,
-    /// Read the trained field from this guiding cache instead of training (vorba, product).
+    /// Read the trained field from this guiding cache instead of training (vorba, product, guided).
     #[arg(long, value_name = "FILE")]
     load_guiding: Option<PathBuf>,
     /// Output folder (created if missing).
@@ -104,12 +104,12 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
         scene.set_resolution(w, h)?;
     }
     let name = a.integrator.clone().unwrap_or_else(|| match scene.integrator.plugin.as_str() {
-        p @ ("vorba" | "product" | "ppg") => p.to_string(),
+        p @ ("vorba" | "product" | "guided" | "ppg") => p.to_string(),
         _ => "product".to_string(),
     });
-    if !["vorba", "product", "ppg"].contains(&name.as_str()) {
+    if !["vorba", "product", "guided", "ppg"].contains(&name.as_str()) {
         return Err(Error::msg(format!(
-            "inspect shows what a guided integrator learnt: vorba, product or ppg, not '{name}'"
+            "inspect shows what a guided integrator learnt: vorba, product, guided or ppg, not '{name}'"
         )));
     }
     if name == "ppg" && a.load_guiding.is_some() {

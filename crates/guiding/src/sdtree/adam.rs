@@ -47,6 +47,12 @@ impl Adam {
         Adam::default()
     }
 
+    /// A fresh optimiser whose fraction starts at `fraction` (clamped to the variable's bound).
+    pub fn with_fraction(fraction: f32) -> Adam {
+        let f = (fraction as f64).clamp(1e-9, 1.0 - 1e-9);
+        Adam { variable: (f / (1.0 - f)).ln().clamp(-VARIABLE_BOUND, VARIABLE_BOUND), ..Adam::default() }
+    }
+
     /// The trainable variable θ, in [−20, 20].
     pub fn variable(&self) -> f32 {
         self.variable as f32

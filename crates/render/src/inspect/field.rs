@@ -65,8 +65,8 @@ impl CacheRecord {
 
 impl LearntField {
     /// Train the guide of `integrator` on `scene` as a render with `settings` would: `vorba` and
-    /// `product` run their photon/importon passes (or read `settings.load_guiding`), `ppg` renders
-    /// its iterations and keeps the tree. `path` has nothing to learn: an error.
+    /// `product` run their photon/importon passes (or read `settings.load_guiding`), `guided` and
+    /// `ppg` render their iterations and keep the field or tree. `path` has nothing to learn: an error.
     pub fn train(
         scene: &Scene,
         integrator: &Integrator,
@@ -78,6 +78,12 @@ impl LearntField {
             Integrator::Guided(g) => {
                 if let Some(file) = &settings.load_guiding {
                     return LearntField::load(scene, g, file);
+                }
+                if g.kind == guided::GuideKind::Guided {
+                    // `guided` learns while it renders: render, and keep what it learnt.
+                    let (_, learnt) = guided::online::render(scene, g, settings, progress, None)?;
+                    let state = GuidingState::new(&learnt.field, g, guided::lobes_for(scene, g)?);
+                    return Ok(LearntField::Guided { settings: g.clone(), field: learnt.field, state });
                 }
                 let limit = g.training_time_limit(settings.time_budget);
                 let (field, lobes, _) = guided::train::train(scene, g, limit, progress)?;
@@ -112,10 +118,7 @@ impl LearntField {
     /// The integrator's name.
     pub fn name(&self) -> &'static str {
         match self {
-            LearntField::Guided { settings, .. } => match settings.kind {
-                guided::GuideKind::Vorba => "vorba",
-                guided::GuideKind::Product => "product",
-            },
+            LearntField::Guided { settings, .. } => settings.kind.name(),
             LearntField::Ppg { .. } => "ppg",
         }
     }

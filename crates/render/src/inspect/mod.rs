@@ -275,7 +275,7 @@ pub fn inspect(
             };
             // What `product` samples here (built for `vorba` too, to show what it would do).
             let product_settings = GuidedSettings { kind: GuideKind::Product, ..g.clone() };
-            let product_state: &GuidingState = if g.kind == GuideKind::Product {
+            let product_state: &GuidingState = if g.kind.uses_lobes() {
                 state
             } else {
                 product_state_owned = GuidingState::new(

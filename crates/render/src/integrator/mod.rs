@@ -38,7 +38,8 @@ pub enum Integrator {
     /// Unidirectional path tracing with NEE and MIS (Mitsuba's `path`).
     Path(PathSettings),
     /// Guided path tracing: `vorba` (learnt radiance mixtures) or `product` (their product with
-    /// the BSDF's lobe mixtures), after photon/importon training.
+    /// the BSDF's lobe mixtures), after photon/importon training; `guided` (the product, learnt
+    /// from the camera paths while rendering).
     Guided(GuidedSettings),
     /// Practical path guiding (Müller et al. 2017): SD-tree learnt from the camera paths of
     /// iterations that double their samples.
@@ -46,7 +47,7 @@ pub enum Integrator {
 }
 
 /// Names of the integrators `Integrator::new` accepts.
-pub const INTEGRATORS: &[&str] = &["path", "vorba", "product", "ppg"];
+pub const INTEGRATORS: &[&str] = &["path", "vorba", "product", "guided", "ppg"];
 
 impl Integrator {
     /// Build the integrator `name` from the scene's `<integrator>` properties (used only when
@@ -62,6 +63,7 @@ impl Integrator {
             "path" => Integrator::Path(PathSettings::from_props(&props)?),
             "vorba" => Integrator::Guided(GuidedSettings::from_props(GuideKind::Vorba, &props)?),
             "product" => Integrator::Guided(GuidedSettings::from_props(GuideKind::Product, &props)?),
+            "guided" => Integrator::Guided(GuidedSettings::from_props(GuideKind::Guided, &props)?),
             "ppg" => Integrator::Ppg(PpgSettings::from_props(&props)?),
             other => {
                 return Err(Error::msg(format!("unknown integrator '{other}' (available: {})", INTEGRATORS.join(", "))))
@@ -75,10 +77,7 @@ impl Integrator {
     pub fn name(&self) -> &'static str {
         match self {
             Integrator::Path(_) => "path",
-            Integrator::Guided(g) => match g.kind {
-                GuideKind::Vorba => "vorba",
-                GuideKind::Product => "product",
-            },
+            Integrator::Guided(g) => g.kind.name(),
             Integrator::Ppg(_) => "ppg",
         }
     }
@@ -340,6 +339,13 @@ pub fn render_observed(
             return Err(Error::msg("ppg learns while it renders: --save-guiding and --load-guiding do not apply"));
         }
         return ppg::render::render(scene, p, settings, progress, observer);
+    }
+    if let Integrator::Guided(g @ GuidedSettings { kind: GuideKind::Guided, .. }) = integrator {
+        let (out, learnt) = guided::online::render(scene, g, settings, progress, observer)?;
+        if let Some(file) = &settings.save_guiding {
+            guided::save_field(&learnt.field, scene, file)?;
+        }
+        return Ok(out);
     }
     let mut clock = Clock::new();
     // Guided integrators: train (or load) first; the time budget counts the training.

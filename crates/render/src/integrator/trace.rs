@@ -1,5 +1,5 @@
-//! The one path loop every integrator runs: camera paths of `path`, `vorba`, `product` and
-//! `ppg`, and the photons and importons that train `vorba` and `product`.
+//! The one path loop every integrator runs: camera paths of `path`, `vorba`, `product`,
+//! `guided` and `ppg`, and the photons and importons that train `vorba` and `product`.
 //!
 //! A path is the same everywhere: intersect, add the emission found (MIS-weighted against
 //! emitter sampling at the previous vertex), next-event estimation with MIS, choose the next
@@ -85,10 +85,10 @@ pub trait Tally<N> {
     /// Whether [`Tally::found`] wants to be told (it is not called otherwise).
     const FOUND: bool = false;
 
-    /// A camera path found radiance `l` (already times its throughput and MIS weight); only
-    /// called when [`Tally::FOUND`] and `l` is not zero.
+    /// A camera path found radiance `l` (already times its throughput and MIS weight), in the
+    /// way `how` says. Only called when [`Tally::FOUND`] and `l` is not zero.
     #[inline(always)]
-    fn found(&mut self, _l: Rgb) {}
+    fn found(&mut self, _l: Rgb, _how: Found) {}
 
     /// A particle (`CAMERA = false`) reached `si` along `ray` with `throughput`, after `depth`
     /// scattering events; `bsdf` is the material there.
@@ -117,6 +117,17 @@ pub trait Tally<N> {
     /// The path ended.
     #[inline(always)]
     fn finish(&mut self, _sampler: &mut Sampler) {}
+}
+
+/// How a camera path found radiance (see [`Tally::found`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Found {
+    /// An emitter hit by the last sampled direction.
+    Hit,
+    /// The environment, reached by the last sampled direction.
+    Environment,
+    /// Next-event estimation at the current vertex.
+    NextEvent,
 }
 
 /// A camera path that records nothing (`path` and the frozen guided integrators).
@@ -159,7 +170,7 @@ pub fn trace<S: Strategy, T: Tally<S::Note>>(
             let l = emission(scene, &ray, si.as_ref(), throughput, prev_p, prev_pdf, prev_delta);
             result += l;
             if T::FOUND && l != Rgb::ZERO {
-                tally.found(l);
+                tally.found(l, if si.is_some() { Found::Hit } else { Found::Environment });
             }
         }
         let Some(si) = si else { break };
@@ -183,7 +194,7 @@ pub fn trace<S: Strategy, T: Tally<S::Note>>(
                     next_event(scene, &si, throughput, u_sel, u_em, |d, need_pdf| vertex.eval_pdf(&si, d, need_pdf));
                 result += l;
                 if T::FOUND && l != Rgb::ZERO {
-                    tally.found(l);
+                    tally.found(l, Found::NextEvent);
                 }
             }
         }

@@ -1,4 +1,6 @@
-//! The guided integrators: `vorba` (Vorba et al. 2014) and `product` (Herholz et al. 2016).
+//! The guided integrators: `vorba` (Vorba et al. 2014), `product` (Herholz et al. 2016) and
+//! `guided`, pathguide's own product guider that learns from the camera paths it renders
+//! ([`online`]; the rest of this paragraph is about the first two).
 //!
 //! Both train the same way ([`train`]): passes in which importons from the camera, guided by the
 //! radiance field, refresh the importance field, and photons from the emitters, guided by the
@@ -33,6 +35,22 @@
 //! | `importance_fit_sweeps` | 3 | most sweeps of the batch EM fit of a new importance record |
 //! | `importance_record_size` | `record_size` | the unit of the importance field's validity radii |
 //!
+//! `guided` reads the same parameters with other defaults, and one more:
+//!
+//! | name | default for `guided` | meaning |
+//! |---|---|---|
+//! | `photons` | 0 | photons per seeding pass; 0: no photon passes, the field learns from the camera paths alone |
+//! | `passes` | 3 if `photons` > 0, else 0 | photon/importon passes of Vorba's training that seed the field before rendering |
+//! | `importons` | `photons` | importons per seeding pass |
+//! | `guide_direct` | false | the camera-path samples include the light of emitters hit by a vertex's own direction (MIS-weighted); by default that is left to next-event estimation, as in `vorba` |
+//! | `guide_environment` | true | the camera-path samples include the environment's light reached by a vertex's own direction (MIS-weighted), even without `guide_direct`: next-event estimation samples the whole environment, and in an interior lit through windows most of its samples are occluded |
+//! | `combine` | `inverse_variance` | how the iterations' images make the result: `inverse_variance` weights, or `last` (the last iteration alone, ppg's rule) |
+//! | `selection` | `learnt` | `learnt`: the probability of BSDF sampling is learnt per record (Adam on the KL divergence, Müller et al. 2019), starting from `bsdf_fraction`; `fixed`: `bsdf_fraction` everywhere |
+//!
+//! For `guided`, `max_training_fraction` bounds the time spent learning (not the rendering of its
+//! training iterations, whose samples are kept; see [`online`]), and the seeding passes with
+//! `photons` > 0.
+//!
 //! `PATHGUIDE_DEBUG=1` in the environment prints the time and record count of every training
 //! pass on stderr.
 //!
@@ -40,6 +58,7 @@
 //! density, and the estimator divides by the exact density of the procedure it runs.
 
 pub mod lobes;
+pub mod online;
 pub mod path;
 #[cfg(test)]
 mod tests;
@@ -64,6 +83,36 @@ pub enum GuideKind {
     Vorba,
     /// Its product with the BSDF lobe mixture (Herholz et al. 2016).
     Product,
+    /// The product, learnt from the rendered camera paths ([`online`]).
+    Guided,
+}
+
+impl GuideKind {
+    /// The integrator's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            GuideKind::Vorba => "vorba",
+            GuideKind::Product => "product",
+            GuideKind::Guided => "guided",
+        }
+    }
+
+    /// Whether the vertices sample the product with the BSDF lobe mixtures.
+    pub fn uses_lobes(self) -> bool {
+        match self {
+            GuideKind::Vorba => false,
+            GuideKind::Product | GuideKind::Guided => true,
+        }
+    }
+}
+
+/// How `guided` combines the images of its iterations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Combine {
+    /// Inverse-variance weights (see [`online`]).
+    InverseVariance,
+    /// The last iteration alone (ppg's rule).
+    Last,
 }
 
 /// Settings of the guided integrators.
@@ -107,6 +156,13 @@ pub struct GuidedSettings {
     pub record_size: f32,
     /// The radiance field learns direct light too.
     pub guide_direct: bool,
+    /// `guided`: the radiance field learns the environment's direct light (even without
+    /// `guide_direct`).
+    pub guide_environment: bool,
+    /// `guided`: how the iterations' images are combined.
+    pub combine: Combine,
+    /// `guided`: the probability of BSDF sampling is learnt per record.
+    pub learn_selection: bool,
 }
 
 impl GuidedSettings {
@@ -120,9 +176,22 @@ impl GuidedSettings {
             }
             Ok(v)
         };
-        let passes = int_in("passes", 10, 0, 10_000)? as u32;
-        let photons = int_in("photons", 100_000, 0, 1 << 32)? as u64;
-        let importons = int_in("importons", 100_000, 0, 1 << 32)? as u64;
+        // `guided` learns from its camera paths; photons only seed it when asked for.
+        let online = kind == GuideKind::Guided;
+        let photons = int_in("photons", if online { 0 } else { 100_000 }, 0, 1 << 32)? as u64;
+        let passes = int_in(
+            "passes",
+            if online && photons == 0 {
+                0
+            } else if online {
+                3
+            } else {
+                10
+            },
+            0,
+            10_000,
+        )? as u32;
+        let importons = int_in("importons", if online { photons as i64 } else { 100_000 }, 0, 1 << 32)? as u64;
         let components = int_in("components", 8, 1, guiding::MAX_COMPONENTS as i64)? as usize;
         let reduced_components = int_in("reduced_components", 4, 1, REDUCED_CAPACITY as i64)? as usize;
         let bsdf_components = int_in("bsdf_components", 2, 1, guiding::MAX_LOBE_COMPONENTS as i64)? as usize;
@@ -174,6 +243,24 @@ impl GuidedSettings {
             importance_record_size,
             record_size,
             guide_direct: props.bool("guide_direct", false)?,
+            guide_environment: online && props.bool("guide_environment", true)?,
+            combine: if online {
+                match props.string("combine", "inverse_variance")?.as_str() {
+                    "inverse_variance" => Combine::InverseVariance,
+                    "last" => Combine::Last,
+                    other => {
+                        return Err(props.error("combine", format!("'{other}' is not one of inverse_variance, last")))
+                    }
+                }
+            } else {
+                Combine::Last
+            },
+            learn_selection: online
+                && match props.string("selection", "learnt")?.as_str() {
+                    "learnt" => true,
+                    "fixed" => false,
+                    other => return Err(props.error("selection", format!("'{other}' is not one of learnt, fixed"))),
+                },
         })
     }
 
@@ -250,7 +337,7 @@ impl GuidingState {
             GuideKind::Vorba => {
                 GuidingState { learnt: Some(field.freeze(FrozenMixture::Learnt)), reduced: None, lobes }
             }
-            GuideKind::Product => {
+            GuideKind::Product | GuideKind::Guided => {
                 GuidingState { learnt: None, reduced: Some(field.freeze(FrozenMixture::Reduced)), lobes }
             }
         }
@@ -359,8 +446,9 @@ pub fn load_state(file: &Path, scene: &Scene, settings: &GuidedSettings) -> Resu
 
 /// The lobe tables `settings` renders with: fitted for `product`, none for `vorba`.
 pub fn lobes_for(scene: &Scene, settings: &GuidedSettings) -> Result<MaterialLobes> {
-    match settings.kind {
-        GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config()),
-        GuideKind::Vorba => Ok(MaterialLobes::default()),
+    if settings.kind.uses_lobes() {
+        MaterialLobes::build(&scene.bsdfs, &settings.lobe_config())
+    } else {
+        Ok(MaterialLobes::default())
     }
 }

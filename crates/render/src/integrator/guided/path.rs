@@ -7,7 +7,7 @@ use guiding::ProductTerms;
 
 use super::train::frame_of;
 use super::vertex::{Guide, GuidedBsdf};
-use super::{GuideKind, GuidedSettings, GuidingState};
+use super::{GuidedSettings, GuidingState};
 use crate::bsdf::{Bsdf, TransportMode};
 use crate::geometry::{Ray, SurfaceInteraction};
 use crate::integrator::trace::{trace, NoTally, Strategy};
@@ -26,28 +26,41 @@ pub fn vertex_guide<'a>(
     bsdf_index: u32,
     scratch: &'a mut ProductTerms,
 ) -> Guide<'a> {
+    vertex_guide_of_record(settings, state, si, bsdf, bsdf_index, scratch).0
+}
+
+/// [`vertex_guide`] and the index of the record it comes from.
+#[inline(always)]
+pub fn vertex_guide_of_record<'a>(
+    settings: &GuidedSettings,
+    state: &'a GuidingState,
+    si: &SurfaceInteraction,
+    bsdf: &crate::bsdf::Bsdf,
+    bsdf_index: u32,
+    scratch: &'a mut ProductTerms,
+) -> (Guide<'a>, Option<u32>) {
     if !settings.guides(bsdf, si.uv, si.wi) {
-        return Guide::None;
+        return (Guide::None, None);
     }
     let n = (if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n }).to_array();
     let p = si.p.to_array();
     if let Some(field) = &state.learnt {
-        let Some(r) = field.lookup(p, n) else { return Guide::None };
-        return Guide::Learnt { frame: frame_of(&r.frame), mixture: r.mixture };
+        let Some(r) = field.lookup(p, n) else { return (Guide::None, None) };
+        return (Guide::Learnt { frame: frame_of(&r.frame), mixture: r.mixture }, Some(r.index));
     }
-    let Some(field) = &state.reduced else { return Guide::None };
-    let Some(r) = field.lookup(p, n) else { return Guide::None };
+    let Some(field) = &state.reduced else { return (Guide::None, None) };
+    let Some(r) = field.lookup(p, n) else { return (Guide::None, None) };
     let frame = frame_of(&r.frame);
-    if settings.kind == GuideKind::Product {
+    if settings.kind.uses_lobes() {
         if let Some((lobe, rotation)) = state.lobes.lobe_at(bsdf_index, &si.sh, si.wi, &frame) {
             if scratch.compute(r.mixture, lobe, rotation) {
-                return Guide::Product { frame, radiance: r.mixture, lobe, terms: scratch };
+                return (Guide::Product { frame, radiance: r.mixture, lobe, terms: scratch }, Some(r.index));
             }
         }
     }
     // Diffuse lobes (f constant: the product is the radiance mixture) and factors that do not
     // overlap.
-    Guide::Reduced { frame, mixture: r.mixture }
+    (Guide::Reduced { frame, mixture: r.mixture }, Some(r.index))
 }
 
 /// The guided integrators' vertices at render time: [`GuidedBsdf`] with the frozen field's guide.

@@ -344,6 +344,13 @@ fn chi2_product_guide_fifth_bsdf() {
     chi2_product(0.2);
 }
 
+/// The ends of the range `guided`'s learnt selection renders with ([0.1, 0.9]).
+#[test]
+fn chi2_product_guide_at_the_learnt_selection_bounds() {
+    chi2_product(0.1);
+    chi2_product(0.9);
+}
+
 /// A quadtree as `ppg` learns it, leaked (tests only): four iterations of splats concentrated
 /// around the mirror direction of `wi`, around a second direction on the other side of the
 /// surface, and a uniform floor, each refined with ρ = 0.01 from the previous one.

@@ -37,7 +37,7 @@ use rayon::prelude::*;
 
 use super::lobes::MaterialLobes;
 use super::vertex::{Guide, GuidedBsdf};
-use super::{GuideKind, GuidedSettings};
+use super::GuidedSettings;
 use crate::bsdf::{flags, Bsdf, TransportMode};
 use crate::error::{Error, Result};
 use crate::geometry::{Ray, SurfaceInteraction};
@@ -102,6 +102,21 @@ pub fn train(
     time_limit: Option<f64>,
     progress: &(dyn Fn(f64) + Sync),
 ) -> Result<(GuidingField, MaterialLobes, TrainingReport)> {
+    let (mut field, lobes, mut report) = train_field(scene, settings, time_limit, progress)?;
+    let start = Instant::now();
+    field.release_training_data();
+    report.seconds += start.elapsed().as_secs_f64();
+    Ok((field, lobes, report))
+}
+
+/// [`train`], returning the field with its training data (particles of the last pass), so that
+/// training can go on from it (`guided`'s photon seeding).
+pub fn train_field(
+    scene: &Scene,
+    settings: &GuidedSettings,
+    time_limit: Option<f64>,
+    progress: &(dyn Fn(f64) + Sync),
+) -> Result<(GuidingField, MaterialLobes, TrainingReport)> {
     let start = Instant::now();
     let bounds = scene_bounds(scene);
     let field_error = |e: guiding::FieldError| Error::msg(format!("cannot build the guiding cache: {e}"));
@@ -113,10 +128,7 @@ pub fn train(
     // The lobe tables (`product`) depend on the materials alone: they are fitted beside the
     // passes, whose sequential steps (record creation rounds, radius clamping) leave cores idle.
     let (lobes, passes) = rayon::join(
-        || match settings.kind {
-            GuideKind::Product => MaterialLobes::build(&scene.bsdfs, &settings.lobe_config()),
-            GuideKind::Vorba => Ok(MaterialLobes::default()),
-        },
+        || super::lobes_for(scene, settings),
         || -> Result<()> {
             for pass in 0..settings.passes {
                 let t0 = Instant::now();
@@ -155,7 +167,6 @@ pub fn train(
     passes?;
     let lobes = lobes?;
     drop(importance);
-    radiance.release_training_data();
     report.records = radiance.records().len() as u64;
     report.seconds = start.elapsed().as_secs_f64();
     Ok((radiance, lobes, report))

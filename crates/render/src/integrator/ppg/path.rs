@@ -11,7 +11,7 @@ use super::{PpgSettings, SpatialFilter};
 use crate::bsdf::{flags, Bsdf, TransportMode};
 use crate::geometry::{Ray, SurfaceInteraction};
 use crate::integrator::guided::vertex::{Guide, GuidedBsdf};
-use crate::integrator::trace::{trace, Scatter, ScatterSample, Strategy, Tally};
+use crate::integrator::trace::{trace, Found, Scatter, ScatterSample, Strategy, Tally};
 use crate::math::Vec3;
 use crate::sampler::Sampler;
 use crate::scene::Scene;
@@ -137,7 +137,7 @@ impl Tally<LeafNote> for Splats<'_, '_> {
     const FOUND: bool = true;
 
     #[inline(always)]
-    fn found(&mut self, l: Rgb) {
+    fn found(&mut self, l: Rgb, _how: Found) {
         if self.state.training {
             for v in &mut self.vertices[..self.len] {
                 v.radiance += l;

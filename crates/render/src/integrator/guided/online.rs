@@ -1,0 +1,825 @@
+//! `guided`: pathguide's own product guider, which learns from the camera paths it renders.
+//!
+//! The vertex is `product`'s (the reduced radiance mixture of the record times the material's
+//! lobe mixture, Herholz et al. 2016, one-sample MIS with BSDF sampling), the field is the same
+//! Vorba et al. 2014 cache with weighted stepwise EM, but its training data are the rendered
+//! paths themselves (as Open PGL and Ruppert et al. 2020 do), and no sample is thrown away.
+//!
+//! # Training samples
+//!
+//! A camera path remembers its guidable vertices (non-delta, not transmissive, see
+//! [`GuidedSettings::guides`]). Every radiance contribution found later on the path (emitters
+//! hit, MIS-weighted; next-event estimation at later vertices, MIS-weighted; the environment) is
+//! added to every remembered vertex, and when the path ends each vertex gives the field one
+//! sample: its position, its shading normal on the side of the path, the direction it sampled,
+//! and the weight L·|cos θ| / p, where L is the incident radiance estimate along the direction
+//! (the contributions found after the vertex divided by the path throughput up to and including
+//! that direction), θ the angle to the normal and p the density the direction was sampled with.
+//! Photon flux arriving at a surface is distributed as L·|cos θ| too, so the radiance mixtures
+//! learn the same quantity as in `vorba` and `product`: **the radiance mixtures carry the
+//! cosine**, and the lobe mixtures fit f alone (see [`super::lobes`]). A miss at an environment
+//! map enters like any other contribution; its sample has an unknown (infinite) distance, which
+//! leaves the KL validity criterion out of that record's radius.
+//!
+//! The light a vertex's own sampled direction finds directly is its direct light, which
+//! next-event estimation samples: the light of emitters hit that way is left out of the vertex's
+//! sample (`guide_direct` = false, as in `vorba`), but the environment's is kept
+//! (`guide_environment` = true): NEE samples the whole environment, and in an interior lit
+//! through windows most of its samples are occluded, so the guide must learn where the windows
+//! are. Measured at 128 spp (trimmed relMSE, reference noise removed; relMSE = mean over pixels
+//! and channels of (I−R)²/(R²+0.01)): recording all direct light gave 4.07e-3 on cbox-glossy
+//! (area light) against 3.61e-3 without it, and 4.41e-2 on living-room (environment through
+//! windows) against 6.29e-2 without it.
+//!
+//! A vertex that has no record queues one at its position; records are created at the end of
+//! the next pass from the previous pass's samples, as in the field's photon training.
+//!
+//! # Schedule and combination
+//!
+//! The render runs in iterations of doubling sample counts (1, 2, 4, … spp, the last taking
+//! the rest, as `ppg`'s schedule). Within an iteration the guide is frozen; the iteration's
+//! first samples (2¹⁸ camera paths, at least one sample per pixel) train the field, which then
+//! ends one training pass (one stepwise-EM step of every record), and is frozen again for the
+//! next iteration; the rest of the iteration renders without recording. The last iteration does not
+//! train. With a time budget, the iteration after the current one is the last when it could not
+//! finish within the budget, or when learning (the field's pass ends and freezing, not the
+//! rendering of the training iterations, whose samples are kept) has taken
+//! `max_training_fraction` of the budget. With `photons` > 0, `passes` photon/importon
+//! passes of Vorba's training seed the field first.
+//!
+//! Every iteration's image is kept. The result is `Σ wᵢ Iᵢ / Σ wᵢ` with inverse-variance weights
+//! `wᵢ = 1 / vᵢ`, vᵢ the mean over pixels of the luminance variance of iteration i's pixel
+//! estimates (each pixel's variance clamped at 10⁴ per sample, the ppg authors' guard against
+//! fireflies); an iteration of one sample per pixel cannot estimate its variance and is left out
+//! (one sample per pixel of the total). `combine=last` keeps only the last iteration (ppg's
+//! rule). Each Iᵢ is unbiased
+//! given the guide it was rendered with, and for fixed weights summing to one so is the
+//! combination. The weights are estimated from the same images, which couples each pixel to
+//! the weights by a term of order 1/(number of pixels) (one pixel's share of vᵢ, clamped): the
+//! bias this can cause is far below the noise, and the reference-image tests (mean within 3
+//! standard errors, block z-test, convergence as 1/spp) check that it stays undetectable.
+//!
+//! # Learnt selection
+//!
+//! With `selection=learnt` (the default) every record has its own probability c of BSDF
+//! sampling against the guide, c = logistic(θ), θ learnt by Adam on the KL divergence between the
+//! normalised product (incident radiance × f·|cos|) and the one-sample mixture density
+//! c·p_bsdf + (1 − c)·p_guide, as Müller et al. 2019 and the ppg authors' code do (learning rate
+//! 0.01, L2 regulariser 0.01·θ; the gradient of one training sample is
+//! −(F / p_mix) (p_bsdf − p_guide) / p · c(1 − c)). θ starts at logit(`bsdf_fraction`); the
+//! steps follow the samples in tile order, so the result does not depend on the thread count.
+//! At render time c is kept within [0.1, 0.9], so that neither strategy's weight f / (c·p) is
+//! unbounded where the other one misses. Vertices where the BSDF samples the product better
+//! than the guide learn a c near 0.9.
+//!
+//! The training time the render reports is the time of learning alone (the field's pass ends,
+//! freezing, the lobe tables, photon seeding); the samples of the training iterations count as
+//! rendered samples.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use guiding::sdtree::Adam;
+use guiding::{FrozenMixture, GuidingField, Particle, ProductTerms};
+
+use super::lobes::MaterialLobes;
+use super::path::vertex_guide_of_record;
+use super::vertex::{Guide, GuidedBsdf};
+use super::{train, Combine, GuidedSettings, GuidingState};
+use crate::bsdf::{Bsdf, TransportMode};
+use crate::error::{Error, Result};
+use crate::film::{Film, Image};
+use crate::geometry::{Ray, SurfaceInteraction};
+use crate::integrator::ppg::spp_schedule;
+use crate::integrator::trace::{trace, Found, NoTally, Scatter, ScatterSample, Strategy, Tally};
+use crate::integrator::{
+    check_cancel, render_pass, tiles, Cancel, Clock, Observer, RenderOutput, RenderSettings, Snapshots,
+};
+use crate::math::{Vec2, Vec3};
+use crate::sampler::Sampler;
+use crate::scene::Scene;
+use crate::spectrum::{luminance, Rgb};
+
+/// Most vertices a path remembers for training.
+const MAX_VERTICES: usize = 32;
+
+/// Throughput × density below this gives no training sample: dividing by it would only add
+/// noise (the ppg authors' guard).
+const MIN_THROUGHPUT: f32 = 1e-4;
+
+/// Per-pixel, per-sample variance above this is clamped when the iteration weights are estimated.
+const VARIANCE_CLAMP: f64 = 1e4;
+
+/// Camera paths per render pass (more samples per pixel and pass on small films; the progress
+/// bar's and the time budget's granularity).
+const PATHS_PER_PASS: u64 = 1 << 18;
+
+/// Camera paths of a training iteration that train the field (its first samples per pixel up to
+/// this count, at least one): one field pass per iteration, whose cost (every record refreshed
+/// by a kNN search and an EM step, records created where queries missed) and memory stay
+/// bounded however long the iteration. More samples per pass also shrink the records created
+/// from them (their radii follow the samples' density), which multiplies the records.
+const PATHS_PER_FIELD_PASS: u64 = 1 << 18;
+
+/// What a render of `guided` learnt, beside its image.
+pub struct Learnt {
+    /// The radiance field (training data released), for `--save-guiding` and the inspector.
+    pub field: GuidingField,
+    /// The iterations: (samples per pixel, weight in the result).
+    pub iterations: Vec<(u32, f64)>,
+    /// The learnt BSDF sampling probability per record (empty unless learnt).
+    pub fractions: Vec<f32>,
+}
+
+/// What rendering reads in an iteration: the frozen field and lobes, and the learnt BSDF
+/// sampling probability per record.
+struct Frozen {
+    state: GuidingState,
+    /// Per record index (records created later take `bsdf_fraction`).
+    fractions: Vec<f32>,
+}
+
+/// The vertices of `guided`: the frozen guide of the previous iteration (none in the first),
+/// and, while training, a record queued where the live field has none.
+struct OnlineGuide<'s> {
+    settings: &'s GuidedSettings,
+    frozen: Option<&'s Frozen>,
+    /// The live field, while training.
+    field: Option<&'s GuidingField>,
+}
+
+/// What a `guided` vertex tells its [`Samples`] about the direction it sampled.
+#[derive(Clone, Copy, Default)]
+struct VertexNote {
+    /// The vertex is guidable (it gives a training sample).
+    guidable: bool,
+    /// The record that guided it, while the selection is learnt (else `u32::MAX`), with the
+    /// BSDF's and the guide's densities of the sampled direction.
+    record: u32,
+    bsdf_pdf: f32,
+    guide_pdf: f32,
+}
+
+/// A `guided` vertex.
+struct OnlineVertex<'a> {
+    gb: GuidedBsdf<'a>,
+    note: VertexNote,
+}
+
+impl Strategy for OnlineGuide<'_> {
+    type Note = VertexNote;
+    type Scratch = ProductTerms;
+    type Vertex<'a>
+        = OnlineVertex<'a>
+    where
+        Self: 'a;
+
+    #[inline(always)]
+    fn vertex<'a>(
+        &'a self,
+        si: &SurfaceInteraction,
+        bsdf: &'a Bsdf,
+        bsdf_index: u32,
+        scratch: &'a mut ProductTerms,
+    ) -> OnlineVertex<'a> {
+        let settings = self.settings;
+        let (guide, record) = match self.frozen {
+            Some(f) => vertex_guide_of_record(settings, &f.state, si, bsdf, bsdf_index, scratch),
+            None => (Guide::None, None),
+        };
+        let bsdf_fraction = match (record, self.frozen) {
+            (Some(i), Some(f)) => f.fractions.get(i as usize).copied().unwrap_or(settings.bsdf_fraction),
+            _ => settings.bsdf_fraction,
+        };
+        let guidable = match (&guide, self.field) {
+            (Guide::None, None) => false,
+            (Guide::None, Some(field)) => {
+                let guidable = settings.guides(bsdf, si.uv, si.wi);
+                if guidable {
+                    let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+                    // Queues a record when the live field has none here either.
+                    let _ = field.query_or_create(si.p.to_array(), n.to_array());
+                }
+                guidable
+            }
+            _ => true,
+        };
+        let learning = self.field.is_some() && settings.learn_selection && guide.is_some();
+        let note = VertexNote {
+            guidable,
+            record: if learning { record.unwrap_or(u32::MAX) } else { u32::MAX },
+            ..VertexNote::default()
+        };
+        let gb = GuidedBsdf {
+            bsdf,
+            mode: TransportMode::Radiance,
+            uv: si.uv,
+            shading: si.sh,
+            wi: si.wi,
+            guide,
+            bsdf_fraction,
+        };
+        OnlineVertex { gb, note }
+    }
+}
+
+impl Scatter for OnlineVertex<'_> {
+    type Note = VertexNote;
+
+    #[inline(always)]
+    fn eval_pdf(&self, _si: &SurfaceInteraction, d: Vec3, need_pdf: bool) -> (Rgb, f32) {
+        self.gb.eval_pdf_if(d, need_pdf)
+    }
+
+    #[inline(always)]
+    fn sample(&self, si: &SurfaceInteraction, sampler: &mut Sampler) -> Option<(ScatterSample, VertexNote)> {
+        let (s, ()) = Scatter::sample(&self.gb, si, sampler)?;
+        let mut note = self.note;
+        if note.record != u32::MAX && !s.delta {
+            // The two densities the selection's gradient needs (training only).
+            let gb = &self.gb;
+            note.bsdf_pdf = gb.bsdf.pdf(gb.mode, gb.uv, gb.wi, s.wo);
+            note.guide_pdf = gb.guide.pdf(s.d);
+        }
+        Some((s, note))
+    }
+}
+
+/// A remembered vertex of a training path.
+#[derive(Clone, Copy, Default)]
+struct Vertex {
+    p: Vec3,
+    /// Shading normal on the side of the path.
+    n: Vec3,
+    d: Vec3,
+    /// Path throughput up to and including the sampled direction's weight.
+    throughput: Rgb,
+    /// f·|cos| of the sampled direction.
+    f: Rgb,
+    pdf: f32,
+    /// Radiance found after this vertex, times the path throughput.
+    radiance: Rgb,
+    /// Length of the segment the direction started (infinite until the next hit is known).
+    distance: f32,
+    note: VertexNote,
+}
+
+/// One sample of the selection's loss gradient: at a vertex guided by `record`, the scalar
+/// product (incident radiance × f·|cos|), the density the direction was sampled with, and the
+/// BSDF's and the guide's densities of it.
+#[derive(Clone, Copy, Debug)]
+struct SelectionSample {
+    record: u32,
+    product: f32,
+    pdf: f32,
+    bsdf_pdf: f32,
+    guide_pdf: f32,
+}
+
+/// A tile's training output, and the remembered vertices of its current path.
+#[derive(Default)]
+struct TileSamples {
+    particles: Vec<Particle>,
+    selection: Vec<SelectionSample>,
+    path: Vec<Vertex>,
+}
+
+/// The training side of a `guided` camera path (see the module docs).
+struct Samples<'o> {
+    guide_direct: bool,
+    guide_environment: bool,
+    /// The last vertex of the path was remembered (the next emission found is its direct light,
+    /// the next hit ends its segment).
+    last_remembered: bool,
+    out: &'o mut TileSamples,
+}
+
+impl Tally<VertexNote> for Samples<'_> {
+    const CAMERA: bool = true;
+    const FOUND: bool = true;
+
+    #[inline(always)]
+    fn found(&mut self, l: Rgb, how: Found) {
+        // Light found by the last vertex's own direction is its direct light.
+        let direct = match how {
+            Found::Hit => !self.guide_direct,
+            Found::Environment => !self.guide_environment,
+            Found::NextEvent => false,
+        };
+        let path = &mut self.out.path;
+        let skip_last = direct && self.last_remembered;
+        let n = path.len() - (skip_last && !path.is_empty()) as usize;
+        for v in &mut path[..n] {
+            v.radiance += l;
+        }
+    }
+
+    #[inline(always)]
+    fn scattered(
+        &mut self,
+        si: &SurfaceInteraction,
+        _bsdf: &Bsdf,
+        s: &ScatterSample,
+        note: VertexNote,
+        throughput: Rgb,
+    ) {
+        let path = &mut self.out.path;
+        if self.last_remembered {
+            if let Some(v) = path.last_mut() {
+                v.distance = si.t;
+            }
+        }
+        self.last_remembered = note.guidable && !s.delta && path.len() < MAX_VERTICES;
+        if self.last_remembered {
+            let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+            path.push(Vertex {
+                p: si.p,
+                n,
+                d: s.d,
+                throughput,
+                f: s.weight * s.pdf,
+                pdf: s.pdf,
+                radiance: Rgb::ZERO,
+                distance: f32::INFINITY,
+                note,
+            });
+        }
+    }
+
+    #[inline(always)]
+    fn finish(&mut self, _sampler: &mut Sampler) {
+        let out = &mut *self.out;
+        for v in out.path.drain(..) {
+            let v = &v;
+            let Some(incident) = incident_radiance(v) else { continue };
+            if let Some(p) = training_sample(v, incident) {
+                out.particles.push(p);
+            }
+            if v.note.record != u32::MAX {
+                let product = incident * v.f;
+                let product = (product.x + product.y + product.z) / 3.0;
+                if product.is_finite() {
+                    out.selection.push(SelectionSample {
+                        record: v.note.record,
+                        product,
+                        pdf: v.pdf,
+                        bsdf_pdf: v.note.bsdf_pdf,
+                        guide_pdf: v.note.guide_pdf,
+                    });
+                }
+            }
+        }
+    }
+}
+
+/// The incident radiance estimate along a remembered vertex's direction (see the module docs),
+/// `None` when it is not finite or the density is not positive.
+fn incident_radiance(v: &Vertex) -> Option<Rgb> {
+    if !(v.pdf > 0.0) || !v.radiance.is_finite() {
+        return None;
+    }
+    let local = |r: f32, t: f32| if t * v.pdf > MIN_THROUGHPUT { r / t } else { 0.0 };
+    Some(Rgb::new(
+        local(v.radiance.x, v.throughput.x),
+        local(v.radiance.y, v.throughput.y),
+        local(v.radiance.z, v.throughput.z),
+    ))
+}
+
+/// The field's training sample of a remembered vertex (none without a positive, finite weight).
+fn training_sample(v: &Vertex, incident: Rgb) -> Option<Particle> {
+    let weight = luminance(incident) * v.n.dot(v.d).abs() / v.pdf;
+    (weight > 0.0 && weight.is_finite()).then(|| Particle {
+        position: v.p.to_array(),
+        normal: v.n.to_array(),
+        direction: v.d.to_array(),
+        weight,
+        distance: v.distance,
+    })
+}
+
+/// The KL divergence's gradient with respect to the selection variable θ of one sample (Müller
+/// et al. 2019; ppg's `optimizeBsdfSamplingFraction` with k = 1), with the L2 regulariser
+/// 0.01·θ, at the optimiser's current fraction.
+fn selection_gradient(adam: &Adam, s: &SelectionSample) -> f64 {
+    let theta = adam.variable() as f64;
+    let fraction = adam.fraction() as f64;
+    let (bsdf, guide) = (s.bsdf_pdf as f64, s.guide_pdf as f64);
+    let mix = fraction * bsdf + (1.0 - fraction) * guide;
+    let dloss_dfraction = -(s.product as f64 / mix) / s.pdf as f64 * (bsdf - guide);
+    0.01 * theta + dloss_dfraction * fraction * (1.0 - fraction)
+}
+
+/// Radiance along a camera ray of `guided`; while training, the path's samples are appended to
+/// `out`.
+#[allow(clippy::too_many_arguments)] // each is a distinct role
+fn radiance(
+    scene: &Scene,
+    settings: &GuidedSettings,
+    frozen: Option<&Frozen>,
+    field: Option<&GuidingField>,
+    ray: Ray,
+    sampler: &mut Sampler,
+    scratch: &mut ProductTerms,
+    out: &mut TileSamples,
+) -> Rgb {
+    let strategy = OnlineGuide { settings, frozen, field };
+    if field.is_none() {
+        return trace(scene, &settings.path, &strategy, scratch, &mut NoTally, ray, Rgb::ONE, sampler);
+    }
+    out.path.clear();
+    let mut tally = Samples {
+        guide_direct: settings.guide_direct,
+        guide_environment: settings.guide_direct || settings.guide_environment,
+        last_remembered: false,
+        out,
+    };
+    trace(scene, &settings.path, &strategy, scratch, &mut tally, ray, Rgb::ONE, sampler)
+}
+
+/// The learnt fraction's range at render time: the guide and the BSDF both keep some samples, so
+/// that neither estimator's weight (f / (c·p)) is unbounded where the other misses.
+const FRACTION_RANGE: (f32, f32) = (0.1, 0.9);
+
+/// Freeze `field` for rendering with `lobes` and the learnt selection `adam` (if learnt).
+fn freeze(field: &GuidingField, lobes: MaterialLobes, adam: &[Adam], settings: &GuidedSettings) -> Frozen {
+    let state = GuidingState { learnt: None, reduced: Some(field.freeze(FrozenMixture::Reduced)), lobes };
+    let fractions = if settings.learn_selection {
+        adam.iter().map(|a| a.fraction().clamp(FRACTION_RANGE.0, FRACTION_RANGE.1)).collect()
+    } else {
+        Vec::new()
+    };
+    Frozen { state, fractions }
+}
+
+/// One finished iteration.
+struct Iteration {
+    image: Image,
+    variance: Image,
+    spp: u32,
+}
+
+impl Iteration {
+    /// Mean over pixels of the luminance variance of the pixel estimates (each pixel's
+    /// per-sample variance clamped at [`VARIANCE_CLAMP`]).
+    fn mean_variance(&self) -> f64 {
+        let n = self.variance.data.len().max(1) as f64;
+        let spp = self.spp as f64;
+        self.variance.data.iter().map(|v| (luminance(*v) as f64 * spp).min(VARIANCE_CLAMP) / spp).sum::<f64>() / n
+    }
+}
+
+/// The iterations' weights in the result (see the module docs), summing to one.
+fn weights(iterations: &[Iteration], combine: Combine) -> Vec<f64> {
+    let n = iterations.len();
+    let raw: Vec<f64> = match combine {
+        Combine::Last => (0..n).map(|i| (i + 1 == n) as u32 as f64).collect(),
+        Combine::InverseVariance => {
+            // An iteration of one sample per pixel cannot estimate its variance: it is left out.
+            let w: Vec<f64> = iterations
+                .iter()
+                .map(|it| {
+                    let v = it.mean_variance();
+                    if it.spp >= 2 && v > 0.0 && v.is_finite() {
+                        1.0 / v
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            if w.iter().all(|&w| w == 0.0) {
+                // Nothing to estimate from (one iteration of 1 spp, a black image): by samples.
+                iterations.iter().map(|it| it.spp as f64).collect()
+            } else {
+                w
+            }
+        }
+    };
+    let sum: f64 = raw.iter().sum();
+    raw.iter().map(|w| w / sum).collect()
+}
+
+/// `Σ wᵢ Iᵢ` and its variance `Σ wᵢ² Vᵢ`.
+fn combine(iterations: &[Iteration], w: &[f64]) -> (Image, Image) {
+    let (width, height) = (iterations[0].image.width, iterations[0].image.height);
+    let mut image = Image::new(width, height);
+    let mut variance = Image::new(width, height);
+    for (px, (out, var)) in image.data.iter_mut().zip(&mut variance.data).enumerate() {
+        let (mut sum, mut vsum) = ([0f64; 3], [0f64; 3]);
+        for (it, &wi) in iterations.iter().zip(w) {
+            if wi == 0.0 {
+                continue;
+            }
+            let (v, s) = (it.image.data[px], it.variance.data[px]);
+            for c in 0..3 {
+                sum[c] += wi * v[c] as f64;
+                vsum[c] += wi * wi * s[c] as f64;
+            }
+        }
+        *out = Rgb::new(sum[0] as f32, sum[1] as f32, sum[2] as f32);
+        *var = Rgb::new(vsum[0] as f32, vsum[1] as f32, vsum[2] as f32);
+    }
+    (image, variance)
+}
+
+/// Render `scene` with `guided` (see the module docs). With `rs.load_guiding` the loaded field
+/// guides every sample and nothing is learnt.
+pub fn render(
+    scene: &Scene,
+    settings: &GuidedSettings,
+    rs: &RenderSettings,
+    progress: &(dyn Fn(f64) + Sync),
+    observer: Option<Observer>,
+) -> Result<(RenderOutput, Learnt)> {
+    let mut clock = Clock::new();
+    let cancel = Cancel::current();
+    let lobes = super::lobes_for(scene, settings)?;
+    let loaded = match &rs.load_guiding {
+        Some(file) => {
+            if rs.save_guiding.is_some() {
+                return Err(Error::msg("--save-guiding and --load-guiding exclude each other"));
+            }
+            Some(super::load_field(file, scene)?)
+        }
+        None => None,
+    };
+    let learning = loaded.is_none();
+    let field_error = |e: guiding::FieldError| Error::msg(format!("cannot build the guiding cache: {e}"));
+    let mut field = match loaded {
+        Some(f) => f,
+        None if settings.passes > 0 && settings.photons > 0 => {
+            let limit = settings.training_time_limit(rs.time_budget);
+            train::train_field(scene, settings, limit, &|_| ())?.0
+        }
+        None => GuidingField::new(settings.field_config(), train::scene_bounds(scene)).map_err(field_error)?,
+    };
+    let seeded = !field.records().is_empty();
+    // The learnt selection, per record index (records are only ever appended).
+    let mut adam: Vec<Adam> = Vec::new();
+    let grow = |adam: &mut Vec<Adam>, records: usize| {
+        if settings.learn_selection {
+            adam.resize(records, Adam::with_fraction(settings.bsdf_fraction));
+        }
+    };
+    grow(&mut adam, field.records().len());
+    let mut state = seeded.then(|| freeze(&field, lobes.clone(), &adam, settings));
+    let mut seconds_training = clock.seconds();
+    let mut lobes = Some(lobes);
+
+    let tiles = tiles(scene);
+    let nonfinite = AtomicU64::new(0);
+    let mut snapshots = Snapshots::new(observer);
+    let pixels = (scene.film.width as u64 * scene.film.height as u64).max(1);
+    let pass_spp = (PATHS_PER_PASS / pixels).clamp(1, 64) as u32;
+    // Without learning there is one iteration.
+    let schedule = match (learning, rs.time_budget) {
+        (false, None) => Some(vec![rs.spp]),
+        (true, None) => Some(spp_schedule(rs.spp)),
+        (_, Some(_)) => None,
+    };
+    let total_spp = rs.spp.max(1) as f64;
+    let mut iterations: Vec<Iteration> = Vec::new();
+    let mut sample_index = 0u64;
+    let mut spp_done = 0u32;
+    let mut passes = Vec::new();
+    let (w, h) = (scene.film.width as f32, scene.film.height as f32);
+    let mut k = 0usize;
+    let train_spp_max = (PATHS_PER_FIELD_PASS / pixels).max(1) as u32;
+    let mut next_is_last = false;
+    loop {
+        let iteration_start = clock.seconds();
+        let (planned, last) = match &schedule {
+            Some(s) => (s[k], k + 1 == s.len()),
+            None => (1u32.checked_shl(k as u32).unwrap_or(u32::MAX), !learning || next_is_last),
+        };
+        // With a time budget: the budget ends within this iteration.
+        let mut done = false;
+        let training = learning && !last;
+        let train_spp = train_spp_max.min(planned);
+        let mut film = Film::new(&scene.film);
+        let mut spp = 0u32;
+        snapshots.restart();
+        loop {
+            // The iteration's first `train_spp` samples per pixel train the field.
+            let pass_trains = training && spp < train_spp;
+            let mut this = match rs.time_budget {
+                None => pass_spp.min(planned - spp),
+                // The last iteration renders to the end of the budget.
+                Some(_) if last => pass_spp,
+                Some(_) => pass_spp.min(planned - spp),
+            };
+            if pass_trains {
+                this = this.min(train_spp - spp);
+            }
+            let pass_start = clock.seconds();
+            let live = pass_trains.then_some(&field);
+            let buffers = render_pass(
+                scene,
+                &tiles,
+                rs.seed,
+                sample_index..sample_index + this as u64,
+                &nonfinite,
+                || (Box::<ProductTerms>::default(), TileSamples::default()),
+                |pos, sampler, (scratch, out): &mut (Box<ProductTerms>, TileSamples)| {
+                    let ray = scene.camera.generate_ray(Vec2::new(pos.x / w, pos.y / h));
+                    radiance(scene, settings, state.as_ref(), live, ray, sampler, scratch, out)
+                },
+            );
+            check_cancel(&cancel)?;
+            for (b, _) in &buffers {
+                film.merge(b);
+            }
+            let render_end = clock.seconds();
+            sample_index += this as u64;
+            spp += this;
+            spp_done += this;
+            if pass_trains {
+                for (_, (_, samples)) in &buffers {
+                    field.add_particles(&samples.particles);
+                }
+                // Selection samples in tile order: the same steps at any thread count.
+                for (_, (_, samples)) in &buffers {
+                    for s in &samples.selection {
+                        if let Some(a) = adam.get_mut(s.record as usize) {
+                            let g = selection_gradient(a, s);
+                            a.append(g, 1.0);
+                        }
+                    }
+                }
+                drop(buffers);
+                if spp >= train_spp {
+                    let t0 = std::time::Instant::now();
+                    let report = field.end_pass();
+                    if std::env::var_os("PATHGUIDE_DEBUG").is_some() {
+                        eprintln!(
+                            "iteration {k}: field pass end {:.2}s, {} samples, {} records ({} created of {} queries, {} rounds)",
+                            t0.elapsed().as_secs_f64(),
+                            report.particles,
+                            report.records,
+                            report.flush.created,
+                            report.flush.queries,
+                            report.flush.rounds
+                        );
+                    }
+                    grow(&mut adam, field.records().len());
+                }
+                seconds_training += clock.seconds() - render_end;
+            }
+            let now = clock.seconds();
+            passes.push((now, spp_done));
+            let end = match rs.time_budget {
+                None => {
+                    progress(spp_done as f64 / total_spp);
+                    spp >= planned
+                }
+                Some(budget) => {
+                    progress((now / budget).min(1.0));
+                    let per_pass = now - pass_start;
+                    if budget - now < per_pass {
+                        done = true;
+                        true
+                    } else if !last && spp >= planned {
+                        // The next iteration would double this one: when it could not finish
+                        // within the budget, or learning has taken its share of the budget, it
+                        // is the last one and renders to the end.
+                        let remaining = budget - now;
+                        next_is_last = remaining < 2.0 * (now - iteration_start)
+                            || seconds_training > settings.max_training_fraction as f64 * budget;
+                        true
+                    } else {
+                        false
+                    }
+                }
+            };
+            snapshots.offer(&mut clock, &film, spp, !last, end && (last || done));
+            if end {
+                break;
+            }
+        }
+        iterations.push(Iteration { image: film.develop(), variance: film.develop_variance(), spp });
+        if done || (rs.time_budget.is_none() && last) {
+            break;
+        }
+        if training {
+            let t = clock.seconds();
+            let previous = state.take().map(|f| f.state.lobes).or_else(|| lobes.take()).unwrap_or_default();
+            state = Some(freeze(&field, previous, &adam, settings));
+            seconds_training += clock.seconds() - t;
+        }
+        k += 1;
+    }
+    let w = weights(&iterations, settings.combine);
+    let (image, variance) = combine(&iterations, &w);
+    if learning {
+        field.release_training_data();
+    }
+    let cache_records = field.records().len() as u64;
+    let memory = state.as_ref().map_or(0, |f| f.state.memory_bytes() + 4 * f.fractions.len() as u64);
+    let out = RenderOutput {
+        image,
+        variance,
+        spp: spp_done,
+        seconds_training,
+        seconds_rendering: clock.seconds() - seconds_training,
+        nonfinite_samples: nonfinite.load(Ordering::Relaxed),
+        guiding_memory_bytes: memory,
+        cache_records,
+        training_passes: iterations.len().saturating_sub(1) as u32,
+        passes,
+    };
+    let iterations = iterations.iter().zip(&w).map(|(it, &w)| (it.spp, w)).collect();
+    let fractions = adam.iter().map(|a| a.fraction()).collect();
+    Ok((out, Learnt { field, iterations, fractions }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn constant(value: f32, var: f32, spp: u32) -> Iteration {
+        let mut image = Image::new(4, 4);
+        let mut variance = Image::new(4, 4);
+        image.data.iter_mut().for_each(|v| *v = Rgb::splat(value));
+        variance.data.iter_mut().for_each(|v| *v = Rgb::splat(var));
+        Iteration { image, variance, spp }
+    }
+
+    #[test]
+    fn weights_are_inverse_variances_summing_to_one() {
+        let its = [constant(1.0, 4.0, 2), constant(1.0, 1.0, 2), constant(1.0, 0.25, 4)];
+        let w = weights(&its, Combine::InverseVariance);
+        let expect = [0.25 / 5.25, 1.0 / 5.25, 4.0 / 5.25];
+        for (a, b) in w.iter().zip(expect) {
+            assert!((a - b).abs() < 1e-12, "{w:?}");
+        }
+        assert_eq!(weights(&its, Combine::Last), vec![0.0, 0.0, 1.0]);
+        // One sample per pixel: no variance estimate, left out.
+        let its = [constant(1.0, 0.0, 1), constant(1.0, 1.0, 2)];
+        assert_eq!(weights(&its, Combine::InverseVariance), vec![0.0, 1.0]);
+        // A black (noiseless) render: weights by samples.
+        let its = [constant(0.0, 0.0, 1), constant(0.0, 0.0, 3)];
+        assert_eq!(weights(&its, Combine::InverseVariance), vec![0.25, 0.75]);
+    }
+
+    #[test]
+    fn combination_is_the_weighted_mean_with_its_variance() {
+        let its = [constant(2.0, 4.0, 2), constant(1.0, 1.0, 2)];
+        let w = weights(&its, Combine::InverseVariance);
+        let (image, variance) = combine(&its, &w);
+        // w = (0.2, 0.8): mean 1.2, variance 0.04·4 + 0.64·1 = 0.8 (= 1/(1/4 + 1)).
+        assert!((image.data[0].x - 1.2).abs() < 1e-6);
+        assert!((variance.data[0].x - 0.8).abs() < 1e-6);
+    }
+
+    /// Mean over `trials` synthetic renders of `pixels` pixels of the combined image, and its
+    /// standard error. Iteration i's pixel is the mean of nᵢ samples truth·(1 + aᵢ(E − 1)), E
+    /// exponential (skewed, so a pixel's value and its variance estimate are correlated, as in
+    /// a render), with the film's variance estimate from the same samples.
+    fn combined_mean(pixels: usize, trials: usize) -> (f64, f64) {
+        let mut rng = crate::sampler::Sampler::from_seed(7, pixels as u64);
+        let truth = 0.5f64;
+        let schedule = [(1u32, 1.0f64), (2, 1.0), (2, 0.8), (4, 0.5), (8, 0.4)];
+        let (mut sum, mut sum2) = (0.0, 0.0);
+        for _ in 0..trials {
+            let its: Vec<Iteration> = schedule
+                .iter()
+                .map(|&(n, a)| {
+                    let mut image = Image::new(pixels as u32, 1);
+                    let mut variance = Image::new(pixels as u32, 1);
+                    for (v, var) in image.data.iter_mut().zip(&mut variance.data) {
+                        let (mut s1, mut s2) = (0.0, 0.0);
+                        for _ in 0..n {
+                            let e = -(1.0 - rng.next_1d() as f64).max(1e-12).ln();
+                            let x = truth * (1.0 + a * (e - 1.0));
+                            s1 += x;
+                            s2 += x * x;
+                        }
+                        let m = s1 / n as f64;
+                        *v = Rgb::splat(m as f32);
+                        *var = Rgb::splat((((s2 / n as f64) - m * m).max(0.0) / n as f64) as f32);
+                    }
+                    Iteration { image, variance, spp: n }
+                })
+                .collect();
+            let w = weights(&its, Combine::InverseVariance);
+            let (image, _) = combine(&its, &w);
+            let m = image.data.iter().map(|v| v.x as f64).sum::<f64>() / pixels as f64;
+            sum += m;
+            sum2 += m * m;
+        }
+        let mean = sum / trials as f64;
+        (mean, ((sum2 / trials as f64 - mean * mean) / trials as f64).sqrt())
+    }
+
+    /// The combination with weights estimated from the iterations' own variances stays
+    /// unbiased at image sizes (the weights average over many pixels), while the same rule on a
+    /// single pixel, where the weights depend on the pixel's own value, shows its bias: the
+    /// test can tell.
+    #[test]
+    fn inverse_variance_combination_stays_unbiased_over_an_image() {
+        let truth = 0.5;
+        let (mean, se) = combined_mean(1024, 400);
+        assert!((mean - truth).abs() < 4.0 * se, "1024 pixels: mean {mean} vs {truth} (standard error {se:.2e})");
+        let (mean, se) = combined_mean(1, 200_000);
+        assert!((mean - truth).abs() > 6.0 * se, "1 pixel: mean {mean} vs {truth} (standard error {se:.2e})");
+    }
+}
