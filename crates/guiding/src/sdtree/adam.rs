@@ -99,12 +99,26 @@ impl Adam {
     /// The gradient of the regularised loss with respect to θ for one record, `None` when it is
     /// not finite (e.g. a zero mixture density).
     pub(crate) fn loss_gradient(&self, rec: &SdRecord, ratio_power: i32) -> Option<f64> {
+        self.sample_gradient(rec.product, rec.wo_pdf, rec.bsdf_pdf, rec.dtree_pdf, ratio_power)
+    }
+
+    /// The same gradient from one sample's values: the scalar `product` (radiance × f·cos), the
+    /// density `wo_pdf` it was sampled with, and the BSDF's and the guide's densities of it
+    /// (`ratio_power` 1: KL divergence, 2: variance). `None` when it is not finite.
+    pub fn sample_gradient(
+        &self,
+        product: f32,
+        wo_pdf: f32,
+        bsdf_pdf: f32,
+        guide_pdf: f32,
+        ratio_power: i32,
+    ) -> Option<f64> {
         let theta = self.variable;
         let fraction = logistic(theta);
-        let (bsdf, dtree) = (rec.bsdf_pdf as f64, rec.dtree_pdf as f64);
+        let (bsdf, dtree) = (bsdf_pdf as f64, guide_pdf as f64);
         let mix = fraction * bsdf + (1.0 - fraction) * dtree;
-        let ratio = (rec.product as f64 / mix).powi(ratio_power);
-        let dloss_dfraction = -ratio / rec.wo_pdf as f64 * (bsdf - dtree);
+        let ratio = (product as f64 / mix).powi(ratio_power);
+        let dloss_dfraction = -ratio / wo_pdf as f64 * (bsdf - dtree);
         let dloss_dvariable = dloss_dfraction * fraction * (1.0 - fraction);
         let g = L2_REGULARISATION * theta + dloss_dvariable;
         g.is_finite().then_some(g)

@@ -49,6 +49,17 @@ pub struct SurfaceInteraction {
 const RAY_EPS: f32 = 1.0 / (1 << 20) as f32 * 8.0;
 
 impl SurfaceInteraction {
+    /// The shading normal on the side `wi` comes from (the normal of the hemisphere the guides
+    /// cover).
+    #[inline]
+    pub fn side_normal(&self) -> Vec3 {
+        if self.wi.z >= 0.0 {
+            self.sh.n
+        } else {
+            -self.sh.n
+        }
+    }
+
     /// World to shading frame.
     pub fn to_local(&self, v: Vec3) -> Vec3 {
         self.sh.to_local(v)

@@ -596,15 +596,7 @@ fn sampling_density<'a>(
     guide: Guide<'a>,
     c: f32,
 ) -> Box<dyn Fn(Vec3) -> f32 + Sync + 'a> {
-    let gb = GuidedBsdf {
-        bsdf,
-        mode: TransportMode::Radiance,
-        uv: si.uv,
-        shading: si.sh,
-        wi: si.wi,
-        guide,
-        bsdf_fraction: c,
-    };
+    let gb = GuidedBsdf::at(si, bsdf, TransportMode::Radiance, guide, c);
     Box::new(move |d: Vec3| gb.pdf(d))
 }
 
@@ -698,7 +690,7 @@ pub fn cache_view(scene: &Scene, field: &LearntField) -> CacheView {
         .map(|i| {
             let (x, y) = ((i as u32) % w, (i as u32) / w);
             let Some(si) = primary((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32) else { return u32::MAX };
-            let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+            let n = si.side_normal();
             match field {
                 LearntField::Guided { field, .. } => {
                     field.lookup(si.p.to_array(), n.to_array()).map_or(u32::MAX, |r| r.index)

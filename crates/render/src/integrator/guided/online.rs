@@ -195,7 +195,7 @@ impl Strategy for OnlineGuide<'_> {
             (Guide::None, Some(field)) => {
                 let guidable = settings.guides(bsdf, si.uv, si.wi);
                 if guidable {
-                    let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+                    let n = si.side_normal();
                     // Queues a record when the live field has none here either.
                     let _ = field.query_or_create(si.p.to_array(), n.to_array());
                 }
@@ -209,15 +209,7 @@ impl Strategy for OnlineGuide<'_> {
             record: if learning { record.unwrap_or(u32::MAX) } else { u32::MAX },
             ..VertexNote::default()
         };
-        let gb = GuidedBsdf {
-            bsdf,
-            mode: TransportMode::Radiance,
-            uv: si.uv,
-            shading: si.sh,
-            wi: si.wi,
-            guide,
-            bsdf_fraction,
-        };
+        let gb = GuidedBsdf::at(si, bsdf, TransportMode::Radiance, guide, bsdf_fraction);
         OnlineVertex { gb, note }
     }
 }
@@ -330,7 +322,7 @@ impl Tally<VertexNote> for Samples<'_> {
         }
         self.last_remembered = note.guidable && !s.delta && path.len() < MAX_VERTICES;
         if self.last_remembered {
-            let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+            let n = si.side_normal();
             path.push(Vertex {
                 p: si.p,
                 n,
@@ -395,18 +387,6 @@ fn training_sample(v: &Vertex, incident: Rgb) -> Option<Particle> {
         weight,
         distance: v.distance,
     })
-}
-
-/// The KL divergence's gradient with respect to the selection variable θ of one sample (Müller
-/// et al. 2019; ppg's `optimizeBsdfSamplingFraction` with k = 1), with the L2 regulariser
-/// 0.01·θ, at the optimiser's current fraction.
-fn selection_gradient(adam: &Adam, s: &SelectionSample) -> f64 {
-    let theta = adam.variable() as f64;
-    let fraction = adam.fraction() as f64;
-    let (bsdf, guide) = (s.bsdf_pdf as f64, s.guide_pdf as f64);
-    let mix = fraction * bsdf + (1.0 - fraction) * guide;
-    let dloss_dfraction = -(s.product as f64 / mix) / s.pdf as f64 * (bsdf - guide);
-    0.01 * theta + dloss_dfraction * fraction * (1.0 - fraction)
 }
 
 /// Radiance along a camera ray of `guided`; while training, the path's samples are appended to
@@ -639,9 +619,11 @@ pub fn render(
                 // Selection samples in tile order: the same steps at any thread count.
                 for (_, (_, samples)) in &buffers {
                     for s in &samples.selection {
+                        // The KL divergence's gradient (ppg's, k = 1), skipped when not finite.
                         if let Some(a) = adam.get_mut(s.record as usize) {
-                            let g = selection_gradient(a, s);
-                            a.append(g, 1.0);
+                            if let Some(g) = a.sample_gradient(s.product, s.pdf, s.bsdf_pdf, s.guide_pdf, 1) {
+                                a.append(g, 1.0);
+                            }
                         }
                     }
                 }

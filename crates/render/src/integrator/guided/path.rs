@@ -42,7 +42,7 @@ pub fn vertex_guide_of_record<'a>(
     if !settings.guides(bsdf, si.uv, si.wi) {
         return (Guide::None, None);
     }
-    let n = (if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n }).to_array();
+    let n = si.side_normal().to_array();
     let p = si.p.to_array();
     if let Some(field) = &state.learnt {
         let Some(r) = field.lookup(p, n) else { return (Guide::None, None) };
@@ -87,15 +87,8 @@ impl Strategy for FrozenGuide<'_> {
         bsdf_index: u32,
         scratch: &'a mut ProductTerms,
     ) -> GuidedBsdf<'a> {
-        GuidedBsdf {
-            bsdf,
-            mode: TransportMode::Radiance,
-            uv: si.uv,
-            shading: si.sh,
-            wi: si.wi,
-            guide: vertex_guide(self.settings, self.state, si, bsdf, bsdf_index, scratch),
-            bsdf_fraction: self.settings.bsdf_fraction,
-        }
+        let guide = vertex_guide(self.settings, self.state, si, bsdf, bsdf_index, scratch);
+        GuidedBsdf::at(si, bsdf, TransportMode::Radiance, guide, self.settings.bsdf_fraction)
     }
 }
 

@@ -251,7 +251,7 @@ impl Strategy for TrainingGuide<'_> {
         _index: u32,
         _scratch: &'a mut (),
     ) -> GuidedBsdf<'a> {
-        let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+        let n = si.side_normal();
         let guide = if self.settings.guides(bsdf, si.uv, si.wi) {
             match self.field.query_or_create(si.p.to_array(), n.to_array()) {
                 Some(r) => Guide::Radiance { frame: frame_of(r.record.frame()), mixture: r.record.mixture() },
@@ -260,15 +260,7 @@ impl Strategy for TrainingGuide<'_> {
         } else {
             Guide::None
         };
-        GuidedBsdf {
-            bsdf,
-            mode: self.mode,
-            uv: si.uv,
-            shading: si.sh,
-            wi: si.wi,
-            guide,
-            bsdf_fraction: self.settings.bsdf_fraction,
-        }
+        GuidedBsdf::at(si, bsdf, self.mode, guide, self.settings.bsdf_fraction)
     }
 }
 
@@ -294,7 +286,7 @@ impl Tally<()> for Deposits<'_> {
         if smooth && (self.guide_direct || !direct) {
             let w = luminance(throughput);
             if w > 0.0 && w.is_finite() {
-                let n = if si.wi.z >= 0.0 { si.sh.n } else { -si.sh.n };
+                let n = si.side_normal();
                 self.batch.push(Particle {
                     position: si.p.to_array(),
                     normal: n.to_array(),

@@ -147,7 +147,19 @@ pub struct GuidedBsdf<'a> {
     pub bsdf_fraction: f32,
 }
 
-impl GuidedBsdf<'_> {
+impl<'a> GuidedBsdf<'a> {
+    /// The guided BSDF of `bsdf` at `si`, in transport `mode`.
+    #[inline]
+    pub fn at(
+        si: &SurfaceInteraction,
+        bsdf: &'a Bsdf,
+        mode: TransportMode,
+        guide: Guide<'a>,
+        bsdf_fraction: f32,
+    ) -> Self {
+        GuidedBsdf { bsdf, mode, uv: si.uv, shading: si.sh, wi: si.wi, guide, bsdf_fraction }
+    }
+
     /// The effective BSDF-sampling probability: 1 without a guide.
     #[inline]
     fn c(&self) -> f32 {

@@ -95,15 +95,7 @@ impl Strategy for TreeGuide<'_> {
         let learn_fraction = self.settings.fraction_loss != FractionLoss::None;
         let bsdf_fraction =
             if learn_fraction && state.built { state.tree.bsdf_fraction(leaf) } else { self.settings.bsdf_fraction };
-        let gb = GuidedBsdf {
-            bsdf,
-            mode: TransportMode::Radiance,
-            uv: si.uv,
-            shading: si.sh,
-            wi: si.wi,
-            guide,
-            bsdf_fraction,
-        };
+        let gb = GuidedBsdf::at(si, bsdf, TransportMode::Radiance, guide, bsdf_fraction);
         TreeVertex { gb, note: LeafNote { leaf, leaf_size } }
     }
 }
