@@ -41,7 +41,7 @@ use std::path::Path;
 /// Magic bytes at the start of a saved field.
 pub const MAGIC: [u8; 8] = *b"PGCACHE\0";
 /// Version of the binary layout.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 /// The version of this crate, which must match the saving crate's.
 pub const CRATE_VERSION: &str = env!("CARGO_PKG_VERSION");
 /// Bytes per stored record.
@@ -239,6 +239,7 @@ fn put_config(w: &mut Writer, c: &FieldConfig) {
     w.u32(c.reduce_components as u32);
     w.f32(c.reduce_tau);
     w.u32(c.max_rounds);
+    w.u8(c.parallax as u8);
     w.u64(c.seed);
 }
 
@@ -276,6 +277,7 @@ fn get_config(r: &mut Reader) -> Result<FieldConfig, PersistError> {
     let reduce_components = r.u32()? as usize;
     let reduce_tau = r.f32()?;
     let max_rounds = r.u32()?;
+    let parallax = r.bool()?;
     let seed = r.u64()?;
     Ok(FieldConfig {
         em,
@@ -294,6 +296,7 @@ fn get_config(r: &mut Reader) -> Result<FieldConfig, PersistError> {
         reduce_components,
         reduce_tau,
         max_rounds,
+        parallax,
         seed,
     })
 }

@@ -247,17 +247,33 @@ fn reference_half_spp(name: &str) -> f64 {
 }
 
 /// relMSE falls as 1/spp: `hi` has 4× the samples of `lo` (independent seeds, same cache).
+/// (scene, integrator) pairs whose convergence is checked on the plain relMSE instead of the
+/// trimmed one: where the error at low spp is so heavy-tailed that trimming its largest 0.1 %
+/// removes a larger share of it at N than at 4N. On scenes/rings `path` (seed 5) gave plain
+/// relMSE 0.274, 0.0724, 0.0190 at 16, 64, 256 spp (ratios 0.265, 0.262) but trimmed 0.0906,
+/// 0.0363, 0.0125 (ratios 0.40, 0.34): the trimmed ratio only reaches 1/4 above the spp these
+/// tests use. The guided integrators keep the trimmed check there: their coarse test caches
+/// leave fireflies that dominate the plain relMSE at 8 and 32 spp (`product`: 0.438, 0.300).
+const PLAIN_CONVERGENCE: &[(&str, &str)] = &[("rings", "path")];
+
 fn check_convergence(name: &str, label: &str, lo: &RenderOutput, hi: &RenderOutput) {
     assert_eq!(hi.spp, 4 * lo.spp);
+    let integrator = label.split('[').nth(1).and_then(|l| l.split(']').next()).unwrap_or("");
     let reference = exr(name, "reference.exr");
-    let e_lo = metrics::relmse_trimmed(&lo.image, &reference).unwrap();
-    let e_hi = metrics::relmse_trimmed(&hi.image, &reference).unwrap();
+    type Metric = fn(&Image, &Image) -> render::error::Result<f64>;
+    let (metric, relmse): (&str, Metric) = if PLAIN_CONVERGENCE.contains(&(name, integrator)) {
+        ("plain", |a, b| metrics::relmse(a, b))
+    } else {
+        ("trimmed", |a, b| metrics::relmse_trimmed(a, b))
+    };
+    let e_lo = relmse(&lo.image, &reference).unwrap();
+    let e_hi = relmse(&hi.image, &reference).unwrap();
     let ratio = e_hi / e_lo;
     let n = lo.spp;
-    eprintln!("{label}: trimmed relMSE {n} spp {e_lo:.4e}, {} spp {e_hi:.4e}, ratio {ratio:.3}", 4 * n);
+    eprintln!("{label}: {metric} relMSE {n} spp {e_lo:.4e}, {} spp {e_hi:.4e}, ratio {ratio:.3}", 4 * n);
     assert!(
         (0.15..=0.40).contains(&ratio),
-        "{label}: trimmed relMSE ratio {ratio:.3} for 4x spp is outside [0.15, 0.40]"
+        "{label}: {metric} relMSE ratio {ratio:.3} for 4x spp is outside [0.15, 0.40]"
     );
 }
 
@@ -630,4 +646,22 @@ fn guided_online_same_seed_is_bit_identical_at_any_thread_count() {
     assert!(bit_identical(&one.image, &two.image), "guided: images differ between 1 and 2 threads");
     let other = r1.render(8, 4);
     assert_ne!(one.image, other.image, "guided: a different seed must give a different image");
+}
+
+/// scenes/rings: small rough-metal rings on a large floor whose roughness is a texture (the
+/// product's lobe comes from the texture's roughness rows; records sized by sample density).
+/// Its convergence is checked on the plain relMSE ([`PLAIN_CONVERGENCE`]).
+#[test]
+fn rings_matches_mitsuba() {
+    full_check("rings", "path", 256, 8);
+}
+
+#[test]
+fn product_rings_matches_mitsuba() {
+    full_check("rings", "product", GUIDED_SPP, 8);
+}
+
+#[test]
+fn guided_rings_matches_mitsuba() {
+    full_check_guided("rings");
 }

@@ -150,6 +150,12 @@ pub struct FieldConfig {
     pub reduce_tau: f32,
     /// Creation rounds per flush, ≥ 1 (default 16; see the module docs).
     pub max_rounds: u32,
+    /// Parallax compensation (after Ruppert et al. 2020; not in Vorba's code, default off): a
+    /// particle with a known distance is fitted by the direction from the record's centre to
+    /// the point it came from, instead of its own direction, so that a record near the objects
+    /// it sees is not blurred by its own extent. Particles of unknown (infinite) distance, such
+    /// as environment light, keep their direction.
+    pub parallax: bool,
     /// Seed of the EM initialisations (each record's seed is a hash of this and its point).
     pub seed: u64,
 }
@@ -173,6 +179,7 @@ impl Default for FieldConfig {
             reduce_components: 4,
             reduce_tau: 1e-3,
             max_rounds: 16,
+            parallax: false,
             seed: 0,
         }
     }
@@ -335,6 +342,7 @@ struct Gather<'a> {
     max_dist2: f32,
     dir_dot: f32,
     normal_dot: f32,
+    parallax: bool,
 }
 
 /// The filtered kNN particles of a point, as EM samples.
@@ -354,15 +362,16 @@ impl Gather<'_> {
         let mut max_d2 = 0.0f32;
         // Kept neighbours, ordered by particle index: stepwise EM is order dependent, and the
         // index order (a hash order of the pass) is uncorrelated with distance or direction.
-        let mut kept: Vec<u32> = Vec::with_capacity(scratch.len());
+        let mut kept: Vec<(u32, Vec3, f32)> = Vec::with_capacity(scratch.len());
         for nb in scratch.iter() {
             let q = &ps[nb.index as usize];
-            if dot(q.direction, n) >= self.dir_dot && dot(q.normal, n) >= self.normal_dot {
-                kept.push(nb.index);
+            let Some((direction, distance)) = self.seen_from(q, p) else { continue };
+            if dot(direction, n) >= self.dir_dot && dot(q.normal, n) >= self.normal_dot {
+                kept.push((nb.index, direction, distance));
                 max_d2 = max_d2.max(nb.dist2);
             }
         }
-        kept.sort_unstable();
+        kept.sort_unstable_by_key(|k| k.0);
         let mut out = Gathered {
             samples: Vec::with_capacity(kept.len()),
             weight_sum: 0.0,
@@ -370,16 +379,29 @@ impl Gather<'_> {
             search_radius: max_d2.sqrt(),
             count: 0,
         };
-        for i in kept {
+        for (i, direction, distance) in kept {
             let q = &ps[i as usize];
-            if let Some(point) = LambertDisk.to_chart(frame.to_local(q.direction)) {
+            if let Some(point) = LambertDisk.to_chart(frame.to_local(direction)) {
                 out.samples.push(Sample { point, weight: q.weight });
                 out.weight_sum += q.weight as f64;
-                out.weighted_distance += q.weight as f64 * q.distance as f64;
+                out.weighted_distance += q.weight as f64 * distance as f64;
             }
         }
         out.count = out.samples.len() as u32;
         out
+    }
+
+    /// The direction and distance of particle `q`'s source as seen from `p`: its own with
+    /// parallax off or an unknown (infinite) distance; else the direction from `p` to the point
+    /// it came from, `q.position + q.distance·q.direction`. `None` when that point is `p`.
+    #[inline]
+    fn seen_from(&self, q: &Particle, p: Vec3) -> Option<(Vec3, f32)> {
+        if !self.parallax || !q.distance.is_finite() {
+            return Some((q.direction, q.distance));
+        }
+        let d: Vec3 = std::array::from_fn(|a| q.position[a] + q.distance * q.direction[a] - p[a]);
+        let len = dot(d, d).sqrt();
+        normalize(d).map(|u| (u, len))
     }
 }
 
@@ -655,6 +677,7 @@ impl GuidingField {
             max_dist2: self.derived.max_dist2,
             dir_dot: self.config.filter_direction_dot,
             normal_dot: self.config.filter_normal_dot,
+            parallax: self.config.parallax,
         }
     }
 
@@ -818,6 +841,7 @@ impl GuidingField {
             max_dist2: self.derived.max_dist2,
             dir_dot: self.config.filter_direction_dot,
             normal_dot: self.config.filter_normal_dot,
+            parallax: self.config.parallax,
         };
         let kl = self.config.kl_threshold;
         let limit = self.undersampled_limit();

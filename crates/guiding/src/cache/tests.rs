@@ -816,3 +816,48 @@ fn lookup_candidate_stats() {
         field.grid.entries()
     );
 }
+
+/// Particles on a disk of radius 0.4 lit by a point 1 above its centre: seen from the disk's
+/// points the source's direction spreads over ±22°; from the centre it is one direction.
+fn point_lit_particles(c: Vec3, f: &Frame, distance_known: bool) -> Vec<Particle> {
+    let mut rng = chi2::Uniform::new(11);
+    let source = v_add(c, f.normal, 1.0);
+    (0..600)
+        .map(|_| {
+            let position = disk_point(&mut rng, c, f, 0.4);
+            let d = [0, 1, 2].map(|k| source[k] - position[k]);
+            let len = dot(d, d).sqrt();
+            Particle {
+                position,
+                normal: f.normal,
+                direction: unit(d),
+                weight: 1.0,
+                distance: if distance_known { len } else { f32::INFINITY },
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn parallax_compensation_refits_samples_at_the_record_centre() {
+    let c = [5.0, 5.0, 5.0];
+    let n = [0.0, 0.0, 1.0];
+    let f = Frame::from_normal(n);
+    // A search range that takes the 250 nearest particles (r ≈ 0.26: directions within ±15°).
+    let config = |parallax| FieldConfig { parallax, size_mult: 0.1, ..FieldConfig::default() };
+    let density_towards_source = |field: &GuidingField| {
+        let rec = &field.records()[0];
+        rec.mixture().pdf_dir(&LambertDisk, rec.frame().to_local(n))
+    };
+    let particles = point_lit_particles(c, &f, true);
+    let plain = one_record(config(false), &particles, c, n);
+    let compensated = one_record(config(true), &particles, c, n);
+    let (p, q) = (density_towards_source(&plain), density_towards_source(&compensated));
+    // Without compensation the fit is the spread of directions; with it every sample points at
+    // the source from the centre: a far sharper peak.
+    assert!(q > 10.0 * p, "density towards the source: {q} compensated, {p} plain");
+    // Samples of unknown distance (environment light) are not moved: identical records.
+    let distant = point_lit_particles(c, &f, false);
+    let (a, b) = (one_record(config(false), &distant, c, n), one_record(config(true), &distant, c, n));
+    assert_eq!(format!("{:?}", a.records()[0].mixture()), format!("{:?}", b.records()[0].mixture()));
+}

@@ -76,8 +76,8 @@ fn round_trip_is_bit_identical() {
 #[test]
 fn truncated_files_are_refused_at_every_length() {
     let bytes = small_field().to_bytes();
-    // Configuration 57 + 65 bytes, bounds 24, passes 4, count 8, two records.
-    assert_eq!(bytes.len(), payload_start(&bytes) + 122 + 36 + 2 * RECORD_BYTES);
+    // Configuration 57 + 66 bytes, bounds 24, passes 4, count 8, two records.
+    assert_eq!(bytes.len(), payload_start(&bytes) + 123 + 36 + 2 * RECORD_BYTES);
     for len in 0..bytes.len() {
         match GuidingField::from_bytes(&bytes[..len]) {
             Err(PersistError::Truncated { needed, available }) => {

@@ -27,6 +27,9 @@ pub enum LearntField {
         field: GuidingField,
         /// What rendering samples (learnt or reduced mixtures, lobe tables).
         state: GuidingState,
+        /// `guided`'s learnt probability of BSDF sampling per record index, as rendering uses
+        /// it; empty where `bsdf_fraction` holds everywhere (`vorba`, `product`, a loaded cache).
+        fractions: Vec<f32>,
     },
     /// `ppg`: the SD-tree whose sampling trees guided the kept iteration.
     Ppg {
@@ -83,12 +86,13 @@ impl LearntField {
                     // `guided` learns while it renders: render, and keep what it learnt.
                     let (_, learnt) = guided::online::render(scene, g, settings, progress, None)?;
                     let state = GuidingState::new(&learnt.field, g, guided::lobes_for(scene, g)?);
-                    return Ok(LearntField::Guided { settings: g.clone(), field: learnt.field, state });
+                    let fractions = learnt.fractions.iter().map(|&f| guided::online::render_fraction(f)).collect();
+                    return Ok(LearntField::Guided { settings: g.clone(), field: learnt.field, state, fractions });
                 }
                 let limit = g.training_time_limit(settings.time_budget);
                 let (field, lobes, _) = guided::train::train(scene, g, limit, progress)?;
                 let state = GuidingState::new(&field, g, lobes);
-                Ok(LearntField::Guided { settings: g.clone(), field, state })
+                Ok(LearntField::Guided { settings: g.clone(), field, state, fractions: Vec::new() })
             }
             Integrator::Ppg(p) => {
                 if settings.load_guiding.is_some() || settings.save_guiding.is_some() {
@@ -104,7 +108,7 @@ impl LearntField {
     pub fn load(scene: &Scene, settings: &GuidedSettings, file: &Path) -> Result<LearntField> {
         let field = guided::load_field(file, scene)?;
         let state = GuidingState::new(&field, settings, guided::lobes_for(scene, settings)?);
-        Ok(LearntField::Guided { settings: settings.clone(), field, state })
+        Ok(LearntField::Guided { settings: settings.clone(), field, state, fractions: Vec::new() })
     }
 
     /// Write the field as a guiding cache (`vorba`, `product`; `ppg` has no cache format).

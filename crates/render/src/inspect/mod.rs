@@ -262,7 +262,7 @@ pub fn inspect(
     let mut sampling_buffer = ProductTerms::default();
     let product_state_owned;
     let densities = match field {
-        LearntField::Guided { settings: g, field: trained, state } => {
+        LearntField::Guided { settings: g, field: trained, state, fractions } => {
             let found = trained.lookup(p, n);
             let record = found.map(|r| CacheRecord::of_record(r.record));
             let record_index = found.map(|r| r.index);
@@ -291,7 +291,7 @@ pub fn inspect(
             let bsdf_mixture: Option<Box<dyn Fn(Vec3) -> f32 + Sync>> = match found {
                 Some(r) if product_state.lobes.has_table(vertex.bsdf) => {
                     let record_frame = frame_of(r.frame());
-                    match product_state.lobes.lobe(vertex.bsdf, &si.sh, si.wi, &record_frame) {
+                    match product_state.lobes.lobe(vertex.bsdf, si.uv, &si.sh, si.wi, &record_frame) {
                         Some(lobe) => Some(Box::new(move |d: Vec3| lobe.pdf_dir(record_frame.to_local(d).to_array()))),
                         None => None,
                     }
@@ -311,24 +311,31 @@ pub fn inspect(
             };
             let sampling_guide = vertex_guide(g, state, &si, bsdf, vertex.bsdf, &mut sampling_buffer);
             let guided = sampling_guide.is_some();
-            let c = if guided { g.bsdf_fraction } else { 1.0 };
+            // `guided`'s own probability at this record where it learnt one.
+            let fraction = record_index.and_then(|i| fractions.get(i as usize)).copied().unwrap_or(g.bsdf_fraction);
+            let c = if guided { fraction } else { 1.0 };
+            // The two probabilities as the summary prints them (thousandths, summing to one).
+            let (c_text, rest_text) = {
+                let m = (c * 1000.0).round();
+                (format!("{}", m / 1000.0), format!("{}", (1000.0 - m) / 1000.0))
+            };
             let words = match (&sampling_guide, g.kind) {
                 (Guide::None, _) if !g.guides(bsdf, si.uv, si.wi) => {
                     "BSDF sampling only (delta or near-delta lobe)".to_string()
                 }
                 (Guide::None, _) => "BSDF sampling only (no record)".to_string(),
                 (Guide::Radiance { .. } | Guide::Learnt { .. }, _) => {
-                    format!("{c} BSDF + {} learnt radiance mixture", 1.0 - c)
+                    format!("{c_text} BSDF + {rest_text} learnt radiance mixture")
                 }
                 (Guide::Reduced { .. }, _) => {
-                    format!("{c} BSDF + {} reduced radiance mixture (diffuse: f constant)", 1.0 - c)
+                    format!("{c_text} BSDF + {rest_text} reduced radiance mixture (diffuse: f constant)")
                 }
                 (Guide::Product { .. }, _) => {
-                    format!("{c} BSDF + {} product of reduced radiance and BSDF mixtures", 1.0 - c)
+                    format!("{c_text} BSDF + {rest_text} product of reduced radiance and BSDF mixtures")
                 }
                 (Guide::Tree { .. }, _) => String::new(),
             };
-            let sampling = sampling_density(bsdf, &si, sampling_guide, g.bsdf_fraction);
+            let sampling = sampling_density(bsdf, &si, sampling_guide, fraction);
             let (tr, tp, target) = if g.guide_direct {
                 (Quantity::RadianceCos, Quantity::Product, "L_i·cos (guide_direct=true: direct light included)")
             } else {

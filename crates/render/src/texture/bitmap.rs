@@ -190,6 +190,13 @@ impl BitmapTexture {
         }
     }
 
+    /// The smallest and largest value [`BitmapTexture::eval_1`] can return: over the texels,
+    /// which the bilinear filter only interpolates.
+    pub fn range_1(&self) -> (f32, f32) {
+        let scalar = |c: &Rgb| if self.grey { c.x } else { luminance(*c) };
+        self.data.iter().map(scalar).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+    }
+
     /// The mean texel colour.
     pub fn mean(&self) -> Rgb {
         self.mean

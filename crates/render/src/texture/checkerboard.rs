@@ -68,6 +68,12 @@ impl Checkerboard {
         }
     }
 
+    /// The smallest and largest value [`Checkerboard::eval_1`] can return.
+    pub fn range_1(&self) -> (f32, f32) {
+        let (a, b) = (self.color0.range_1(), self.color1.range_1());
+        (a.0.min(b.0), a.1.max(b.1))
+    }
+
     /// The average of the two colours' means.
     pub fn mean(&self) -> Rgb {
         0.5 * (self.color0.mean() + self.color1.mean())

@@ -68,6 +68,19 @@ impl Texture {
         }
     }
 
+    /// The smallest and largest value [`Texture::eval_1`] can return (the range of the
+    /// texels; filtering interpolates between them).
+    pub fn range_1(&self) -> (f32, f32) {
+        match self {
+            Texture::Constant(_) => {
+                let v = self.eval_1(Vec2::ZERO);
+                (v, v)
+            }
+            Texture::Bitmap(b) => b.range_1(),
+            Texture::Checkerboard(c) => c.range_1(),
+        }
+    }
+
     /// The mean colour over the uv square (for light power estimates).
     pub fn mean(&self) -> Rgb {
         match self {

@@ -34,6 +34,8 @@
 //! | `importance_components` | 4 | Gaussian components per importance mixture (the field that only guides the photons) |
 //! | `importance_fit_sweeps` | 3 | most sweeps of the batch EM fit of a new importance record |
 //! | `importance_record_size` | `record_size` | the unit of the importance field's validity radii |
+//! | `min_record_radius` | 0.1 | the smallest validity radius, as a fraction of the unit `record_size` (Vorba's `cache.minRadius`) |
+//! | `parallax` | false | parallax compensation of the training samples: a sample of known distance is fitted by the direction from the record's centre to the point it came from (see `guiding::FieldConfig::parallax`; not in Vorba's method) |
 //!
 //! `guided` reads the same parameters with other defaults, and one more:
 //!
@@ -45,6 +47,8 @@
 //! | `guide_direct` | false | the camera-path samples include the light of emitters hit by a vertex's own direction (MIS-weighted); by default that is left to next-event estimation, as in `vorba` |
 //! | `guide_environment` | true | the camera-path samples include the environment's light reached by a vertex's own direction (MIS-weighted), even without `guide_direct`: next-event estimation samples the whole environment, and in an interior lit through windows most of its samples are occluded |
 //! | `combine` | `inverse_variance` | how the iterations' images make the result: `inverse_variance` weights, or `last` (the last iteration alone, ppg's rule) |
+//! | `min_record_radius` | 0.01 | camera-path samples are dense where the camera looks: records there take the radius of their 250 nearest samples down to 1/100 of the unit (2e−4 of the scene's diagonal) instead of 1/10, so a small object on a large floor gets records of its own size. On cbox-glossy no record reached either floor (the same image at 64 spp); on scenes/rings (a 40 × 40 floor, diagonal 57) the floor record beside the gold ring has radius 0.21 (`product`'s photon-trained one: 0.45) |
+//! | `parallax` | true | on scenes/rings, at the floor pixel (105, 85) beside the gold ring, the learnt radiance's correlation with the brute-force indirect light rose from 0.03 to 0.23 (`pathguide inspect`, 64 spp): the records near the rings see the rings' reflected light where it is, instead of smeared over the directions it has across the record. The image error was unchanged within its noise: trimmed, noise-corrected relMSE at 64 spp over seeds 0–2, 3.67e−2 off vs 3.69e−2 on (rings), 7.49e−3 vs 7.50e−3 (cbox-glossy); living-room seed 0 at 32 spp 0.189 vs 0.194 |
 //! | `selection` | `learnt` | `learnt`: the probability of BSDF sampling is learnt per record (Adam on the KL divergence, Müller et al. 2019), starting from `bsdf_fraction`; `fixed`: `bsdf_fraction` everywhere |
 //!
 //! For `guided`, `max_training_fraction` bounds the time spent learning (not the rendering of its
@@ -154,6 +158,10 @@ pub struct GuidedSettings {
     pub importance_record_size: f32,
     /// Unit of the validity radii, as a fraction of the scene's diagonal.
     pub record_size: f32,
+    /// Smallest validity radius, as a fraction of the unit `record_size` (Vorba: 0.1).
+    pub min_record_radius: f32,
+    /// Parallax compensation of the training samples (see [`FieldConfig::parallax`]).
+    pub parallax: bool,
     /// The radiance field learns direct light too.
     pub guide_direct: bool,
     /// `guided`: the radiance field learns the environment's direct light (even without
@@ -215,6 +223,10 @@ impl GuidedSettings {
         if !(importance_record_size > 0.0 && importance_record_size <= 1.0) {
             return Err(props.error("importance_record_size", "must be in (0, 1]"));
         }
+        let min_record_radius = props.float("min_record_radius", if online { 0.01 } else { 0.1 })?;
+        if !(min_record_radius > 0.0 && min_record_radius <= 1.0) {
+            return Err(props.error("min_record_radius", "must be in (0, 1]"));
+        }
         let max_training_fraction = props.float("max_training_fraction", 0.15)?;
         if !(max_training_fraction > 0.0 && max_training_fraction <= 1.0) {
             return Err(props.error("max_training_fraction", "must be in (0, 1]"));
@@ -242,6 +254,8 @@ impl GuidedSettings {
             importance_fit_sweeps,
             importance_record_size,
             record_size,
+            min_record_radius,
+            parallax: props.bool("parallax", online)?,
             guide_direct: props.bool("guide_direct", false)?,
             guide_environment: online && props.bool("guide_environment", true)?,
             combine: if online {
@@ -295,6 +309,8 @@ impl GuidedSettings {
         config.em.components = self.components;
         config.em.max_sweeps = self.fit_sweeps;
         config.size_mult = self.record_size;
+        config.min_radius = self.min_record_radius;
+        config.parallax = self.parallax;
         config.reduce_components = self.reduced_components;
         config.reduce_tau = self.reduction_bound;
         config.seed = self.training_seed;

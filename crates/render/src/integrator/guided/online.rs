@@ -34,6 +34,19 @@
 //! A vertex that has no record queues one at its position; records are created at the end of
 //! the next pass from the previous pass's samples, as in the field's photon training.
 //!
+//! # Spatial resolution
+//!
+//! A record's radius follows the density of the samples around it: Vorba's rule bounds it by
+//! the radius of its 250 nearest samples (and by the KL criterion and its neighbours). Camera
+//! paths put their samples where the camera looks, so records are small there and large where
+//! few paths go; `guided` lets them shrink to 1/100 of the radius unit instead of Vorba's 1/10
+//! (`min_record_radius`), so the scene's bounds (a large floor) no longer set the smallest
+//! record. Samples are fitted with parallax compensation (`parallax`, after Ruppert et al.
+//! 2020): a sample whose source point is known (the next vertex) is fitted by the direction
+//! from the record's centre to that point, so a record next to a small object sees the object's
+//! light where it is. Environment samples (unknown distance) keep their direction. Measurements
+//! are in the parameter table of [`super`].
+//!
 //! # Schedule and combination
 //!
 //! The render runs in iterations of doubling sample counts (1, 2, 4, … spp, the last taking
@@ -420,11 +433,16 @@ fn radiance(
 /// that neither estimator's weight (f / (c·p)) is unbounded where the other misses.
 const FRACTION_RANGE: (f32, f32) = (0.1, 0.9);
 
+/// A learnt BSDF-sampling probability as rendering uses it: within [`FRACTION_RANGE`].
+pub(crate) fn render_fraction(fraction: f32) -> f32 {
+    fraction.clamp(FRACTION_RANGE.0, FRACTION_RANGE.1)
+}
+
 /// Freeze `field` for rendering with `lobes` and the learnt selection `adam` (if learnt).
 fn freeze(field: &GuidingField, lobes: MaterialLobes, adam: &[Adam], settings: &GuidedSettings) -> Frozen {
     let state = GuidingState { learnt: None, reduced: Some(field.freeze(FrozenMixture::Reduced)), lobes };
     let fractions = if settings.learn_selection {
-        adam.iter().map(|a| a.fraction().clamp(FRACTION_RANGE.0, FRACTION_RANGE.1)).collect()
+        adam.iter().map(|a| render_fraction(a.fraction())).collect()
     } else {
         Vec::new()
     };

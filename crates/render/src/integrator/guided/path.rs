@@ -52,7 +52,7 @@ pub fn vertex_guide_of_record<'a>(
     let Some(r) = field.lookup(p, n) else { return (Guide::None, None) };
     let frame = frame_of(&r.frame);
     if settings.kind.uses_lobes() {
-        if let Some((lobe, rotation)) = state.lobes.lobe_at(bsdf_index, &si.sh, si.wi, &frame) {
+        if let Some((lobe, rotation)) = state.lobes.lobe_at(bsdf_index, si.uv, &si.sh, si.wi, &frame) {
             if scratch.compute(r.mixture, lobe, rotation) {
                 return (Guide::Product { frame, radiance: r.mixture, lobe, terms: scratch }, Some(r.index));
             }

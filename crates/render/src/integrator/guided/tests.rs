@@ -24,7 +24,7 @@ use chi2::{test_directions, Config, Uniform};
 use guiding::sdtree::{DTree, DirectionalFilter, FractionLoss, SdRecord, SdTree};
 use guiding::{reduce, Chart, Component, Gmm, GuideMixture, LambertDisk, LobeMixture, Mixture, ProductTerms};
 
-use super::lobes::{LobeConfig, MaterialLobes};
+use super::lobes::{roughness_rows, LobeConfig, MaterialLobes, MAX_ROUGHNESS_ROWS, ROW_RATIO};
 use super::vertex::{Guide, GuidedBsdf};
 use crate::bsdf::{flags, Bsdf, TransportMode};
 use crate::error::Location;
@@ -198,7 +198,7 @@ fn reduced_guide_mixture(radiance: &Gmm) -> &'static GuideMixture<4> {
 /// mixture times the material's lobe rotated into the record chart, `None` if they do not
 /// overlap.
 fn try_product_guide(bsdf: usize, shading: &Frame, wi: Vec3, record: &Frame, radiance: &Gmm) -> Option<Guide<'static>> {
-    let (lobe, rotation) = fixture().lobes.lobe_at(bsdf as u32, shading, wi, record)?;
+    let (lobe, rotation) = fixture().lobes.lobe_at(bsdf as u32, Vec2::new(0.5, 0.5), shading, wi, record)?;
     let reduced = reduced_guide_mixture(radiance);
     let terms: &'static mut ProductTerms = Box::leak(Box::default());
     terms.compute(reduced, lobe, rotation).then_some(Guide::Product { frame: *record, radiance: reduced, lobe, terms })
@@ -432,7 +432,11 @@ fn only_glossy_materials_have_lobes() {
             other => other,
         };
         let front_glossy = front.flags() & flags::GLOSSY_REFLECTION != 0 && !transmissive;
-        assert_eq!(fx.lobes.lobe(i as u32, &shading, wi, &record).is_some(), front_glossy, "material {i}");
+        assert_eq!(
+            fx.lobes.lobe(i as u32, Vec2::new(0.5, 0.5), &shading, wi, &record).is_some(),
+            front_glossy,
+            "material {i}"
+        );
     }
     assert_eq!(glossy_cases().len(), 4);
 }
@@ -770,11 +774,14 @@ fn lobe_of_isotropic_material_follows_the_mirror_direction() {
         (TWOSIDED_GLOSSY, flipz(dir(50.0, 200.0))),
     ];
     for (index, wi) in cases {
-        let unrotated = fx.lobes.lobe(index as u32, &shading, wi, &identity_record(&shading, wi)).expect("a lobe");
+        let unrotated = fx
+            .lobes
+            .lobe(index as u32, Vec2::new(0.5, 0.5), &shading, wi, &identity_record(&shading, wi))
+            .expect("a lobe");
         for angle in [70.0f32, -120.0] {
             let what = format!("material {index} wi {wi} rotation {angle}°");
             let record = rotated_record(&shading, wi, angle);
-            let lobe = fx.lobes.lobe(index as u32, &shading, wi, &record).expect("a lobe");
+            let lobe = fx.lobes.lobe(index as u32, Vec2::new(0.5, 0.5), &shading, wi, &record).expect("a lobe");
             let turn = if wi.z < 0.0 { angle } else { -angle };
             assert_same_lobe(&what, &lobe, &rotated_lobe(&unrotated, turn.to_radians()));
             let (mean, _) = mixture_moments(&lobe);
@@ -816,8 +823,8 @@ fn lobe_of_anisotropic_material_follows_the_tangent() {
     let shading = shading_frame();
     let record = Frame { s: shading.t, t: -shading.s, n: shading.n };
     for wi in [Vec3::Z, dir(35.0, 0.0), dir(35.0, 90.0), dir(40.0, 45.0), dir(30.0, 225.0)] {
-        let lobe = fx.lobes.lobe(ANISOTROPIC as u32, &shading, wi, &record).expect("a lobe");
-        let unrotated = fx.lobes.lobe(ANISOTROPIC as u32, &shading, wi, &shading).expect("a lobe");
+        let lobe = fx.lobes.lobe(ANISOTROPIC as u32, Vec2::new(0.5, 0.5), &shading, wi, &record).expect("a lobe");
+        let unrotated = fx.lobes.lobe(ANISOTROPIC as u32, Vec2::new(0.5, 0.5), &shading, wi, &shading).expect("a lobe");
         assert_same_lobe(&format!("wi {wi}"), &lobe, &rotated_lobe(&unrotated, -std::f32::consts::FRAC_PI_2));
         let (mean, cov) = mixture_moments(&lobe);
         let (s_mean, s_cov) = lobe_moments_sampled(&fx.bsdfs[ANISOTROPIC], &shading, wi, &record, 200_000);
@@ -842,7 +849,7 @@ fn lobe_of_a_twosided_back_side_is_its_own() {
     let shading = shading_frame();
     for wi in [flipz(dir(30.0, 15.0)), flipz(dir(50.0, 200.0))] {
         let record = identity_record(&shading, wi);
-        let lobe = fx.lobes.lobe(TWOSIDED_MIXED as u32, &shading, wi, &record).expect("a lobe");
+        let lobe = fx.lobes.lobe(TWOSIDED_MIXED as u32, Vec2::new(0.5, 0.5), &shading, wi, &record).expect("a lobe");
         let (mean, _) = mixture_moments(&lobe);
         let mirror = LambertDisk.to_chart(record.to_local(mirror_world(&shading, wi)).to_array()).expect("mirror");
         let mirror = mirror.map(|v| v as f64);
@@ -958,4 +965,81 @@ fn guided_materials_scatter_only_on_the_guide_side() {
         }
     }
     assert!(guided > 100, "{guided}");
+}
+
+/// KL(p‖q) of two lobes, estimated with samples of p (both are normalised densities).
+fn lobe_kl(p: &LobeMixture, q: &LobeMixture, n: usize) -> f64 {
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for i in 0..n {
+        // A deterministic low-discrepancy set (Kronecker sequence).
+        let k = i as f64;
+        let u = [(k + 0.5) / n as f64, (k * 0.754_877_666).fract(), (k * 0.569_840_291).fract()].map(|x| x as f32);
+        let Some(x) = p.sample(u) else { continue };
+        let (pp, qq) = (p.pdf(x) as f64, q.pdf(x) as f64);
+        if pp > 0.0 {
+            sum += (pp / qq.max(1e-30)).ln();
+            count += 1;
+        }
+    }
+    sum / count.max(1) as f64
+}
+
+/// A textured roughness picks its row at the hit: the lobe at a texel of alpha a is the lobe of
+/// the material with constant alpha a (up to the noise of two independent fits: KL 0.02–0.06 at
+/// 2048–8192 samples per bin), far from the lobes of the other texels' alphas (KL 0.5–2.5).
+#[test]
+fn textured_roughness_picks_the_row_at_the_hit() {
+    use crate::texture::{BitmapTexture, FilterType, RgbImage, Texture, UvTransform, WrapMode};
+    // The texture's range gives rows over [0.05, 0.5]; the middle texel takes the alpha of an
+    // inner row, so every texel's own lobe is a row (up to the fits' noise).
+    let rows = roughness_rows(0.05, 0.5);
+    let alphas = [0.05f32, rows[rows.len() / 2], 0.5];
+    // Three texels (nearest filter): u in [0, 1/3), [1/3, 2/3) and [2/3, 1).
+    let image = RgbImage { width: 3, height: 1, data: alphas.iter().map(|&a| Vec3::splat(a)).collect(), grey: true };
+    let texture = Texture::Bitmap(Arc::new(BitmapTexture::new(
+        image,
+        FilterType::Nearest,
+        WrapMode::Clamp,
+        UvTransform::IDENTITY,
+    )));
+    assert_eq!(texture.range_1(), (0.05, 0.5));
+    let conductor = |alpha: Value| make("roughconductor", &[("alpha", alpha), ("distribution", st("ggx"))]);
+    let mut bsdfs = vec![conductor(Value::Texture(texture))];
+    bsdfs.extend(alphas.iter().map(|&a| conductor(fl(a))));
+    let lobes = MaterialLobes::build(&bsdfs, &LobeConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+    let shading = Frame::from_normal(Vec3::Z);
+    let wi = dir(35.0, 70.0);
+    let lobe =
+        |bsdf: usize, u: f32| lobes.lobe(bsdf as u32, Vec2::new(u, 0.5), &shading, wi, &shading).expect("a lobe");
+    let texel_u = [1.0 / 6.0, 0.5, 5.0 / 6.0];
+    for (i, &u) in texel_u.iter().enumerate() {
+        let textured = lobe(0, u);
+        let own = lobe_kl(&textured, &lobe(1 + i, 0.5), 20_000);
+        // Without rows every texel would get one lobe, and this fails for two of the three.
+        for j in (0..3).filter(|&j| j != i) {
+            let other = lobe_kl(&textured, &lobe(1 + j, 0.5), 20_000);
+            assert!(
+                own < 0.1 * other,
+                "alpha {}: KL to its own lobe {own}, to alpha {}'s {other}",
+                alphas[i],
+                alphas[j]
+            );
+        }
+    }
+}
+
+/// The rows cover the range geometrically, within the spacing and count limits.
+#[test]
+fn roughness_rows_cover_the_range() {
+    for (lo, hi) in [(0.05f32, 0.5f32), (0.01, 1.0), (0.001, 2.0), (0.2, 0.21)] {
+        let rows = roughness_rows(lo, hi);
+        assert!(rows.len() <= MAX_ROUGHNESS_ROWS && rows.len() >= 2, "{lo}..{hi}: {rows:?}");
+        assert_eq!(rows[0], lo);
+        assert!((rows[rows.len() - 1] / hi - 1.0).abs() < 1e-5, "{lo}..{hi}: {rows:?}");
+        let ratio = rows.windows(2).map(|w| w[1] / w[0]).fold(0.0f32, f32::max);
+        let needed = (hi / lo).powf(1.0 / (MAX_ROUGHNESS_ROWS - 1) as f32).max(ROW_RATIO);
+        assert!(ratio > 1.0 && ratio <= needed * 1.0001, "{lo}..{hi}: ratio {ratio}");
+    }
+    // A constant texture: one row.
+    assert_eq!(roughness_rows(0.3, 0.3), vec![0.3]);
 }
