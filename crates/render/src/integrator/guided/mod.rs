@@ -41,14 +41,14 @@
 //!
 //! | name | default for `guided` | meaning |
 //! |---|---|---|
-//! | `photons` | 0 | photons per seeding pass; 0: no photon passes, the field learns from the camera paths alone |
+//! | `photons` | 0 | photons per seeding pass; 0: no photon passes, the field learns from the camera paths alone. Measured at equal time (`pathguide render SCENE --integrator guided --time 60 --threads 2 [--opt photons=100000]`, one run each, trimmed noise-corrected relMSE, 0 vs 100000): cbox-glossy 9.58e−4 vs 9.90e−4, living-room 4.10e−2 vs 4.90e−2, caustic-glass 5.47e−3 vs 4.27e−3, rings 3.14e−3 vs 3.00e−3: photons help where small lights make caustics that camera paths rarely find (1.28× on caustic-glass) and cost the window-lit room 1.19× (photons that land outside, and 3.6 s more training); neither default wins everywhere, so the field learns from camera paths alone unless asked |
 //! | `passes` | 3 if `photons` > 0, else 0 | photon/importon passes of Vorba's training that seed the field before rendering |
 //! | `importons` | `photons` | importons per seeding pass |
 //! | `guide_direct` | false | the camera-path samples include the light of emitters hit by a vertex's own direction (MIS-weighted); by default that is left to next-event estimation, as in `vorba` |
 //! | `guide_environment` | true | the camera-path samples include the environment's light reached by a vertex's own direction (MIS-weighted), even without `guide_direct`: next-event estimation samples the whole environment, and in an interior lit through windows most of its samples are occluded |
 //! | `combine` | `inverse_variance` | how the iterations' images make the result: `inverse_variance` weights, or `last` (the last iteration alone, ppg's rule) |
-//! | `min_record_radius` | 0.01 | camera-path samples are dense where the camera looks: records there take the radius of their 250 nearest samples down to 1/100 of the unit (2e−4 of the scene's diagonal) instead of 1/10, so a small object on a large floor gets records of its own size. On cbox-glossy no record reached either floor (the same image at 64 spp); on scenes/rings (a 40 × 40 floor, diagonal 57) the floor record beside the gold ring has radius 0.21 (`product`'s photon-trained one: 0.45) |
-//! | `parallax` | true | on scenes/rings, at the floor pixel (105, 85) beside the gold ring, the learnt radiance's correlation with the brute-force indirect light rose from 0.03 to 0.23 (`pathguide inspect`, 64 spp): the records near the rings see the rings' reflected light where it is, instead of smeared over the directions it has across the record. The image error was unchanged within its noise: trimmed, noise-corrected relMSE at 64 spp over seeds 0–2, 3.67e−2 off vs 3.69e−2 on (rings), 7.49e−3 vs 7.50e−3 (cbox-glossy); living-room seed 0 at 32 spp 0.189 vs 0.194 |
+//! | `min_record_radius` | 0.01 | camera-path samples are dense where the camera looks: records there take the radius of their 250 nearest samples down to 1/100 of the unit (2e−4 of the scene's diagonal) instead of 1/10, so the scene's bounds (a large floor) no longer set the smallest record. Measured: the same fields on cbox-glossy and living-room (no record reached either floor); on scenes/rings (a 40 × 40 floor, diagonal 57) 7 % more records and the same error (trimmed, noise-corrected relMSE at 64 spp over seeds 0–2: 3.65e−2 vs 3.67e−2 with 0.1). The floor record beside the gold ring has radius 0.21 (`product`'s photon-trained one: 0.45) |
+//! | `parallax` | false | as for `vorba`: measured, compensation gave `guided` no lower error and costs learning time. On scenes/rings, at the floor pixel (105, 85) beside the gold ring, it raised the learnt radiance's correlation with the brute-force indirect light from 0.03 to 0.23 (`pathguide inspect`, 64 spp): the records near the rings see the rings' reflected light where it is instead of smeared over the directions it spans across the record. But the image error did not move: trimmed, noise-corrected relMSE at 64 spp over seeds 0–2, 3.67e−2 off vs 3.69e−2 on (rings), 7.49e−3 vs 7.50e−3 (cbox-glossy); and on living-room at 60 s learning took 3.91 s instead of 3.51 s, for 151 spp instead of 155 (3.84e−2 vs 3.82e−2). Compensation at the record's centre only moves the error to the query points away from it; Open PGL and Ruppert et al. 2020 also warp the mixture to each query point, which is not built |
 //! | `selection` | `learnt` | `learnt`: the probability of BSDF sampling is learnt per record (Adam on the KL divergence, Müller et al. 2019), starting from `bsdf_fraction`; `fixed`: `bsdf_fraction` everywhere |
 //!
 //! For `guided`, `max_training_fraction` bounds the time spent learning (not the rendering of its
@@ -255,7 +255,7 @@ impl GuidedSettings {
             importance_record_size,
             record_size,
             min_record_radius,
-            parallax: props.bool("parallax", online)?,
+            parallax: props.bool("parallax", false)?,
             guide_direct: props.bool("guide_direct", false)?,
             guide_environment: online && props.bool("guide_environment", true)?,
             combine: if online {

@@ -41,10 +41,9 @@
 //! paths put their samples where the camera looks, so records are small there and large where
 //! few paths go; `guided` lets them shrink to 1/100 of the radius unit instead of Vorba's 1/10
 //! (`min_record_radius`), so the scene's bounds (a large floor) no longer set the smallest
-//! record. Samples are fitted with parallax compensation (`parallax`, after Ruppert et al.
-//! 2020): a sample whose source point is known (the next vertex) is fitted by the direction
-//! from the record's centre to that point, so a record next to a small object sees the object's
-//! light where it is. Environment samples (unknown distance) keep their direction. Measurements
+//! record. Parallax compensation of the fit (`parallax`, after Ruppert et al. 2020: a sample
+//! whose source point is known is fitted by the direction from the record's centre to that
+//! point) is available but off: it gave no lower error and costs learning time. Measurements
 //! are in the parameter table of [`super`].
 //!
 //! # Schedule and combination
