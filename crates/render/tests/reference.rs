@@ -256,9 +256,8 @@ fn reference_half_spp(name: &str) -> f64 {
 /// leave fireflies that dominate the plain relMSE at 8 and 32 spp (`product`: 0.438, 0.300).
 const PLAIN_CONVERGENCE: &[(&str, &str)] = &[("rings", "path")];
 
-fn check_convergence(name: &str, label: &str, lo: &RenderOutput, hi: &RenderOutput) {
+fn check_convergence(name: &str, integrator: &str, label: &str, lo: &RenderOutput, hi: &RenderOutput) {
     assert_eq!(hi.spp, 4 * lo.spp);
-    let integrator = label.split('[').nth(1).and_then(|l| l.split(']').next()).unwrap_or("");
     let reference = exr(name, "reference.exr");
     type Metric = fn(&Image, &Image) -> render::error::Result<f64>;
     let (metric, relmse): (&str, Metric) = if PLAIN_CONVERGENCE.contains(&(name, integrator)) {
@@ -292,7 +291,7 @@ fn full_check(name: &str, integrator: &str, spp_mean: u32, spp_convergence: u32)
     check_blocks(name, &label, &out, 8);
     let lo = renderer.render(spp_convergence, 101);
     let hi = if spp_mean == 4 * spp_convergence { out } else { renderer.render(4 * spp_convergence, 202) };
-    check_convergence(name, &label, &lo, &hi);
+    check_convergence(name, integrator, &label, &lo, &hi);
 }
 
 #[test]
@@ -441,7 +440,7 @@ fn full_check_ppg(name: &str) {
     check_mean(name, &label, &hi);
     check_blocks(name, &label, &hi, 8);
     let lo = renderer.run(4 * lo_passes, 101, false);
-    check_convergence(name, &label, &lo, &hi);
+    check_convergence(name, "ppg", &label, &lo, &hi);
 }
 
 #[test]
@@ -570,7 +569,7 @@ fn full_check_guided(name: &str) {
     // its error per sample is not that of the loaded field's (see `guided_learning_renders_converge`).
     let lo = renderer.render(8, 101);
     let hi = renderer.render(32, 202);
-    check_convergence(name, &label, &lo, &hi);
+    check_convergence(name, "guided", &label, &lo, &hi);
 }
 
 #[test]

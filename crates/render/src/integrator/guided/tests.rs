@@ -969,12 +969,10 @@ fn guided_materials_scatter_only_on_the_guide_side() {
 
 /// KL(p‖q) of two lobes, estimated with samples of p (both are normalised densities).
 fn lobe_kl(p: &LobeMixture, q: &LobeMixture, n: usize) -> f64 {
+    let mut rng = Uniform::new(7);
     let (mut sum, mut count) = (0.0f64, 0usize);
-    for i in 0..n {
-        // A deterministic low-discrepancy set (Kronecker sequence).
-        let k = i as f64;
-        let u = [(k + 0.5) / n as f64, (k * 0.754_877_666).fract(), (k * 0.569_840_291).fract()].map(|x| x as f32);
-        let Some(x) = p.sample(u) else { continue };
+    for _ in 0..n {
+        let Some(x) = p.sample([rng.next_f32(), rng.next_f32(), rng.next_f32()]) else { continue };
         let (pp, qq) = (p.pdf(x) as f64, q.pdf(x) as f64);
         if pp > 0.0 {
             sum += (pp / qq.max(1e-30)).ln();
