@@ -320,3 +320,16 @@ impl F4 {
         }
     }
 }
+
+/// Hint the processor to fetch the cache line at `p` into all cache levels (no effect on results;
+/// a no-op where the hint is not available).
+#[inline(always)]
+pub(crate) fn prefetch(p: *const u8) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch never faults, whatever the address.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p.cast())
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}

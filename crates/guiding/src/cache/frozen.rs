@@ -9,7 +9,10 @@
 //! tie-break), so a frozen field answers every query with the record the training field would
 //! have chosen; they cost less: the grid merges radius levels holding few spheres into the next
 //! one up (one probe where the training grid makes two or three), and a cell's candidates are
-//! tested four at a time without branches.
+//! tested four at a time without branches. A lookup is a chain of dependent reads (hash slot,
+//! cell list, spheres, mixture) that mostly miss the caches in a render, so the field offers
+//! [`FrozenField::prefetch`] to start the first one early, and the lookup only starts fetching
+//! the mixture (emptiness comes from a bit set), so that its caller can work meanwhile.
 
 use super::grid::{GridBuilder, SphereGrid};
 use super::math::Vec3;
@@ -36,6 +39,8 @@ pub struct FrozenField<const N: usize> {
     grid: SphereGrid,
     inv_max_radius: f32,
     mixtures: Vec<GuideMixture<N>>,
+    /// Bit i: record i's mixture is not empty.
+    nonempty: Vec<u64>,
 }
 
 /// A record of a frozen field.
@@ -78,7 +83,7 @@ impl GuidingField {
     /// The frozen field of this trained field, keeping the `which` mixture of every record.
     /// Records whose mixture is empty keep an empty mixture (lookups then find no guide).
     pub fn freeze<const N: usize>(&self, which: FrozenMixture) -> FrozenField<N> {
-        let mixtures = self
+        let mixtures: Vec<GuideMixture<N>> = self
             .records
             .iter()
             .map(|r| {
@@ -93,7 +98,19 @@ impl GuidingField {
         let spheres: Vec<(u32, Vec3, f32)> =
             self.records.iter().enumerate().map(|(i, r)| (i as u32, r.position, r.radius)).collect();
         let grid = GridBuilder::merged(self.params, &spheres).freeze();
-        FrozenField { entries: self.entries.clone(), grid, inv_max_radius: self.derived.inv_max_radius, mixtures }
+        let mut nonempty = vec![0u64; mixtures.len().div_ceil(64)];
+        for (i, m) in mixtures.iter().enumerate() {
+            if !m.is_empty() {
+                nonempty[i / 64] |= 1 << (i % 64);
+            }
+        }
+        FrozenField {
+            entries: self.entries.clone(),
+            grid,
+            inv_max_radius: self.derived.inv_max_radius,
+            mixtures,
+            nonempty,
+        }
     }
 }
 
@@ -151,11 +168,24 @@ impl<const N: usize> FrozenField<N> {
             return None;
         }
         let i = best.1 as u32;
-        let mixture = self.mixtures.get(i as usize)?;
-        if mixture.is_empty() {
+        // Emptiness from the bit set, so that the mixture itself is only fetched (started here)
+        // and the caller can do other work before it reads it.
+        if self.nonempty.get(i as usize / 64).is_none_or(|w| w & (1 << (i % 64)) == 0) {
             return None;
         }
+        let mixture = self.mixtures.get(i as usize)?;
+        let bytes: *const u8 = (mixture as *const GuideMixture<N>).cast();
+        for line in (0..std::mem::size_of::<GuideMixture<N>>()).step_by(64) {
+            crate::simd::prefetch(bytes.wrapping_add(line));
+        }
         Some(FrozenRecord { index: i, frame: Frame::from_normal(self.entries[i as usize].normal), mixture })
+    }
+
+    /// Start fetching what a [`FrozenField::lookup`] at `p` reads first (a hint: call it ahead
+    /// of the lookup, with other work between).
+    #[inline]
+    pub fn prefetch(&self, p: Vec3) {
+        self.grid.prefetch(p);
     }
 
     /// Number of records.
@@ -174,6 +204,7 @@ impl<const N: usize> FrozenField<N> {
             + self.entries.capacity() * std::mem::size_of::<Entry>()
             + self.grid.memory_bytes()
             + self.mixtures.capacity() * std::mem::size_of::<GuideMixture<N>>()
+            + self.nonempty.capacity() * 8
     }
 }
 

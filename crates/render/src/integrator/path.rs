@@ -5,6 +5,7 @@
 //! Russian roulette starts once a path has that many bounces), `hide_emitters` (false: emitters
 //! directly visible from the camera are drawn).
 
+use crate::emitter::EmitterSample;
 use crate::error::Result;
 use crate::geometry::{Ray, SurfaceInteraction};
 use crate::integrator::trace::{trace, BsdfSampling, NoTally};
@@ -109,26 +110,28 @@ pub fn emission(
     result
 }
 
-/// Next-event estimation at `si` from the uniforms `u_sel`, `u_em`: one emitter sample and its
-/// shadow ray, times `throughput` and the MIS weight against the vertex's own sampling;
-/// `eval_pdf(d, need_pdf)` gives f·|cos| and that sampling density for the world direction `d`
-/// (the density only if `need_pdf`: a delta light's weight is 1 without it).
-pub fn next_event(
-    scene: &Scene,
-    si: &SurfaceInteraction,
-    throughput: Rgb,
-    u_sel: f32,
-    u_em: Vec2,
-    eval_pdf: impl Fn(Vec3, bool) -> (Rgb, f32),
-) -> Rgb {
-    let Some((es, _)) = scene.sample_emitter_direction(si.p, u_sel, u_em) else { return Rgb::ZERO };
-    if !(es.pdf > 0.0) || es.weight == Rgb::ZERO {
-        return Rgb::ZERO;
-    }
+/// The light sample of next-event estimation at `si` from the uniforms `u_sel`, `u_em`: one
+/// emitter sample, or `None` (no sample, zero weight). [`unoccluded`] tests its shadow ray,
+/// [`light_contribution`] weighs it.
+#[inline]
+pub fn sample_light(scene: &Scene, si: &SurfaceInteraction, u_sel: f32, u_em: Vec2) -> Option<EmitterSample> {
+    let (es, _) = scene.sample_emitter_direction(si.p, u_sel, u_em)?;
+    (es.pdf > 0.0 && es.weight != Rgb::ZERO).then_some(es)
+}
+
+/// Whether the shadow ray from `si` to the light sample `es` is unoccluded.
+#[inline]
+pub fn unoccluded(scene: &Scene, si: &SurfaceInteraction, es: &EmitterSample) -> bool {
     let shadow = if es.dist.is_finite() { si.spawn_ray_to(es.p) } else { si.spawn_ray(es.d) };
-    if scene.occluded(&shadow) {
-        return Rgb::ZERO;
-    }
+    !scene.occluded(&shadow)
+}
+
+/// What the unoccluded light sample `es` contributes: `throughput` times f·|cos|, the
+/// emitter's weight and the MIS weight against the vertex's own sampling; `eval_pdf(d,
+/// need_pdf)` gives f·|cos| and that sampling density for the world direction `d` (the density
+/// only if `need_pdf`: a delta light's weight is 1 without it).
+#[inline]
+pub fn light_contribution(es: &EmitterSample, throughput: Rgb, eval_pdf: impl Fn(Vec3, bool) -> (Rgb, f32)) -> Rgb {
     let (f, pdf) = eval_pdf(es.d, !es.is_delta);
     if f == Rgb::ZERO {
         return Rgb::ZERO;

@@ -13,10 +13,17 @@
 //!   the particles of Vorba's training), and says what kind of path it is: a camera path, with
 //!   emission and next-event estimation, or a particle, which deposits at its hits and plays
 //!   Russian roulette on its throughput relative to its starting weight.
+//!
+//! A guided vertex reads a learnt field several megabytes large at a random place, and that
+//! read, not its arithmetic, is most of what a guided sample costs more than a plain one. So
+//! the loop lets the strategy start fetching at the hit ([`Strategy::prepare`]) and draws the
+//! light sample and traces its shadow ray before the vertex's routine is built: the fetch
+//! overlaps the shadow ray. (The random numbers are drawn in the same order as before, so the
+//! images did not change: bit-identical for every integrator.)
 
 use crate::bsdf::{flags, Bsdf};
 use crate::geometry::{Ray, SurfaceInteraction};
-use crate::integrator::path::{emission, next_event, russian_roulette, PathSettings};
+use crate::integrator::path::{emission, light_contribution, russian_roulette, sample_light, unoccluded, PathSettings};
 use crate::math::Vec3;
 use crate::sampler::Sampler;
 use crate::scene::Scene;
@@ -67,12 +74,29 @@ pub trait Strategy {
     where
         Self: 'a;
 
-    /// The routine at `si`, whose material is `bsdf` (index `bsdf_index`).
+    /// What [`Strategy::locate`] finds at a vertex for [`Strategy::vertex`] (e.g. the record
+    /// of a learnt field).
+    type Located<'a>: Copy
+    where
+        Self: 'a;
+
+    /// Called at `si` (material `bsdf`) first, before next-event estimation samples its light: a
+    /// strategy that reads a large structure there starts fetching it.
+    #[inline(always)]
+    fn prepare(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf) {}
+
+    /// Called after the light sample is drawn and before its shadow ray is traced: what the
+    /// routine will read, found now so that what it fetches arrives during the shadow ray.
+    fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf) -> Self::Located<'a>;
+
+    /// The routine at `si`, whose material is `bsdf` (index `bsdf_index`), with what
+    /// [`Strategy::locate`] found there.
     fn vertex<'a>(
         &'a self,
         si: &SurfaceInteraction,
         bsdf: &'a Bsdf,
         bsdf_index: u32,
+        located: Self::Located<'a>,
         scratch: &'a mut Self::Scratch,
     ) -> Self::Vertex<'a>;
 }
@@ -183,19 +207,28 @@ pub fn trace<S: Strategy, T: Tally<S::Note>>(
         if !camera {
             tally.hit(&si, &ray, bsdf, throughput, depth);
         }
-        let vertex = strategy.vertex(&si, bsdf, bsdf_index, scratch);
-
-        if camera {
-            // Next-event estimation, MIS against the vertex's own sampling.
+        strategy.prepare(&si, bsdf);
+        // Next-event estimation, MIS against the vertex's own sampling: the light sample and its
+        // shadow ray first, while what the vertex reads is fetched.
+        let light = if camera {
             let u_sel = sampler.next_1d();
             let u_em = sampler.next_2d();
             if smooth {
-                let l =
-                    next_event(scene, &si, throughput, u_sel, u_em, |d, need_pdf| vertex.eval_pdf(&si, d, need_pdf));
-                result += l;
-                if T::FOUND && l != Rgb::ZERO {
-                    tally.found(l, Found::NextEvent);
-                }
+                sample_light(scene, &si, u_sel, u_em)
+            } else {
+                None
+            }
+        } else {
+            None
+        };
+        let located = strategy.locate(&si, bsdf);
+        let light = light.filter(|es| unoccluded(scene, &si, es));
+        let vertex = strategy.vertex(&si, bsdf, bsdf_index, located, scratch);
+        if let Some(es) = light {
+            let l = light_contribution(&es, throughput, |d, need_pdf| vertex.eval_pdf(&si, d, need_pdf));
+            result += l;
+            if T::FOUND && l != Rgb::ZERO {
+                tally.found(l, Found::NextEvent);
             }
         }
 
@@ -233,6 +266,10 @@ impl Strategy for BsdfSampling {
     type Note = ();
     type Scratch = ();
     type Vertex<'a> = BsdfVertex<'a>;
+    type Located<'a> = ();
+
+    #[inline(always)]
+    fn locate(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf) {}
 
     #[inline(always)]
     fn vertex<'a>(
@@ -240,6 +277,7 @@ impl Strategy for BsdfSampling {
         _si: &SurfaceInteraction,
         bsdf: &'a Bsdf,
         _index: u32,
+        _located: (),
         _scratch: &'a mut (),
     ) -> BsdfVertex<'a> {
         BsdfVertex { bsdf }

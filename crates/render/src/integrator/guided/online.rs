@@ -94,7 +94,7 @@ use guiding::sdtree::Adam;
 use guiding::{FrozenMixture, GuidingField, Particle, ProductTerms};
 
 use super::lobes::MaterialLobes;
-use super::path::vertex_guide_of_record;
+use super::path::{guide_at, locate, Located};
 use super::vertex::{Guide, GuidedBsdf};
 use super::{train, Combine, GuidedSettings, GuidingState};
 use crate::bsdf::{Bsdf, TransportMode};
@@ -184,6 +184,25 @@ impl Strategy for OnlineGuide<'_> {
         = OnlineVertex<'a>
     where
         Self: 'a;
+    type Located<'a>
+        = Located<'a>
+    where
+        Self: 'a;
+
+    #[inline(always)]
+    fn prepare(&self, si: &SurfaceInteraction, _bsdf: &Bsdf) {
+        if let Some(f) = self.frozen {
+            f.state.prefetch(si);
+        }
+    }
+
+    #[inline(always)]
+    fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf) -> Located<'a> {
+        match self.frozen {
+            Some(f) => locate(self.settings, &f.state, si, bsdf),
+            None => Located::None,
+        }
+    }
 
     #[inline(always)]
     fn vertex<'a>(
@@ -191,11 +210,12 @@ impl Strategy for OnlineGuide<'_> {
         si: &SurfaceInteraction,
         bsdf: &'a Bsdf,
         bsdf_index: u32,
+        located: Located<'a>,
         scratch: &'a mut ProductTerms,
     ) -> OnlineVertex<'a> {
         let settings = self.settings;
         let (guide, record) = match self.frozen {
-            Some(f) => vertex_guide_of_record(settings, &f.state, si, bsdf, bsdf_index, scratch),
+            Some(f) => guide_at(settings, &f.state, si, bsdf_index, located, scratch),
             None => (Guide::None, None),
         };
         let bsdf_fraction = match (record, self.frozen) {

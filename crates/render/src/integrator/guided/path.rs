@@ -3,11 +3,11 @@
 //! weights of next-event estimation and of emitters hit by chance use the combined density of
 //! the guided routine.
 
-use guiding::ProductTerms;
+use guiding::{FrozenRecord, ProductTerms};
 
 use super::train::frame_of;
 use super::vertex::{Guide, GuidedBsdf};
-use super::{GuidedSettings, GuidingState};
+use super::{GuidedSettings, GuidingState, REDUCED_CAPACITY};
 use crate::bsdf::{Bsdf, TransportMode};
 use crate::geometry::{Ray, SurfaceInteraction};
 use crate::integrator::trace::{trace, NoTally, Strategy};
@@ -39,17 +39,57 @@ pub fn vertex_guide_of_record<'a>(
     bsdf_index: u32,
     scratch: &'a mut ProductTerms,
 ) -> (Guide<'a>, Option<u32>) {
+    guide_at(settings, state, si, bsdf_index, locate(settings, state, si, bsdf), scratch)
+}
+
+/// The record a vertex reads (see [`locate`]).
+#[derive(Clone, Copy, Debug)]
+pub enum Located<'a> {
+    /// Not guided: a delta, near-delta or transmissive material, or no valid record.
+    None,
+    /// A record of `vorba`'s field.
+    Learnt(FrozenRecord<'a, { guiding::MAX_COMPONENTS }>),
+    /// A record of the reduced field (`product`, `guided`).
+    Reduced(FrozenRecord<'a, REDUCED_CAPACITY>),
+}
+
+/// The record of the frozen field a camera-path vertex at `si` (material `bsdf`) is guided by:
+/// none for materials that are not guided and where the field has no valid record. The lookup
+/// only starts fetching the record's mixture; [`guide_at`] reads it.
+#[inline(always)]
+pub fn locate<'a>(
+    settings: &GuidedSettings,
+    state: &'a GuidingState,
+    si: &SurfaceInteraction,
+    bsdf: &crate::bsdf::Bsdf,
+) -> Located<'a> {
     if !settings.guides(bsdf, si.uv, si.wi) {
-        return (Guide::None, None);
+        return Located::None;
     }
-    let n = si.side_normal().to_array();
-    let p = si.p.to_array();
+    let (p, n) = (si.p.to_array(), si.side_normal().to_array());
     if let Some(field) = &state.learnt {
-        let Some(r) = field.lookup(p, n) else { return (Guide::None, None) };
-        return (Guide::Learnt { frame: frame_of(&r.frame), mixture: r.mixture }, Some(r.index));
+        return field.lookup(p, n).map_or(Located::None, Located::Learnt);
     }
-    let Some(field) = &state.reduced else { return (Guide::None, None) };
-    let Some(r) = field.lookup(p, n) else { return (Guide::None, None) };
+    let Some(field) = &state.reduced else { return Located::None };
+    field.lookup(p, n).map_or(Located::None, Located::Reduced)
+}
+
+/// The guide of a vertex at `si` from the record [`locate`] found, and that record's index. A
+/// product's lobe and terms are written into `scratch`.
+#[inline(always)]
+pub fn guide_at<'a>(
+    settings: &GuidedSettings,
+    state: &'a GuidingState,
+    si: &SurfaceInteraction,
+    bsdf_index: u32,
+    located: Located<'a>,
+    scratch: &'a mut ProductTerms,
+) -> (Guide<'a>, Option<u32>) {
+    let r = match located {
+        Located::None => return (Guide::None, None),
+        Located::Learnt(r) => return (Guide::Learnt { frame: frame_of(&r.frame), mixture: r.mixture }, Some(r.index)),
+        Located::Reduced(r) => r,
+    };
     let frame = frame_of(&r.frame);
     if settings.kind.uses_lobes() {
         if let Some((lobe, rotation)) = state.lobes.lobe_at(bsdf_index, si.uv, &si.sh, si.wi, &frame) {
@@ -78,6 +118,20 @@ impl Strategy for FrozenGuide<'_> {
         = GuidedBsdf<'a>
     where
         Self: 'a;
+    type Located<'a>
+        = Located<'a>
+    where
+        Self: 'a;
+
+    #[inline(always)]
+    fn prepare(&self, si: &SurfaceInteraction, _bsdf: &Bsdf) {
+        self.state.prefetch(si);
+    }
+
+    #[inline(always)]
+    fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf) -> Located<'a> {
+        locate(self.settings, self.state, si, bsdf)
+    }
 
     #[inline(always)]
     fn vertex<'a>(
@@ -85,9 +139,10 @@ impl Strategy for FrozenGuide<'_> {
         si: &SurfaceInteraction,
         bsdf: &'a Bsdf,
         bsdf_index: u32,
+        located: Located<'a>,
         scratch: &'a mut ProductTerms,
     ) -> GuidedBsdf<'a> {
-        let guide = vertex_guide(self.settings, self.state, si, bsdf, bsdf_index, scratch);
+        let guide = guide_at(self.settings, self.state, si, bsdf_index, located, scratch).0;
         GuidedBsdf::at(si, bsdf, TransportMode::Radiance, guide, self.settings.bsdf_fraction)
     }
 }

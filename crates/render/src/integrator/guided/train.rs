@@ -242,6 +242,13 @@ impl Strategy for TrainingGuide<'_> {
         = GuidedBsdf<'a>
     where
         Self: 'a;
+    type Located<'a>
+        = ()
+    where
+        Self: 'a;
+
+    #[inline(always)]
+    fn locate(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf) {}
 
     #[inline(always)]
     fn vertex<'a>(
@@ -249,6 +256,7 @@ impl Strategy for TrainingGuide<'_> {
         si: &SurfaceInteraction,
         bsdf: &'a Bsdf,
         _index: u32,
+        _located: (),
         _scratch: &'a mut (),
     ) -> GuidedBsdf<'a> {
         let n = si.side_normal();

@@ -78,6 +78,13 @@ impl Strategy for TreeGuide<'_> {
         = TreeVertex<'a>
     where
         Self: 'a;
+    type Located<'a>
+        = ()
+    where
+        Self: 'a;
+
+    #[inline(always)]
+    fn locate(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf) {}
 
     #[inline(always)]
     fn vertex<'a>(
@@ -85,6 +92,7 @@ impl Strategy for TreeGuide<'_> {
         si: &SurfaceInteraction,
         bsdf: &'a Bsdf,
         _index: u32,
+        _located: (),
         _scratch: &'a mut (),
     ) -> TreeVertex<'a> {
         let state = self.state;
