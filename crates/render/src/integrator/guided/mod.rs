@@ -35,6 +35,7 @@
 //! | `importance_fit_sweeps` | 3 | most sweeps of the batch EM fit of a new importance record |
 //! | `importance_record_size` | `record_size` | the unit of the importance field's validity radii |
 //! | `min_record_radius` | 0.1 | the smallest validity radius, as a fraction of the unit `record_size` (Vorba's `cache.minRadius`) |
+//! | `knn` | 250 | training samples (photons) whose nearest neighbours give a new record its radius, and that refresh it (Vorba's `particles.knn`; 1..=1000) |
 //! | `parallax` | false | parallax compensation of the training samples: a sample of known distance is fitted by the direction from the record's centre to the point it came from (see `guiding::FieldConfig::parallax`; not in Vorba's method) |
 //!
 //! `guided` reads the same parameters with other defaults, and one more:
@@ -47,7 +48,8 @@
 //! | `guide_direct` | false | the camera-path samples include the light of emitters hit by a vertex's own direction (MIS-weighted); by default that is left to next-event estimation, as in `vorba` |
 //! | `guide_environment` | true | the camera-path samples include the environment's light reached by a vertex's own direction (MIS-weighted), even without `guide_direct`: next-event estimation samples the whole environment, and in an interior lit through windows most of its samples are occluded |
 //! | `combine` | `inverse_variance` | how the iterations' images make the result: `inverse_variance` weights, or `last` (the last iteration alone, ppg's rule) |
-//! | `min_record_radius` | 0.01 | camera-path samples are dense where the camera looks: records there take the radius of their 250 nearest samples down to 1/100 of the unit (2e−4 of the scene's diagonal) instead of 1/10, so the scene's bounds (a large floor) no longer set the smallest record. Measured: the same fields on cbox-glossy and living-room (no record reached either floor); on scenes/rings (a 40 × 40 floor, diagonal 57) 7 % more records and the same error (trimmed, noise-corrected relMSE at 64 spp over seeds 0–2: 3.65e−2 vs 3.67e−2 with 0.1). The floor record beside the gold ring has radius 0.21 (`product`'s photon-trained one: 0.45) |
+//! | `knn` and `record_size` | 1000 and 0.04 | fewer, larger records, each fitted from more samples, and a field that stays in the processor's caches: the lookup is most of what a guided vertex costs (docs/PERFORMANCE.md). Measured at equal time (`pathguide bench scenes/{cbox,cbox-glossy,living-room,veach-mis,caustic-glass,rings}/scene.xml --integrators path,guided --time 30 --threads 2`, the same binary with 250 and 0.02 and then with these; equal-time speed-up over `path`, trimmed noise-corrected relMSE): cbox 0.56× → 0.68×, cbox-glossy 0.82× → 1.11×, living-room 1.18× → 1.18×, veach-mis 0.39× → 0.39×, caustic-glass 0.73× → 0.75×, rings 0.56× → 0.58×; records 6,699 → 1,773 and memory 2.5 → 0.7 MB on cbox-glossy. The per-sample gain rose on cbox (1.47 → 1.58) and cbox-glossy (2.19 → 2.25), fell on caustic-glass (1.67 → 1.54), and the cost ratio fell everywhere but veach-mis and living-room (cbox-glossy 2.23 → 1.69) |
+//! | `min_record_radius` | 0.01 | camera-path samples are dense where the camera looks: records there take the radius of their `knn` nearest samples down to 1/100 of the unit (4e−4 of the scene's diagonal) instead of 1/10, so the scene's bounds (a large floor) no longer set the smallest record. Measured (with `knn` 250 and `record_size` 0.02, before those defaults changed): the same fields on cbox-glossy and living-room (no record reached either floor); on scenes/rings (a 40 × 40 floor, diagonal 57) 7 % more records and the same error (trimmed, noise-corrected relMSE at 64 spp over seeds 0–2: 3.65e−2 vs 3.67e−2 with 0.1). The floor record beside the gold ring has radius 0.21 (`product`'s photon-trained one: 0.45) |
 //! | `parallax` | false | as for `vorba`: measured, compensation gave `guided` no lower error and costs learning time. On scenes/rings, at the floor pixel (105, 85) beside the gold ring, it raised the learnt radiance's correlation with the brute-force indirect light from 0.03 to 0.23 (`pathguide inspect`, 64 spp): the records near the rings see the rings' reflected light where it is instead of smeared over the directions it spans across the record. But the image error did not move: trimmed, noise-corrected relMSE at 64 spp over seeds 0–2, 3.67e−2 off vs 3.69e−2 on (rings), 7.49e−3 vs 7.50e−3 (cbox-glossy); and on living-room at 60 s learning took 3.91 s instead of 3.51 s, for 151 spp instead of 155 (3.84e−2 vs 3.82e−2). Compensation at the record's centre only moves the error to the query points away from it; Open PGL and Ruppert et al. 2020 also warp the mixture to each query point, which is not built |
 //! | `selection` | `learnt` | `learnt`: the probability of BSDF sampling is learnt per record (Adam on the KL divergence, Müller et al. 2019), starting from `bsdf_fraction`; `fixed`: `bsdf_fraction` everywhere |
 //!
@@ -160,6 +162,8 @@ pub struct GuidedSettings {
     pub record_size: f32,
     /// Smallest validity radius, as a fraction of the unit `record_size` (Vorba: 0.1).
     pub min_record_radius: f32,
+    /// Training samples whose nearest neighbours set a record's radius (Vorba: 250).
+    pub knn: usize,
     /// Parallax compensation of the training samples (see [`FieldConfig::parallax`]).
     pub parallax: bool,
     /// The radiance field learns direct light too.
@@ -215,7 +219,8 @@ impl GuidedSettings {
         if !(reduction_bound >= 0.0 && reduction_bound.is_finite()) {
             return Err(props.error("reduction_bound", "must be finite and non-negative"));
         }
-        let record_size = props.float("record_size", 0.02)?;
+        let record_size = props.float("record_size", if online { 0.04 } else { 0.02 })?;
+        let knn = int_in("knn", if online { 1000 } else { 250 }, 1, 1000)? as usize;
         if !(record_size > 0.0 && record_size <= 1.0) {
             return Err(props.error("record_size", "must be in (0, 1]"));
         }
@@ -255,6 +260,7 @@ impl GuidedSettings {
             importance_record_size,
             record_size,
             min_record_radius,
+            knn,
             parallax: props.bool("parallax", false)?,
             guide_direct: props.bool("guide_direct", false)?,
             guide_environment: online && props.bool("guide_environment", true)?,
@@ -310,6 +316,7 @@ impl GuidedSettings {
         config.em.max_sweeps = self.fit_sweeps;
         config.size_mult = self.record_size;
         config.min_radius = self.min_record_radius;
+        config.knn = self.knn;
         config.parallax = self.parallax;
         config.reduce_components = self.reduced_components;
         config.reduce_tau = self.reduction_bound;

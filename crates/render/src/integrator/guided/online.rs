@@ -37,7 +37,10 @@
 //! # Spatial resolution
 //!
 //! A record's radius follows the density of the samples around it: Vorba's rule bounds it by
-//! the radius of its 250 nearest samples (and by the KL criterion and its neighbours). Camera
+//! the radius of its `knn` nearest samples (and by the KL criterion and its neighbours; `guided`
+//! takes 1000 samples where Vorba's photon maps took 250, and a radius unit of 4 % of the
+//! scene's diagonal instead of 2 %: fewer records, each fitted from more samples, and a smaller
+//! field, measured in the parameter table of [`super`]). Camera
 //! paths put their samples where the camera looks, so records are small there and large where
 //! few paths go; `guided` lets them shrink to 1/100 of the radius unit instead of Vorba's 1/10
 //! (`min_record_radius`), so the scene's bounds (a large floor) no longer set the smallest
