@@ -10,9 +10,9 @@
 //! have chosen; they cost less: the grid merges radius levels holding few spheres into the next
 //! one up (one probe where the training grid makes two or three), and a cell's candidates are
 //! tested four at a time without branches. A lookup is a chain of dependent reads (hash slot,
-//! cell list, spheres, mixture) that mostly miss the caches in a render, so the field offers
-//! [`FrozenField::prefetch`] to start the first one early, and the lookup only starts fetching
-//! the mixture (emptiness comes from a bit set), so that its caller can work meanwhile.
+//! cell list, spheres, mixture) that mostly miss the caches in a render, so the lookup only
+//! starts fetching the mixture (emptiness comes from a bit set), and its caller can work
+//! meanwhile.
 
 use super::grid::{GridBuilder, SphereGrid};
 use super::math::Vec3;
@@ -179,13 +179,6 @@ impl<const N: usize> FrozenField<N> {
             crate::simd::prefetch(bytes.wrapping_add(line));
         }
         Some(FrozenRecord { index: i, frame: Frame::from_normal(self.entries[i as usize].normal), mixture })
-    }
-
-    /// Start fetching what a [`FrozenField::lookup`] at `p` reads first (a hint: call it ahead
-    /// of the lookup, with other work between).
-    #[inline]
-    pub fn prefetch(&self, p: Vec3) {
-        self.grid.prefetch(p);
     }
 
     /// Number of records.

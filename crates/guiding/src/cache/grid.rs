@@ -290,20 +290,6 @@ impl SphereGrid {
         GridBuilder::new(params).freeze()
     }
 
-    /// Start fetching the hash slots a query at `p` reads first (a hint: no effect on results).
-    #[inline]
-    pub(crate) fn prefetch(&self, p: Vec3) {
-        let fine = self.params.fine(p);
-        let mut used = self.levels_used;
-        while used != 0 {
-            let l = used.trailing_zeros();
-            used &= used - 1;
-            let key = GridParams::level_key(l, fine);
-            let slot: *const Slot = &self.table[hash(key) & self.mask];
-            crate::simd::prefetch(slot.cast());
-        }
-    }
-
     /// Calls `f` with the spheres listed in each cell containing `p`, one slice per level
     /// (each sphere once in all).
     #[inline]

@@ -16,9 +16,9 @@
 //!
 //! A guided vertex reads a learnt field several megabytes large at a random place, and that
 //! read, not its arithmetic, is most of what a guided sample costs more than a plain one. So
-//! the loop lets the strategy start fetching at the hit ([`Strategy::prepare`]) and draws the
-//! light sample and traces its shadow ray before the vertex's routine is built: the fetch
-//! overlaps the shadow ray. (The random numbers are drawn in the same order as before, so the
+//! the loop draws the light sample, lets the strategy find what it will read
+//! ([`Strategy::locate`], which starts the fetch), and traces the shadow ray before the
+//! vertex's routine is built: the fetch overlaps the shadow ray. (The random numbers are drawn in the same order as before, so the
 //! images did not change: bit-identical for every integrator.)
 
 use crate::bsdf::{flags, Bsdf};
@@ -79,11 +79,6 @@ pub trait Strategy {
     type Located<'a>: Copy
     where
         Self: 'a;
-
-    /// Called at `si` (material `bsdf`) first, before next-event estimation samples its light: a
-    /// strategy that reads a large structure there starts fetching it.
-    #[inline(always)]
-    fn prepare(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf) {}
 
     /// Called after the light sample is drawn and before its shadow ray is traced: what the
     /// routine will read, found now so that what it fetches arrives during the shadow ray.
@@ -207,7 +202,6 @@ pub fn trace<S: Strategy, T: Tally<S::Note>>(
         if !camera {
             tally.hit(&si, &ray, bsdf, throughput, depth);
         }
-        strategy.prepare(&si, bsdf);
         // Next-event estimation, MIS against the vertex's own sampling: the light sample and its
         // shadow ray first, while what the vertex reads is fetched.
         let light = if camera {

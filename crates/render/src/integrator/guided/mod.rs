@@ -366,19 +366,6 @@ impl GuidingState {
         }
     }
 
-    /// Start fetching what the field's lookup at `si` reads first (see [`Strategy::prepare`]).
-    ///
-    /// [`Strategy::prepare`]: crate::integrator::trace::Strategy::prepare
-    #[inline(always)]
-    pub fn prefetch(&self, si: &crate::geometry::SurfaceInteraction) {
-        let p = si.p.to_array();
-        if let Some(f) = &self.reduced {
-            f.prefetch(p);
-        } else if let Some(f) = &self.learnt {
-            f.prefetch(p);
-        }
-    }
-
     /// Bytes held by the guiding structures used for rendering.
     pub fn memory_bytes(&self) -> u64 {
         let field = self.learnt.as_ref().map_or(0, |f| f.memory_bytes())

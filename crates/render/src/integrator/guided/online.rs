@@ -193,13 +193,6 @@ impl Strategy for OnlineGuide<'_> {
         Self: 'a;
 
     #[inline(always)]
-    fn prepare(&self, si: &SurfaceInteraction, _bsdf: &Bsdf) {
-        if let Some(f) = self.frozen {
-            f.state.prefetch(si);
-        }
-    }
-
-    #[inline(always)]
     fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf) -> Located<'a> {
         match self.frozen {
             Some(f) => locate(self.settings, &f.state, si, bsdf),

@@ -26,20 +26,7 @@ pub fn vertex_guide<'a>(
     bsdf_index: u32,
     scratch: &'a mut ProductTerms,
 ) -> Guide<'a> {
-    vertex_guide_of_record(settings, state, si, bsdf, bsdf_index, scratch).0
-}
-
-/// [`vertex_guide`] and the index of the record it comes from.
-#[inline(always)]
-pub fn vertex_guide_of_record<'a>(
-    settings: &GuidedSettings,
-    state: &'a GuidingState,
-    si: &SurfaceInteraction,
-    bsdf: &crate::bsdf::Bsdf,
-    bsdf_index: u32,
-    scratch: &'a mut ProductTerms,
-) -> (Guide<'a>, Option<u32>) {
-    guide_at(settings, state, si, bsdf_index, locate(settings, state, si, bsdf), scratch)
+    guide_at(settings, state, si, bsdf_index, locate(settings, state, si, bsdf), scratch).0
 }
 
 /// The record a vertex reads (see [`locate`]).
@@ -122,11 +109,6 @@ impl Strategy for FrozenGuide<'_> {
         = Located<'a>
     where
         Self: 'a;
-
-    #[inline(always)]
-    fn prepare(&self, si: &SurfaceInteraction, _bsdf: &Bsdf) {
-        self.state.prefetch(si);
-    }
 
     #[inline(always)]
     fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf) -> Located<'a> {
