@@ -74,6 +74,27 @@
 //! bias this can cause is far below the noise, and the reference-image tests (mean within 3
 //! standard errors, block z-test, convergence as 1/spp) check that it stays undetectable.
 //!
+//! # Falling back where guiding does not pay
+//!
+//! A guided sample costs more than an unguided one (the record lookup, the product, two
+//! densities), so guiding pays only where its per-sample gain exceeds its cost ratio. With a
+//! time budget (`fallback` = true, the default) `guided` measures both at equal time and renders
+//! on unguided (BSDF sampling alone, `path`'s estimator) where guiding loses. An iteration's
+//! efficiency is 1 / (v × t): v the mean over pixels and channels of its per-sample variance
+//! relative to the image so far, Var·spp / (R² + 0.01) (relMSE's normalisation, with the largest
+//! 0.1 % of values dropped as the trimmed relMSE drops them), and t the seconds per sample per
+//! pixel of its passes that recorded no training samples. The first guided iteration that has
+//! such passes is followed by an unguided probe of as many samples per pixel (2 to 4); after
+//! every later training iteration, guiding stops where it is less efficient than the probe and
+//! its per-sample gain (the probe's v over its own) grew by less than 10 % since the previous
+//! comparison: training no longer makes it pay. Before the final guide renders to the end, a
+//! trial of 4 spp measures it (followed by the probe if none ran yet), and the rest of the
+//! budget renders with whichever is more efficient. Probe, trial and fallback are iterations
+//! like the others, combined by the same weights, so nothing rendered is lost; the choices
+//! depend only on earlier samples, so each iteration stays unbiased. Without a time budget (a
+//! fixed sample count) nothing is compared: every iteration after the first is guided, and the
+//! image is reproducible bit for bit.
+//!
 //! # Learnt selection
 //!
 //! With `selection=learnt` (the default) every record has its own probability c of BSDF
@@ -139,10 +160,22 @@ const PATHS_PER_FIELD_PASS: u64 = 1 << 18;
 pub struct Learnt {
     /// The radiance field (training data released), for `--save-guiding` and the inspector.
     pub field: GuidingField,
-    /// The iterations: (samples per pixel, weight in the result).
-    pub iterations: Vec<(u32, f64)>,
+    /// The iterations, in order.
+    pub iterations: Vec<IterationSummary>,
     /// The learnt BSDF sampling probability per record (empty unless learnt).
     pub fractions: Vec<f32>,
+}
+
+/// One iteration of a render of `guided`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IterationSummary {
+    /// Samples per pixel.
+    pub spp: u32,
+    /// Weight in the result.
+    pub weight: f64,
+    /// It was rendered with a guide (else by BSDF sampling alone: the first iteration without
+    /// a field, the unguided probe, and the rest of a render that fell back).
+    pub guided: bool,
 }
 
 /// What rendering reads in an iteration: the frozen field and lobes, and the learnt BSDF
@@ -469,6 +502,102 @@ struct Iteration {
     image: Image,
     variance: Image,
     spp: u32,
+    /// Seconds per sample per pixel of its passes that did not record training samples (none
+    /// when every pass recorded).
+    cost: Option<f64>,
+    /// Samples per pixel of those passes.
+    unrecorded_spp: u32,
+    /// It was rendered with a guide.
+    guided: bool,
+}
+
+/// What the next iteration renders.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    /// Sampling with the frozen guide (training while it is not the last).
+    Guided,
+    /// Unguided sampling of this many samples per pixel, to compare with the guided iterations.
+    Probe(u32),
+    /// Sampling with the final guide, this many samples per pixel, before it renders to the end:
+    /// its measure for the comparison.
+    Trial(u32),
+    /// Unguided sampling to the end of the budget: guiding did not pay.
+    Unguided,
+}
+
+/// Samples per pixel of the final guide's trial, and most of the unguided probe.
+const COMPARISON_SPP: u32 = 4;
+
+/// An iteration's efficiency: 1 / (per-sample relative variance × seconds per sample per pixel).
+#[derive(Clone, Copy, Debug)]
+struct Efficiency {
+    relative_variance: f64,
+    seconds_per_spp: f64,
+}
+
+impl Efficiency {
+    fn value(&self) -> f64 {
+        1.0 / (self.relative_variance * self.seconds_per_spp)
+    }
+}
+
+/// Whether guiding goes on after its latest iteration measured `guided` against the unguided
+/// probe's `unguided`. The final guide (`final_guide`: no more training follows) goes on where it
+/// is at least as efficient. While it is still learning it also goes on where its per-sample
+/// gain (the ratio of relative variances) has grown by at least [`LEARNING_GAIN`] since the
+/// previous comparison (`previous_gain`; none: the first comparison), since training may still
+/// make it pay.
+fn keep_guiding(guided: Efficiency, unguided: Efficiency, final_guide: bool, previous_gain: Option<f64>) -> bool {
+    if guided.value() >= unguided.value() {
+        return true;
+    }
+    let gain = unguided.relative_variance / guided.relative_variance;
+    !final_guide && previous_gain.is_none_or(|previous| gain >= LEARNING_GAIN * previous)
+}
+
+/// Growth of the per-sample gain between comparisons that counts as still learning.
+const LEARNING_GAIN: f64 = 1.1;
+
+/// The efficiency of `iterations[i]` (none without unrecorded passes, a variance estimate or
+/// a positive cost). Its relative variance is measured against the samples-weighted mean of
+/// all iterations so far, the same reference for every iteration compared.
+fn efficiency(iterations: &[Iteration], i: usize) -> Option<Efficiency> {
+    let it = &iterations[i];
+    let seconds_per_spp = it.cost?;
+    if it.spp < 2 || !(seconds_per_spp > 0.0) {
+        return None;
+    }
+    let total: f64 = iterations.iter().map(|it| it.spp as f64).sum();
+    let mut values: Vec<f64> = Vec::with_capacity(it.variance.data.len() * 3);
+    for px in 0..it.variance.data.len() {
+        let mut reference = [0f64; 3];
+        for other in iterations {
+            let w = other.spp as f64 / total;
+            for (c, r) in reference.iter_mut().enumerate() {
+                *r += w * other.image.data[px][c] as f64;
+            }
+        }
+        let var = it.variance.data[px];
+        for (c, r) in reference.iter().enumerate() {
+            values.push(var[c] as f64 * it.spp as f64 / (r * r + 0.01));
+        }
+    }
+    let relative_variance = trimmed_mean(&mut values);
+    (relative_variance > 0.0 && relative_variance.is_finite())
+        .then_some(Efficiency { relative_variance, seconds_per_spp })
+}
+
+/// The mean of `values` without their largest 0.1 % (the trimmed relMSE's rule: a few
+/// fireflies would decide the comparison otherwise).
+fn trimmed_mean(values: &mut [f64]) -> f64 {
+    let keep = values.len() - values.len() / 1000;
+    if keep == 0 {
+        return 0.0;
+    }
+    if keep < values.len() {
+        values.select_nth_unstable_by(keep, |a, b| a.total_cmp(b));
+    }
+    values[..keep].iter().sum::<f64>() / keep as f64
 }
 
 impl Iteration {
@@ -598,18 +727,36 @@ pub fn render(
     let mut k = 0usize;
     let train_spp_max = (PATHS_PER_FIELD_PASS / pixels).max(1) as u32;
     let mut next_is_last = false;
+    // The equal-time comparison of guided and unguided sampling (see the module docs).
+    let compare = learning && settings.fallback && rs.time_budget.is_some();
+    let mut phase = Phase::Guided;
+    let mut probe: Option<Efficiency> = None;
+    let (mut probed, mut tried) = (false, false);
+    let mut field_passes = 0u32;
+    let mut previous_gain: Option<f64> = None;
     loop {
         let iteration_start = clock.seconds();
-        let (planned, last) = match &schedule {
-            Some(s) => (s[k], k + 1 == s.len()),
-            None => (1u32.checked_shl(k as u32).unwrap_or(u32::MAX), !learning || next_is_last),
+        let (mut planned, mut last) = match (phase, &schedule) {
+            (Phase::Probe(spp) | Phase::Trial(spp), _) => (spp, false),
+            (Phase::Unguided, _) => (u32::MAX, true),
+            (Phase::Guided, Some(s)) => (s[k], k + 1 == s.len()),
+            (Phase::Guided, None) => (1u32.checked_shl(k as u32).unwrap_or(u32::MAX), !learning || next_is_last),
         };
+        if compare && last && phase == Phase::Guided && !tried {
+            // The final guide is measured before it renders to the end.
+            phase = Phase::Trial(COMPARISON_SPP);
+            (planned, last) = (COMPARISON_SPP, false);
+        }
+        let guided = matches!(phase, Phase::Guided | Phase::Trial(_));
         // With a time budget: the budget ends within this iteration.
         let mut done = false;
-        let training = learning && !last;
+        let training = learning && !last && phase == Phase::Guided;
         let train_spp = train_spp_max.min(planned);
         let mut film = Film::new(&scene.film);
         let mut spp = 0u32;
+        // Time and samples per pixel of the passes that did not record training samples.
+        let (mut unrecorded_seconds, mut unrecorded_spp) = (0.0f64, 0u32);
+        let guide = if guided { state.as_ref() } else { None };
         snapshots.restart();
         loop {
             // The iteration's first `train_spp` samples per pixel train the field.
@@ -634,7 +781,7 @@ pub fn render(
                 || (Box::<ProductTerms>::default(), TileSamples::default()),
                 |pos, sampler, (scratch, out): &mut (Box<ProductTerms>, TileSamples)| {
                     let ray = scene.camera.generate_ray(Vec2::new(pos.x / w, pos.y / h));
-                    radiance(scene, settings, state.as_ref(), live, ray, sampler, scratch, out)
+                    radiance(scene, settings, guide, live, ray, sampler, scratch, out)
                 },
             );
             check_cancel(&cancel)?;
@@ -642,6 +789,10 @@ pub fn render(
                 film.merge(b);
             }
             let render_end = clock.seconds();
+            if !pass_trains {
+                unrecorded_seconds += render_end - pass_start;
+                unrecorded_spp += this;
+            }
             sample_index += this as u64;
             spp += this;
             spp_done += this;
@@ -696,9 +847,11 @@ pub fn render(
                         // The next iteration would double this one: when it could not finish
                         // within the budget, or learning has taken its share of the budget, it
                         // is the last one and renders to the end.
-                        let remaining = budget - now;
-                        next_is_last = remaining < 2.0 * (now - iteration_start)
-                            || seconds_training > settings.max_training_fraction as f64 * budget;
+                        if phase == Phase::Guided {
+                            let remaining = budget - now;
+                            next_is_last = remaining < 2.0 * (now - iteration_start)
+                                || seconds_training > settings.max_training_fraction as f64 * budget;
+                        }
                         true
                     } else {
                         false
@@ -710,17 +863,63 @@ pub fn render(
                 break;
             }
         }
-        iterations.push(Iteration { image: film.develop(), variance: film.develop_variance(), spp });
+        let cost = (unrecorded_spp > 0).then(|| unrecorded_seconds / unrecorded_spp as f64);
+        iterations.push(Iteration {
+            image: film.develop(),
+            variance: film.develop_variance(),
+            spp,
+            cost,
+            unrecorded_spp,
+            guided: guide.is_some(),
+        });
         if done || (rs.time_budget.is_none() && last) {
             break;
         }
         if training {
+            field_passes += 1;
             let t = clock.seconds();
             let previous = state.take().map(|f| f.state.lobes).or_else(|| lobes.take()).unwrap_or_default();
             state = Some(freeze(&field, previous, &adam, settings));
             seconds_training += clock.seconds() - t;
         }
-        k += 1;
+        let finished = phase;
+        phase = Phase::Guided;
+        match finished {
+            Phase::Probe(_) => probe = efficiency(&iterations, iterations.len() - 1),
+            Phase::Trial(_) => tried = true,
+            Phase::Guided => k += 1,
+            Phase::Unguided => {}
+        }
+        if compare && !last {
+            // The latest guided iteration, against the probe.
+            let latest = iterations.len() - 1 - matches!(finished, Phase::Probe(_)) as usize;
+            match (efficiency(&iterations, latest), probe) {
+                (Some(_), None) if !probed => {
+                    probed = true;
+                    phase = Phase::Probe(iterations[latest].unrecorded_spp.clamp(2, COMPARISON_SPP));
+                }
+                (Some(g), Some(p)) => {
+                    // After the trial the guide is final; before it, training may still pay.
+                    let keep = keep_guiding(g, p, tried, previous_gain);
+                    previous_gain = Some(p.relative_variance / g.relative_variance);
+                    if std::env::var_os("PATHGUIDE_DEBUG").is_some() {
+                        eprintln!(
+                            "iteration {latest}: guided relative variance {:.3e} at {:.3e} s/spp, unguided {:.3e} at {:.3e} s/spp: efficiency ratio {:.2}{}",
+                            g.relative_variance,
+                            g.seconds_per_spp,
+                            p.relative_variance,
+                            p.seconds_per_spp,
+                            g.value() / p.value(),
+                            if keep { "" } else { ", rendering on unguided" }
+                        );
+                    }
+                    if !keep {
+                        phase = Phase::Unguided;
+                    }
+                }
+                _ => {}
+            }
+        }
     }
     let w = weights(&iterations, settings.combine);
     let (image, variance) = combine(&iterations, &w);
@@ -738,10 +937,14 @@ pub fn render(
         nonfinite_samples: nonfinite.load(Ordering::Relaxed),
         guiding_memory_bytes: memory,
         cache_records,
-        training_passes: iterations.len().saturating_sub(1) as u32,
+        training_passes: field_passes,
         passes,
     };
-    let iterations = iterations.iter().zip(&w).map(|(it, &w)| (it.spp, w)).collect();
+    let iterations = iterations
+        .iter()
+        .zip(&w)
+        .map(|(it, &weight)| IterationSummary { spp: it.spp, weight, guided: it.guided })
+        .collect();
     let fractions = adam.iter().map(|a| a.fraction()).collect();
     Ok((out, Learnt { field, iterations, fractions }))
 }
@@ -755,7 +958,7 @@ mod tests {
         let mut variance = Image::new(4, 4);
         image.data.iter_mut().for_each(|v| *v = Rgb::splat(value));
         variance.data.iter_mut().for_each(|v| *v = Rgb::splat(var));
-        Iteration { image, variance, spp }
+        Iteration { image, variance, spp, cost: None, unrecorded_spp: 0, guided: true }
     }
 
     #[test]
@@ -812,7 +1015,7 @@ mod tests {
                         *v = Rgb::splat(m as f32);
                         *var = Rgb::splat((((s2 / n as f64) - m * m).max(0.0) / n as f64) as f32);
                     }
-                    Iteration { image, variance, spp: n }
+                    Iteration { image, variance, spp: n, cost: None, unrecorded_spp: 0, guided: true }
                 })
                 .collect();
             let w = weights(&its, Combine::InverseVariance);
@@ -823,6 +1026,90 @@ mod tests {
         }
         let mean = sum / trials as f64;
         (mean, ((sum2 / trials as f64 - mean * mean) / trials as f64).sqrt())
+    }
+
+    fn measured(relative_variance: f64, seconds_per_spp: f64) -> Efficiency {
+        Efficiency { relative_variance, seconds_per_spp }
+    }
+
+    #[test]
+    fn guiding_goes_on_while_it_pays_or_still_learns() {
+        let unguided = measured(1.0, 1.0);
+        // Twice the per-sample gain for 1.5 times the cost: it pays, final or not.
+        assert!(keep_guiding(measured(0.5, 1.5), unguided, true, None));
+        assert!(keep_guiding(measured(0.5, 1.5), unguided, false, Some(3.0)));
+        // Gain 1.2 for twice the cost: the final guide stops ...
+        let losing = measured(1.0 / 1.2, 2.0);
+        assert!(!keep_guiding(losing, unguided, true, None));
+        assert!(!keep_guiding(losing, unguided, true, Some(0.5)));
+        // ... a learning one goes on at its first comparison, or while its gain grows by 10 %,
+        assert!(keep_guiding(losing, unguided, false, None));
+        assert!(keep_guiding(losing, unguided, false, Some(1.2 / 1.1)));
+        // and stops when it has stopped growing.
+        assert!(!keep_guiding(losing, unguided, false, Some(1.15)));
+    }
+
+    #[test]
+    fn efficiency_is_per_sample_relative_variance_times_cost() {
+        // 2 000 pixels of value 1 and pixel-estimate variance 0.01 at 4 spp (per sample 0.04),
+        // but for one firefly pixel: its three values are the largest 0.1 % and are dropped.
+        let mut it = constant(1.0, 0.01, 4);
+        it.image = Image::new(2000, 1);
+        it.image.data.iter_mut().for_each(|v| *v = Rgb::splat(1.0));
+        it.variance = Image::new(2000, 1);
+        it.variance.data.iter_mut().for_each(|v| *v = Rgb::splat(0.01));
+        it.variance.data[7] = Rgb::splat(1e6);
+        it.cost = Some(0.5);
+        let e = efficiency(std::slice::from_ref(&it), 0).unwrap();
+        let expect = 0.04 / 1.01;
+        assert!((e.relative_variance - expect).abs() < 1e-6 * expect, "{e:?}");
+        assert!((e.value() - 1.0 / (expect * 0.5)).abs() < 1e-6 * e.value());
+        // No unrecorded passes, or a single sample per pixel: nothing to compare.
+        assert!(efficiency(&[Iteration { cost: None, ..constant(1.0, 0.01, 4) }], 0).is_none());
+        assert!(efficiency(&[Iteration { cost: Some(0.5), ..constant(1.0, 0.01, 1) }], 0).is_none());
+    }
+
+    /// With a time budget on veach-mis, where guiding's per-sample gain is about 1 and a guided
+    /// sample costs about twice an unguided one, `guided` falls back to unguided sampling after
+    /// comparing its final guide with the unguided probe; the combination of guided and unguided
+    /// iterations keeps the image's expectation: its mean agrees with Mitsuba's reference within
+    /// 4 standard errors (ours from the variance image, the reference's from its halves).
+    #[test]
+    fn a_render_that_falls_back_keeps_its_expectation() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes/veach-mis");
+        let scene = Scene::load(&dir.join("scene.xml"), &[]).unwrap_or_else(|e| panic!("{e}"));
+        let props = &scene.integrator.props;
+        let opts: crate::integrator::Options = ["max_depth", "rr_depth"]
+            .iter()
+            .filter(|k| props.has(k))
+            .map(|k| (k.to_string(), props.int(k, 0).unwrap().to_string()))
+            .collect();
+        let integrator = crate::integrator::Integrator::new("guided", Some(props), &opts).unwrap();
+        let settings = integrator.guided().unwrap();
+        let rs = RenderSettings { time_budget: Some(6.0), seed: 11, ..Default::default() };
+        let (out, learnt) = render(&scene, settings, &rs, &|_| (), None).unwrap();
+        let phases: Vec<bool> = learnt.iterations.iter().map(|it| it.guided).collect();
+        assert!(
+            phases.len() >= 3 && !phases[phases.len() - 1] && phases.contains(&true),
+            "guided iterations then an unguided rest expected: {:?}",
+            learnt.iterations
+        );
+        let read = |f: &str| Image::read_exr(&dir.join(f)).unwrap();
+        let (reference, a, b) = (read("reference.exr"), read("reference-a.exr"), read("reference-b.exr"));
+        let n = out.image.data.len() as f64;
+        let (mean, ref_mean) = (out.image.mean(), reference.mean());
+        for c in 0..3 {
+            let var: f64 = out.variance.data.iter().map(|v| v[c] as f64).sum::<f64>() / (n * n);
+            let var_ref: f64 =
+                a.data.iter().zip(&b.data).map(|(x, y)| ((x[c] - y[c]) as f64).powi(2) / 4.0).sum::<f64>() / (n * n);
+            let z = (mean[c] - ref_mean[c]) / (var + var_ref).sqrt();
+            assert!(
+                z.abs() < 4.0,
+                "channel {c}: mean {} vs reference {} ({z:.2} standard errors)",
+                mean[c],
+                ref_mean[c]
+            );
+        }
     }
 
     /// The combination with weights estimated from the iterations' own variances stays
