@@ -159,6 +159,7 @@ pub fn run(a: RenderArgs) -> render::Result<()> {
         spp_per_pass: 0,
         load_guiding: a.load_guiding.clone(),
         save_guiding: a.save_guiding.clone(),
+        first_sample: 0,
     };
     if integrator.guided().is_none() && (a.load_guiding.is_some() || a.save_guiding.is_some()) {
         return Err(Error::msg(format!(

@@ -17,7 +17,7 @@ use numpy::{IntoPyArray, PyArray3, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+use pyo3::types::{PyBool, PyBytes, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use render::film::Image;
 use render::integrator::stats::{stats_fields, StatValue, StatsContext, STATS_KEYS};
@@ -56,6 +56,10 @@ pub struct PyScene {
     pub(crate) scene: Arc<Scene>,
     path: PathBuf,
     load_seconds: f64,
+    /// The `defines` it was loaded with, as strings.
+    defines: Vec<(String, String)>,
+    /// The `resolution` override it was loaded with.
+    resolution: Option<(u32, u32)>,
 }
 
 #[pymethods]
@@ -86,16 +90,33 @@ impl PyScene {
             .transpose()?;
         let start = Instant::now();
         let p = path.clone();
+        let d = defines.clone();
         let scene = py
             .allow_threads(move || {
-                let mut scene = Scene::load(&p, &defines)?;
+                let mut scene = Scene::load(&p, &d)?;
                 if let Some((w, h)) = resolution {
                     scene.set_resolution(w, h)?;
                 }
                 Ok(scene)
             })
             .map_err(error)?;
-        Ok(PyScene { scene: Arc::new(scene), path, load_seconds: start.elapsed().as_secs_f64() })
+        Ok(PyScene { scene: Arc::new(scene), path, load_seconds: start.elapsed().as_secs_f64(), defines, resolution })
+    }
+
+    /// The ``defines`` the scene was loaded with (values as the strings the renderer was given).
+    #[getter]
+    fn defines<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        for (k, v) in &self.defines {
+            d.set_item(k, v)?;
+        }
+        Ok(d)
+    }
+
+    /// The ``resolution`` override ``(width, height)`` the scene was loaded with, or ``None``.
+    #[getter]
+    fn resolution(&self) -> Option<(u32, u32)> {
+        self.resolution
     }
 
     /// Film width in pixels.
@@ -269,6 +290,7 @@ pub(crate) fn prepare(
         spp_per_pass: 0,
         load_guiding,
         save_guiding,
+        first_sample: 0,
     };
     let pool = worker_pool(threads)?;
     Ok(Job {
@@ -431,6 +453,11 @@ fn stats_dict<'py>(py: Python<'py>, fields: &[(&'static str, StatValue)]) -> PyR
 ///         training (``--load-guiding``).
 ///     save_guiding: guided integrators: write the trained guiding cache to this file
 ///         (``--save-guiding``).
+///     chunks: sample-count renders: render the samples in at most this many passes of
+///         ``ceil(spp / chunks)`` samples per pixel, each summed on its own and merged in order —
+///         the order ``pathguide.distributed.render(..., chunks=chunks)`` merges its chunks in, so
+///         both give the same image bit for bit (``None``: the renderer's own passes, which a
+///         distributed render with ``chunks=None`` uses too).
 ///     **options: integrator parameters, as ``--opt key=value`` (e.g. ``max_depth=8,
 ///         passes=5, bsdf_fraction=0.3``); ``True``/``False`` become ``"true"``/``"false"``, numbers
 ///         are passed as Python prints them.
@@ -445,7 +472,7 @@ fn stats_dict<'py>(py: Python<'py>, fields: &[(&'static str, StatValue)]) -> PyR
 ///
 /// The GIL is released while rendering.
 #[pyfunction]
-#[pyo3(name = "render", signature = (scene, integrator = Some("product".to_string()), spp = None, time = None, seed = 0, threads = None, load_guiding = None, save_guiding = None, **options))]
+#[pyo3(name = "render", signature = (scene, integrator = Some("product".to_string()), spp = None, time = None, seed = 0, threads = None, load_guiding = None, save_guiding = None, chunks = None, **options))]
 #[allow(clippy::too_many_arguments)]
 fn render_py(
     py: Python<'_>,
@@ -457,10 +484,14 @@ fn render_py(
     threads: Option<usize>,
     load_guiding: Option<PathBuf>,
     save_guiding: Option<PathBuf>,
+    chunks: Option<i64>,
     options: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<RenderResult> {
     let started = Instant::now();
-    let job = prepare(py, scene, integrator, spp, time, seed, threads, load_guiding, save_guiding, options)?;
+    let mut job = prepare(py, scene, integrator, spp, time, seed, threads, load_guiding, save_guiding, options)?;
+    if let Some(c) = chunks {
+        job.settings.spp_per_pass = chunk_spp(c, job.settings.spp, time)?;
+    }
     let threads = job.pool.current_num_threads();
     let (scene, integrator, settings) = (job.scene.clone(), job.integrator.clone(), job.settings.clone());
     let out = run_interruptible(py, job.pool, move || {
@@ -485,6 +516,134 @@ fn render_py(
         stats: stats.unbind(),
         spp: out.spp,
     })
+}
+
+/// Samples per pixel of a pass when `spp` samples are split into at most `chunks` passes.
+fn chunk_spp(chunks: i64, spp: u32, time: Option<f64>) -> PyResult<u32> {
+    if time.is_some() {
+        return Err(PyValueError::new_err("chunks needs a sample count (spp), not a time budget"));
+    }
+    if chunks < 1 || chunks > integrator::MAX_SPP as i64 {
+        return Err(PyValueError::new_err(format!(
+            "chunks must be between 1 and {}, got {chunks}",
+            integrator::MAX_SPP
+        )));
+    }
+    Ok(spp.div_ceil(chunks as u32))
+}
+
+/// The sample ranges ``[(first, end), ...]`` of the passes a local render with these arguments
+/// sums in order (see ``render(chunks=...)``): the chunks of ``pathguide.distributed.render``.
+#[pyfunction]
+#[pyo3(name = "_sample_passes", signature = (scene, integrator, spp, chunks = None, load_guiding = None, **options))]
+fn sample_passes_py(
+    py: Python<'_>,
+    scene: &Bound<'_, PyAny>,
+    integrator: Option<String>,
+    spp: Option<i64>,
+    chunks: Option<i64>,
+    load_guiding: Option<PathBuf>,
+    options: Option<&Bound<'_, PyDict>>,
+) -> PyResult<Vec<(u64, u64)>> {
+    let mut job = prepare(py, scene, integrator, spp, None, 0, Some(1), load_guiding, None, options)?;
+    if let Some(c) = chunks {
+        job.settings.spp_per_pass = chunk_spp(c, job.settings.spp, None)?;
+    }
+    integrator::sample_passes(&job.scene, &job.integrator, &job.settings).map_err(error)
+}
+
+/// Render the samples ``first .. first + spp`` of every pixel in one pass; returns the film's
+/// exact sums (``Film::to_bytes``) and the render's statistics (``STATS_KEYS``). One chunk of
+/// ``pathguide.distributed.render``; interruptible like :func:`render`.
+#[pyfunction]
+#[pyo3(name = "_render_chunk", signature = (scene, integrator, first, spp, seed = 0, threads = None, load_guiding = None, **options))]
+#[allow(clippy::too_many_arguments)]
+fn render_chunk_py<'py>(
+    py: Python<'py>,
+    scene: &Bound<'py, PyAny>,
+    integrator: Option<String>,
+    first: u64,
+    spp: i64,
+    seed: u64,
+    threads: Option<usize>,
+    load_guiding: Option<PathBuf>,
+    options: Option<&Bound<'py, PyDict>>,
+) -> PyResult<(Bound<'py, PyBytes>, Bound<'py, PyDict>)> {
+    let started = Instant::now();
+    let mut job = prepare(py, scene, integrator, Some(spp), None, seed, threads, load_guiding, None, options)?;
+    job.settings.first_sample = first;
+    job.settings.spp_per_pass = job.settings.spp;
+    let threads = job.pool.current_num_threads();
+    let (scene, integrator, settings) = (job.scene.clone(), job.integrator.clone(), job.settings.clone());
+    let (out, film, name) = run_interruptible(py, job.pool, move || {
+        integrator::render_film(&scene, &integrator, &settings, &|_| ())
+            .map(|(o, f)| (o, f.to_bytes(), integrator.name()))
+    })?;
+    let context = StatsContext {
+        integrator: name,
+        scene: &job.scene_path,
+        output: None,
+        width: job.scene.film.width,
+        height: job.scene.film.height,
+        seed,
+        threads,
+        seconds_loading: job.load_seconds,
+        seconds_wall: job.load_seconds + started.elapsed().as_secs_f64(),
+    };
+    let stats = stats_dict(py, &stats_fields(&context, &out))?;
+    Ok((PyBytes::new(py, &film), stats))
+}
+
+/// Films (``_render_chunk``'s bytes) added in the order they are given, from a zero film: the
+/// merge of ``pathguide.distributed.render``.
+#[pyclass(module = "pathguide._native", name = "_FilmSum")]
+pub struct FilmSum {
+    film: Option<render::film::Film>,
+    merged: usize,
+}
+
+#[pymethods]
+impl FilmSum {
+    #[new]
+    fn new() -> FilmSum {
+        FilmSum { film: None, merged: 0 }
+    }
+
+    /// Add the next film (the films must come in chunk order).
+    fn add(&mut self, py: Python<'_>, film: &[u8]) -> PyResult<()> {
+        let next = py.allow_threads(|| render::film::Film::from_bytes(film)).map_err(error)?;
+        // From a zero film, as the local render's passes are.
+        let film = self.film.get_or_insert_with(|| {
+            render::film::Film::new(&render::film::FilmSpec {
+                width: next.width,
+                height: next.height,
+                filter: next.filter,
+            })
+        });
+        py.allow_threads(|| film.merge_film(&next)).map_err(error)?;
+        self.merged += 1;
+        Ok(())
+    }
+
+    /// Films merged so far.
+    #[getter]
+    fn merged(&self) -> usize {
+        self.merged
+    }
+
+    /// The developed image and variance with ``stats`` (``image_mean`` is set from the image)
+    /// and ``spp`` as a :class:`RenderResult`.
+    fn result(&self, py: Python<'_>, stats: &Bound<'_, PyDict>, spp: u32) -> PyResult<RenderResult> {
+        let film = self.film.as_ref().ok_or_else(|| PyValueError::new_err("no film was merged"))?;
+        let (image, variance) = py.allow_threads(|| (film.develop(), film.develop_variance()));
+        stats.set_item("image_mean", PyList::new(py, image.mean())?)?;
+        Ok(RenderResult {
+            image: image_to_array(py, &image).unbind(),
+            variance: image_to_array(py, &variance).unbind(),
+            stats: stats.clone().unbind(),
+            spp,
+        })
+    }
 }
 
 /// The `halves` argument of `relmse`/`compare`: a pair `(a, b)` of arrays or paths of the
@@ -639,6 +798,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScene>()?;
     m.add_class::<RenderResult>()?;
     m.add_function(wrap_pyfunction!(render_py, m)?)?;
+    m.add_function(wrap_pyfunction!(render_chunk_py, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_passes_py, m)?)?;
+    m.add_class::<FilmSum>()?;
     m.add_function(wrap_pyfunction!(relmse, m)?)?;
     m.add_function(wrap_pyfunction!(compare, m)?)?;
     m.add_function(wrap_pyfunction!(read_exr, m)?)?;

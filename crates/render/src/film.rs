@@ -8,7 +8,10 @@
 //! radius 4·stddev).
 //!
 //! Determinism: samples are splatted into per-tile buffers that are merged in a fixed order, so
-//! the image never depends on the number of threads.
+//! the image never depends on the number of threads. A render pass sums its tiles into a film of
+//! its own, and the passes' films are added to the image in pass order ([`Film::merge_film`]):
+//! a pass is a self-contained unit that can be rendered elsewhere (on another machine, shipped as
+//! [`Film::to_bytes`]) and merged in the same order with bit-identical sums.
 
 use std::path::Path;
 
@@ -231,8 +234,14 @@ fn accumulate(d: &mut [f64; 7], w: f64, v: Rgb) {
     d[6] += w * b * b;
 }
 
+/// First bytes of [`Film::to_bytes`].
+pub const FILM_MAGIC: &[u8; 8] = b"PGFILM\0\x01";
+
+/// Bytes of [`Film::to_bytes`] before the sums.
+const FILM_HEADER: usize = 24;
+
 /// The accumulated image: weighted sums per pixel.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Film {
     /// Width in pixels.
     pub width: u32,
@@ -275,6 +284,84 @@ impl Film {
                 }
             }
         }
+    }
+
+    /// Add another film's sums, pixel by pixel (`self += other`). Floating-point addition is not
+    /// associative: the result depends on the order films are merged in, so callers merge in a
+    /// fixed order (render passes in sample order).
+    pub fn merge_film(&mut self, other: &Film) -> Result<()> {
+        if (self.width, self.height) != (other.width, other.height) {
+            return Err(Error::msg(format!(
+                "cannot merge a {}x{} film into a {}x{} one",
+                other.width, other.height, self.width, self.height
+            )));
+        }
+        for (d, s) in self.sums.iter_mut().zip(&other.sums) {
+            for (dc, sc) in d.iter_mut().zip(s) {
+                *dc += sc;
+            }
+        }
+        Ok(())
+    }
+
+    /// The film's exact state as bytes (little-endian): [`FILM_MAGIC`], width and height (u32),
+    /// the filter (a u32 tag: 0 box, 1 tent, 2 gaussian, and its f32 parameter), then the seven
+    /// f64 sums of every pixel, row-major. [`Film::from_bytes`] reads it back bit for bit.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(FILM_HEADER + self.sums.len() * 56);
+        out.extend_from_slice(FILM_MAGIC);
+        out.extend_from_slice(&self.width.to_le_bytes());
+        out.extend_from_slice(&self.height.to_le_bytes());
+        let (tag, param) = match self.filter {
+            Filter::Box => (0u32, 0.0f32),
+            Filter::Tent { radius } => (1, radius),
+            Filter::Gaussian { stddev } => (2, stddev),
+        };
+        out.extend_from_slice(&tag.to_le_bytes());
+        out.extend_from_slice(&param.to_le_bytes());
+        for s in &self.sums {
+            for v in s {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        out
+    }
+
+    /// Read a film written by [`Film::to_bytes`]; damaged or truncated bytes are refused.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Film> {
+        let bad = |m: &str| Error::msg(format!("not a pathguide film: {m}"));
+        if bytes.len() < FILM_HEADER || &bytes[..8] != FILM_MAGIC {
+            return Err(bad("bad magic or truncated header"));
+        }
+        let word = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+        let (width, height, tag) = (word(8), word(12), word(16));
+        let param = f32::from_bits(word(20));
+        if width == 0 || height == 0 || width > MAX_FILM_SIDE || height > MAX_FILM_SIDE {
+            return Err(bad(&format!("size {width}x{height}")));
+        }
+        let filter = match tag {
+            0 => Filter::Box,
+            1 => Filter::Tent { radius: param },
+            2 => Filter::Gaussian { stddev: param },
+            _ => return Err(bad(&format!("unknown filter tag {tag}"))),
+        };
+        let pixels = width as usize * height as usize;
+        if bytes.len() != FILM_HEADER + pixels * 56 {
+            return Err(bad(&format!("{} bytes for a {width}x{height} film", bytes.len())));
+        }
+        let sums = bytes[FILM_HEADER..]
+            .chunks_exact(56)
+            .map(|p| {
+                let mut s = [0.0f64; 7];
+                for (c, v) in s.iter_mut().zip(p.chunks_exact(8)) {
+                    let mut b = [0u8; 8];
+                    b.copy_from_slice(v);
+                    *c = f64::from_le_bytes(b);
+                }
+                s
+            })
+            .collect();
+        Ok(Film { width, height, filter, sums })
     }
 
     /// The developed image (weighted means), row-major from the top-left pixel.
@@ -448,6 +535,51 @@ mod tests {
         // The sample near the tile border also lands in pixel 2 (right tile).
         assert!(img.data[2].x > 0.0);
         assert_eq!(img.data[2], Rgb::ONE);
+    }
+
+    /// A film with distinct, non-trivial sums in every pixel (a Gaussian filter spreads each
+    /// sample over its neighbours).
+    fn splatted_film(seed: u64) -> Film {
+        let spec = FilmSpec { width: 5, height: 3, filter: Filter::Gaussian { stddev: 0.5 } };
+        let mut film = Film::new(&spec);
+        let mut tile = TileBuffer::new(0, 0, 5, 3, &spec.filter);
+        let mut s = crate::sampler::Sampler::for_pixel_sample(seed, 0, 0);
+        for _ in 0..40 {
+            let pos = Vec2::new(s.next_1d() * 5.0, s.next_1d() * 3.0);
+            tile.add(&spec.filter, pos, Rgb::new(s.next_1d(), 10.0 * s.next_1d(), 0.1 * s.next_1d()));
+        }
+        film.merge(&tile);
+        film
+    }
+
+    #[test]
+    fn film_bytes_round_trip_bit_for_bit() {
+        let film = splatted_film(1);
+        let back = Film::from_bytes(&film.to_bytes()).unwrap();
+        assert_eq!(back.sums.len(), film.sums.len());
+        for (a, b) in back.sums.iter().zip(&film.sums) {
+            for (x, y) in a.iter().zip(b) {
+                assert_eq!(x.to_bits(), y.to_bits());
+            }
+        }
+        assert_eq!(back.filter, film.filter);
+        let bytes = film.to_bytes();
+        assert!(Film::from_bytes(&bytes[..bytes.len() - 1]).is_err());
+        assert!(Film::from_bytes(b"PGCACHE\0rest-of-a-cache-file").is_err());
+    }
+
+    #[test]
+    fn merging_films_adds_their_sums_in_order() {
+        let (a, b) = (splatted_film(1), splatted_film(2));
+        let mut merged = a.clone();
+        merged.merge_film(&b).unwrap();
+        for ((m, x), y) in merged.sums.iter().zip(&a.sums).zip(&b.sums) {
+            for c in 0..7 {
+                assert_eq!(m[c].to_bits(), (x[c] + y[c]).to_bits());
+            }
+        }
+        let other = Film::new(&FilmSpec { width: 4, height: 3, filter: Filter::Box });
+        assert!(merged.merge_film(&other).is_err());
     }
 
     #[test]

@@ -3,6 +3,18 @@
 //! The driver renders whole passes over the image: in each pass every pixel takes the next
 //! `spp_per_pass` samples of its own deterministic streams; tiles are rendered in parallel and
 //! merged in a fixed order, so the image depends only on scene, sample count and seed.
+//!
+//! # Summation order (the merge rule)
+//!
+//! A pass sums its tiles, in tile order, into a film of its own that starts at zero, and the
+//! image is the sum of the pass films in pass order ([`merge_pass`]). A pass therefore depends
+//! only on its sample range: rendered on its own ([`render_film`] with
+//! [`RenderSettings::first_sample`]) it gives the same film bit for bit, and merging such films
+//! in pass order from a zero film gives the image of one local render. This is what
+//! `pathguide.distributed` relies on: its chunks are the local render's passes
+//! ([`sample_passes`]). Before, tiles were added to the image directly; with the box filter the
+//! images are unchanged, with wider filters they differ in the last bits (pixels near a tile
+//! border sum the same values in another order).
 
 pub mod guided;
 pub mod path;
@@ -19,7 +31,7 @@ use std::time::{Duration, Instant};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::film::{Film, Image, TileBuffer};
+use crate::film::{Film, FilmSpec, Image, TileBuffer};
 use crate::math::Vec2;
 use crate::sampler::Sampler;
 use crate::scene::properties::Properties;
@@ -251,11 +263,23 @@ pub struct RenderSettings {
     pub load_guiding: Option<PathBuf>,
     /// Guided integrators: write the trained field to this file.
     pub save_guiding: Option<PathBuf>,
+    /// The index of every pixel's first sample: the render draws the random streams of sample
+    /// indices `first_sample..first_sample + spp`, exactly those that range would draw in a
+    /// render from 0 (a chunk of a distributed render). Not for `ppg`.
+    pub first_sample: u64,
 }
 
 impl Default for RenderSettings {
     fn default() -> Self {
-        RenderSettings { spp: 1, time_budget: None, seed: 0, spp_per_pass: 0, load_guiding: None, save_guiding: None }
+        RenderSettings {
+            spp: 1,
+            time_budget: None,
+            seed: 0,
+            spp_per_pass: 0,
+            load_guiding: None,
+            save_guiding: None,
+            first_sample: 0,
+        }
     }
 }
 
@@ -294,6 +318,8 @@ pub struct Snapshot<'a> {
     pub image: &'a Image,
     /// Whether `image` will be discarded (an earlier `ppg` iteration).
     pub training: bool,
+    /// The sums `image` was developed from.
+    pub film: &'a Film,
 }
 
 /// Receives snapshots; the time it takes is not counted in the render's budget or times.
@@ -337,6 +363,9 @@ pub fn render_observed(
     if let Integrator::Ppg(p) = integrator {
         if settings.load_guiding.is_some() || settings.save_guiding.is_some() {
             return Err(Error::msg("ppg learns while it renders: --save-guiding and --load-guiding do not apply"));
+        }
+        if settings.first_sample != 0 {
+            return Err(Error::msg("ppg learns while it renders: it cannot render a range of samples alone"));
         }
         return ppg::render::render(scene, p, settings, progress, observer);
     }
@@ -387,14 +416,8 @@ pub fn render_observed(
     let mut passes = Vec::new();
     let mut snapshots = Snapshots::new(observer);
     let target_spp = settings.spp;
-    let mut pass_spp = if settings.spp_per_pass > 0 {
-        settings.spp_per_pass
-    } else if settings.time_budget.is_some() {
-        1
-    } else {
-        // About 32 progress steps, at least one sample each.
-        (target_spp / 32).max(1)
-    };
+    let mut pass_spp =
+        if settings.time_budget.is_some() && settings.spp_per_pass == 0 { 1 } else { pass_spp(settings) };
     loop {
         let this_pass = match settings.time_budget {
             None => pass_spp.min(target_spp - done_spp),
@@ -405,15 +428,13 @@ pub fn render_observed(
             scene,
             &tiles,
             settings.seed,
-            done_spp as u64..(done_spp + this_pass) as u64,
+            settings.first_sample + done_spp as u64..settings.first_sample + (done_spp + this_pass) as u64,
             &nonfinite,
             Box::<guiding::ProductTerms>::default,
             |pos, sampler, scratch| integrator.sample(scene, state.as_ref(), pos, sampler, scratch),
         );
         check_cancel(&cancel)?;
-        for (b, _) in &buffers {
-            film.merge(b);
-        }
+        merge_pass(&mut film, &buffers);
         done_spp += this_pass;
         let elapsed = clock.seconds();
         passes.push((elapsed, done_spp));
@@ -449,6 +470,84 @@ pub fn render_observed(
         training_passes,
         passes,
     })
+}
+
+/// Samples per pixel of a pass of the main driver in sample-count mode: `spp_per_pass`, or about
+/// 32 progress steps of at least one sample.
+fn pass_spp(settings: &RenderSettings) -> u32 {
+    if settings.spp_per_pass > 0 {
+        settings.spp_per_pass
+    } else {
+        (settings.spp / 32).max(1)
+    }
+}
+
+/// The sample ranges of the passes a sample-count render of `settings` (from sample 0) sums in
+/// order: the chunks a distributed render renders apart and merges (see the module docs). For a
+/// `guided` render from a loaded cache they are its passes too; learning `guided` and `ppg` have
+/// no such ranges (their passes depend on what they learnt before) and give an error.
+pub fn sample_passes(scene: &Scene, integrator: &Integrator, settings: &RenderSettings) -> Result<Vec<(u64, u64)>> {
+    if settings.time_budget.is_some() {
+        return Err(Error::msg("a time budget has no fixed passes: give a sample count"));
+    }
+    if settings.spp == 0 {
+        return Err(Error::msg("spp must be at least 1"));
+    }
+    let step = match integrator {
+        Integrator::Ppg(_) => {
+            return Err(Error::msg("ppg learns while it renders: its samples cannot be rendered apart"));
+        }
+        Integrator::Guided(GuidedSettings { kind: GuideKind::Guided, .. }) => {
+            if settings.load_guiding.is_none() {
+                return Err(Error::msg(
+                    "guided learns while it renders: render its samples apart only from a loaded cache (load_guiding)",
+                ));
+            }
+            guided::online::pass_spp(scene, settings)
+        }
+        _ => pass_spp(settings),
+    } as u64;
+    let spp = settings.spp as u64;
+    Ok((0..spp.div_ceil(step)).map(|k| (k * step, ((k + 1) * step).min(spp))).collect())
+}
+
+/// [`render`], also returning the film the image was developed from (its exact sums, for
+/// merging with other films: see the module docs). Not for `ppg`, nor for a learning `guided`
+/// render, whose image combines several films.
+pub fn render_film(
+    scene: &Scene,
+    integrator: &Integrator,
+    settings: &RenderSettings,
+    progress: &(dyn Fn(f64) + Sync),
+) -> Result<(RenderOutput, Film)> {
+    let single_film = match integrator {
+        Integrator::Ppg(_) => false,
+        Integrator::Guided(GuidedSettings { kind: GuideKind::Guided, .. }) => settings.load_guiding.is_some(),
+        _ => true,
+    };
+    if !single_film {
+        return Err(Error::msg(format!(
+            "{} learns while it renders: its image is not the sum of one film (use a loaded cache)",
+            integrator.name()
+        )));
+    }
+    // The last pass is always offered: its film is the render's.
+    let mut last: Option<Film> = None;
+    let mut keep = |s: &Snapshot| last = Some(s.film.clone());
+    let out = render_observed(scene, integrator, settings, progress, Some(&mut keep))?;
+    let film = last.ok_or_else(|| Error::msg("internal error: the render offered no film"))?;
+    Ok((out, film))
+}
+
+/// Add a pass's tiles to `film` (see the module docs): the tiles are summed in order into a
+/// film of the pass, which is then added to `film`.
+pub(crate) fn merge_pass<L>(film: &mut Film, buffers: &[(TileBuffer, L)]) {
+    let mut pass = Film::new(&FilmSpec { width: film.width, height: film.height, filter: film.filter });
+    for (b, _) in buffers {
+        pass.merge(b);
+    }
+    // Same size by construction.
+    let _ = film.merge_film(&pass);
 }
 
 /// Wall-clock time of a render, without the time spent in observers.
@@ -502,7 +601,7 @@ impl<'a> Snapshots<'a> {
         let seconds = clock.seconds();
         clock.paused(|| {
             let image = film.develop();
-            observer(&Snapshot { seconds, spp, image: &image, training });
+            observer(&Snapshot { seconds, spp, image: &image, training, film });
         });
     }
 }
@@ -646,6 +745,107 @@ mod tests {
         let settings = RenderSettings { spp: 1 << 22, ..Default::default() };
         let (result, latency) = cancelled_render("ppg", &[], settings);
         assert_interrupted(result, latency, "ppg");
+    }
+
+    /// The bits of an image's values.
+    fn bits(image: &Image) -> Vec<u32> {
+        image.data.iter().flat_map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()]).collect()
+    }
+
+    /// A distributed render's chunks (the passes of [`sample_passes`], rendered apart from their
+    /// first sample, here in reverse order) merged in pass order give the local image and
+    /// variance bit for bit, with a Gaussian filter (whose tiles overlap), for `path` and for
+    /// `product` and `guided` from a loaded cache, with the automatic passes and with `chunks`.
+    #[test]
+    fn passes_rendered_apart_merge_into_the_local_image() {
+        let xml = SCENE.replace(r#"<rfilter type="box"/>"#, r#"<rfilter type="gaussian"/>"#);
+        let scene = Scene::load_from_str(&xml, Path::new("."), &[]).unwrap();
+        let dir = std::env::temp_dir().join(format!("pathguide-chunks-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let small: Options = [("passes", "1"), ("photons", "3000"), ("importons", "3000")]
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        for name in ["path", "product", "guided"] {
+            let options = if name == "path" { Vec::new() } else { small.clone() };
+            let integrator = Integrator::new(name, Some(&scene.integrator.props), &options).unwrap();
+            let cache = (name != "path").then(|| {
+                let file = dir.join(format!("{name}.pgc"));
+                let train = RenderSettings { spp: 4, seed: 1, save_guiding: Some(file.clone()), ..Default::default() };
+                render(&scene, &integrator, &train, &|_| ()).unwrap();
+                file
+            });
+            for spp_per_pass in [0, 4] {
+                let settings = RenderSettings {
+                    spp: 10,
+                    seed: 9,
+                    spp_per_pass,
+                    load_guiding: cache.clone(),
+                    ..Default::default()
+                };
+                let (local, local_film) = render_film(&scene, &integrator, &settings, &|_| ()).unwrap();
+                let plain = render(&scene, &integrator, &settings, &|_| ()).unwrap();
+                assert!(bits(&plain.image) == bits(&local.image), "{name}: render_film changed the image");
+                let passes = sample_passes(&scene, &integrator, &settings).unwrap();
+                // `guided` takes up to 64 samples per pixel a pass on its own at this size.
+                let automatic_guided = name == "guided" && spp_per_pass == 0;
+                assert_eq!(passes.len() == 1, automatic_guided, "{name}: {passes:?}");
+                assert_eq!(passes[0].0, 0);
+                assert_eq!(passes.last().unwrap().1, 10);
+                assert!(passes.windows(2).all(|w| w[0].1 == w[1].0 && w[0].0 < w[0].1), "{name}: {passes:?}");
+                let mut films: Vec<Film> = passes
+                    .iter()
+                    .rev()
+                    .map(|&(a, b)| {
+                        let chunk = RenderSettings {
+                            spp: (b - a) as u32,
+                            spp_per_pass: (b - a) as u32,
+                            first_sample: a,
+                            ..settings.clone()
+                        };
+                        render_film(&scene, &integrator, &chunk, &|_| ()).unwrap().1
+                    })
+                    .collect();
+                films.reverse();
+                let mut merged = Film::new(&scene.film);
+                for f in &films {
+                    merged.merge_film(f).unwrap();
+                }
+                let what = format!("{name}, spp_per_pass {spp_per_pass}");
+                assert!(merged.to_bytes() == local_film.to_bytes(), "{what}: sums differ");
+                assert!(bits(&merged.develop()) == bits(&local.image), "{what}: image differs");
+                assert!(bits(&merged.develop_variance()) == bits(&local.variance), "{what}: variance differs");
+                if films.len() >= 3 {
+                    // Merged in another order the f64 sums round differently somewhere.
+                    let mut reversed = Film::new(&scene.film);
+                    for f in films.iter().rev() {
+                        reversed.merge_film(f).unwrap();
+                    }
+                    assert!(reversed.to_bytes() != local_film.to_bytes(), "{what}: the order made no difference");
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn sample_passes_refuse_what_cannot_be_split() {
+        let scene = Scene::load_from_str(SCENE, Path::new("."), &[]).unwrap();
+        let none = Vec::new();
+        let ppg = Integrator::new("ppg", None, &none).unwrap();
+        let guided = Integrator::new("guided", None, &none).unwrap();
+        let settings = RenderSettings { spp: 8, ..Default::default() };
+        assert!(sample_passes(&scene, &ppg, &settings).is_err());
+        // Learning `guided` has no fixed passes; from a loaded cache it has.
+        assert!(sample_passes(&scene, &guided, &settings).is_err());
+        let loaded = RenderSettings { load_guiding: Some("x.pgc".into()), ..settings.clone() };
+        // 768 pixels: `guided`'s passes take 64 samples per pixel at most, so one pass.
+        assert_eq!(sample_passes(&scene, &guided, &loaded).unwrap(), vec![(0, 8)]);
+        let timed = RenderSettings { time_budget: Some(1.0), ..settings.clone() };
+        let path = Integrator::new("path", None, &none).unwrap();
+        assert!(sample_passes(&scene, &path, &timed).is_err());
+        // 8 spp in passes of at least one sample, about 32 steps: eight passes of one.
+        assert_eq!(sample_passes(&scene, &path, &settings).unwrap(), (0..8).map(|k| (k, k + 1)).collect::<Vec<_>>());
     }
 
     #[test]

@@ -107,7 +107,7 @@ use crate::geometry::{Ray, SurfaceInteraction};
 use crate::integrator::ppg::spp_schedule;
 use crate::integrator::trace::{trace, Found, NoTally, Scatter, ScatterSample, Strategy, Tally};
 use crate::integrator::{
-    check_cancel, render_pass, tiles, Cancel, Clock, Observer, RenderOutput, RenderSettings, Snapshots,
+    check_cancel, merge_pass, render_pass, tiles, Cancel, Clock, Observer, RenderOutput, RenderSettings, Snapshots,
 };
 use crate::math::{Vec2, Vec3};
 use crate::sampler::Sampler;
@@ -534,6 +534,16 @@ fn combine(iterations: &[Iteration], w: &[f64]) -> (Image, Image) {
     (image, variance)
 }
 
+/// Samples per pixel of a render pass: `rs.spp_per_pass` when set, else about
+/// [`PATHS_PER_PASS`] camera paths (1 to 64 per pixel).
+pub(crate) fn pass_spp(scene: &Scene, rs: &RenderSettings) -> u32 {
+    if rs.spp_per_pass > 0 {
+        return rs.spp_per_pass;
+    }
+    let pixels = (scene.film.width as u64 * scene.film.height as u64).max(1);
+    (PATHS_PER_PASS / pixels).clamp(1, 64) as u32
+}
+
 /// Render `scene` with `guided` (see the module docs). With `rs.load_guiding` the loaded field
 /// guides every sample and nothing is learnt.
 pub fn render(
@@ -582,7 +592,7 @@ pub fn render(
     let nonfinite = AtomicU64::new(0);
     let mut snapshots = Snapshots::new(observer);
     let pixels = (scene.film.width as u64 * scene.film.height as u64).max(1);
-    let pass_spp = (PATHS_PER_PASS / pixels).clamp(1, 64) as u32;
+    let pass_spp = pass_spp(scene, rs);
     // Without learning there is one iteration.
     let schedule = match (learning, rs.time_budget) {
         (false, None) => Some(vec![rs.spp]),
@@ -591,7 +601,7 @@ pub fn render(
     };
     let total_spp = rs.spp.max(1) as f64;
     let mut iterations: Vec<Iteration> = Vec::new();
-    let mut sample_index = 0u64;
+    let mut sample_index = rs.first_sample;
     let mut spp_done = 0u32;
     let mut passes = Vec::new();
     let (w, h) = (scene.film.width as f32, scene.film.height as f32);
@@ -638,9 +648,7 @@ pub fn render(
                 },
             );
             check_cancel(&cancel)?;
-            for (b, _) in &buffers {
-                film.merge(b);
-            }
+            merge_pass(&mut film, &buffers);
             let render_end = clock.seconds();
             sample_index += this as u64;
             spp += this;
