@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up and run pathguide's whole test suite (unit, chi-square, reference-image and CLI tests,
-# then the Python package's pytest suite in a virtual environment under target/pyenv).
+# then the Python package's pytest suite, distributed rendering on a local Ray cluster included, in a
+# virtual environment under target/pyenv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup-debian.sh --tests
@@ -14,7 +15,8 @@ if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c 'import sys' >/dev/nul
     rm -rf "$venv"
     python3 -m venv "$venv"
 fi
-"$venv/bin/python" -m pip install --quiet pytest numpy
+# ray: python/tests/test_distributed.py starts a two-node Ray cluster on this machine.
+"$venv/bin/python" -m pip install --quiet pytest numpy ray
 "$venv/bin/python" -m pip install --quiet --force-reinstall --no-deps .
 if [ -z "${PATHGUIDE_BIN:-}" ] && [ -x target/debug/pathguide ]; then
     export PATHGUIDE_BIN="$PWD/target/debug/pathguide"

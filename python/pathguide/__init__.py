@@ -27,6 +27,17 @@ Query the learnt distribution::
     pdfs = field.pdf(position, normal, directions)          # (N,) per steradian
     dirs, pdfs = field.sample(position, normal, 1000, seed=0)
 
+Render across the machines of a Ray cluster (``pip install ray``; see ``docs/DISTRIBUTED.md``):
+the guiding is trained once on a worker, the cache and the scene folder are shipped through Ray's
+object store, disjoint sample ranges are rendered as Ray tasks and merged in the order a local
+render sums its passes, so the image is the local one bit for bit::
+
+    import pathguide.distributed
+    result = pathguide.distributed.render(scene, integrator="product", spp=256, seed=1)
+    local = pathguide.render(scene, integrator="product", spp=256, seed=1,
+                             load_guiding="cache.pgc")   # the cache it used (save_guiding=)
+    # render(..., chunks=N) sums N passes as distributed.render(..., chunks=N) merges N chunks.
+
 Renders release the GIL and stop on Ctrl-C (``KeyboardInterrupt``). Errors of the renderer raise
 :class:`PathguideError` with its one-line message naming the file and line.
 """

@@ -42,6 +42,10 @@ class Scene:
     def integrator(self) -> str: ...
     @property
     def load_seconds(self) -> float: ...
+    @property
+    def defines(self) -> Dict[str, str]: ...
+    @property
+    def resolution(self) -> Optional[Tuple[int, int]]: ...
 
 class RenderResult:
     """The result of :func:`render`."""
@@ -87,8 +91,36 @@ def render(
     threads: Optional[int] = None,
     load_guiding: Optional[PathLike] = None,
     save_guiding: Optional[PathLike] = None,
+    chunks: Optional[int] = None,
     **options: OptionValue,
 ) -> RenderResult: ...
+
+# Internals of pathguide.distributed.
+def _sample_passes(
+    scene: Union[Scene, PathLike],
+    integrator: Optional[str],
+    spp: Optional[int],
+    chunks: Optional[int] = None,
+    load_guiding: Optional[PathLike] = None,
+    **options: OptionValue,
+) -> List[Tuple[int, int]]: ...
+def _render_chunk(
+    scene: Union[Scene, PathLike],
+    integrator: Optional[str],
+    first: int,
+    spp: int,
+    seed: int = 0,
+    threads: Optional[int] = None,
+    load_guiding: Optional[PathLike] = None,
+    **options: OptionValue,
+) -> Tuple[bytes, Dict[str, Any]]: ...
+
+class _FilmSum:
+    def __init__(self) -> None: ...
+    def add(self, film: bytes) -> None: ...
+    @property
+    def merged(self) -> int: ...
+    def result(self, stats: Dict[str, Any], spp: int) -> RenderResult: ...
 def train(
     scene: Union[Scene, PathLike],
     integrator: Optional[str] = "product",

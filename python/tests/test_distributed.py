@@ -292,3 +292,19 @@ def test_what_cannot_be_distributed_is_refused(cluster):
         distributed.render(CBOX, integrator="ppg", spp=4)
     with pytest.raises(distributed.DistributedError, match="no such scene file"):
         distributed.render(REPO / "no-such-scene.xml", integrator="path", spp=4)
+
+
+def test_local_chunks_split_the_samples_into_passes(cbox):
+    """``render(chunks=N)``: passes of ceil(spp / N) samples, the ranges ``_sample_passes`` gives."""
+    from pathguide import _native
+
+    assert _native._sample_passes(cbox, "path", 10, chunks=4) == [(0, 3), (3, 6), (6, 9), (9, 10)]
+    assert _native._sample_passes(cbox, "path", 64) == [(k, k + 2) for k in range(0, 64, 2)]
+    with pytest.raises(ValueError, match="chunks"):
+        pathguide.render(cbox, integrator="path", time=1.0, chunks=2)
+    with pytest.raises(ValueError, match="chunks"):
+        pathguide.render(cbox, integrator="path", spp=4, chunks=0)
+    with pytest.raises(pathguide.PathguideError, match="learns while it renders"):
+        _native._sample_passes(cbox, "guided", 8)
+    r = pathguide.render(cbox, integrator="path", spp=10, chunks=4)
+    assert [p["spp"] for p in r.stats["passes"]] == [3, 6, 9, 10]
