@@ -664,3 +664,24 @@ fn product_rings_matches_mitsuba() {
 fn guided_rings_matches_mitsuba() {
     full_check_guided("rings");
 }
+
+/// scenes/blend-normalmap: a `blendbsdf` sphere (rough gold and diffuse blue, a checkerboard
+/// weight) on a `normalmap` rough-plastic floor: the two adapters against Mitsuba 3.9.1.
+#[test]
+fn blend_normalmap_matches_mitsuba() {
+    full_check("blend-normalmap", "path", 256, 8);
+}
+
+/// At 4 × [`GUIDED_SPP`] (the image is a third of the others' size, so the cost is alike): at 32
+/// spp the block test's own variance estimate misses the tail of the blend's gold reflections
+/// (seed 7 failed one block at p = 8.3e-6 against 1.3e-5, seeds 8 and 9 passed, and 128 spp with
+/// seed 10 passed, with the image mean within 0.2 %).
+#[test]
+fn product_blend_normalmap_matches_mitsuba() {
+    full_check("blend-normalmap", "product", 4 * GUIDED_SPP, 8);
+}
+
+#[test]
+fn guided_blend_normalmap_matches_mitsuba() {
+    full_check_guided("blend-normalmap");
+}

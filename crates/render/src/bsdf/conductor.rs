@@ -11,7 +11,7 @@
 
 use crate::bsdf::fresnel::fresnel_conductor;
 use crate::bsdf::ior::{conductor_preset, conductor_preset_names};
-use crate::bsdf::{flags, reflectance_texture, BsdfSample};
+use crate::bsdf::{flags, reflectance_texture, Bsdf, BsdfModel, BsdfSample, Sides, TransportMode};
 use crate::error::Result;
 use crate::math::{reflect_local, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -88,5 +88,45 @@ impl Conductor {
         }
         let weight = self.specular_reflectance.eval(uv) * self.ior.fresnel(uv, wi.z);
         Some(BsdfSample { wo: reflect_local(wi), pdf: 1.0, eta: 1.0, lobe: flags::DELTA_REFLECTION, weight })
+    }
+}
+
+impl BsdfModel for Conductor {
+    #[inline]
+    fn flags(&self) -> u32 {
+        Conductor::flags(self)
+    }
+    #[inline]
+    fn sample(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, _u1: f32, _u2: Vec2) -> Option<BsdfSample> {
+        Conductor::sample(self, uv, wi)
+    }
+    #[inline]
+    fn eval(&self, _mode: TransportMode, _uv: Vec2, _wi: Vec3, _wo: Vec3) -> Rgb {
+        Rgb::ZERO
+    }
+    #[inline]
+    fn pdf(&self, _mode: TransportMode, _uv: Vec2, _wi: Vec3, _wo: Vec3) -> f32 {
+        0.0
+    }
+    #[inline]
+    fn eval_pdf(&self, _mode: TransportMode, _uv: Vec2, _wi: Vec3, _wo: Vec3) -> (Rgb, f32) {
+        (Rgb::ZERO, 0.0)
+    }
+    fn sides(&self) -> Sides<'_> {
+        Sides::One
+    }
+    // A delta lobe: the smoothest there is.
+    #[inline]
+    fn specular_roughness(&self, _uv: Vec2, _wi: Vec3) -> f32 {
+        0.0
+    }
+    fn anisotropic(&self) -> bool {
+        false
+    }
+    fn textured_roughness(&self) -> Option<&Texture> {
+        None
+    }
+    fn with_roughness(&self, _side: usize, _alpha: f32) -> Bsdf {
+        self.clone().into()
     }
 }

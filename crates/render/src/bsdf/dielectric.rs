@@ -14,7 +14,7 @@
 
 use crate::bsdf::fresnel::{fresnel_dielectric, refract_local};
 use crate::bsdf::ior::lookup_ior;
-use crate::bsdf::{flags, reflectance_texture_opt, BsdfSample, TransportMode};
+use crate::bsdf::{flags, reflectance_texture_opt, Bsdf, BsdfModel, BsdfSample, Sides, TransportMode};
 use crate::error::Result;
 use crate::math::{reflect_local, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -73,5 +73,45 @@ impl Dielectric {
             let wo = refract_local(wi, cos_theta_t, eta_ti);
             Some(BsdfSample { wo, pdf: 1.0 - r_i, eta: eta_it, lobe: flags::DELTA_TRANSMISSION, weight })
         }
+    }
+}
+
+impl BsdfModel for Dielectric {
+    #[inline]
+    fn flags(&self) -> u32 {
+        Dielectric::flags(self)
+    }
+    #[inline]
+    fn sample(&self, mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, _u2: Vec2) -> Option<BsdfSample> {
+        Dielectric::sample(self, mode, uv, wi, u1)
+    }
+    #[inline]
+    fn eval(&self, _mode: TransportMode, _uv: Vec2, _wi: Vec3, _wo: Vec3) -> Rgb {
+        Rgb::ZERO
+    }
+    #[inline]
+    fn pdf(&self, _mode: TransportMode, _uv: Vec2, _wi: Vec3, _wo: Vec3) -> f32 {
+        0.0
+    }
+    #[inline]
+    fn eval_pdf(&self, _mode: TransportMode, _uv: Vec2, _wi: Vec3, _wo: Vec3) -> (Rgb, f32) {
+        (Rgb::ZERO, 0.0)
+    }
+    fn sides(&self) -> Sides<'_> {
+        Sides::One
+    }
+    // A delta lobe: the smoothest there is.
+    #[inline]
+    fn specular_roughness(&self, _uv: Vec2, _wi: Vec3) -> f32 {
+        0.0
+    }
+    fn anisotropic(&self) -> bool {
+        false
+    }
+    fn textured_roughness(&self) -> Option<&Texture> {
+        None
+    }
+    fn with_roughness(&self, _side: usize, _alpha: f32) -> Bsdf {
+        self.clone().into()
     }
 }

@@ -5,8 +5,10 @@
 //! other direction; `eval` returns f(wi, wo)·|cos θo|; `sample` returns that divided by the pdf.
 //!
 //! Families (Mitsuba 3 plugins, RGB mode): `diffuse`, `conductor`, `roughconductor`, `plastic`,
-//! `roughplastic`, `dielectric`, `roughdielectric`, `thindielectric`, `twosided`. Each family's
-//! file documents its parameters and defaults.
+//! `roughplastic`, `dielectric`, `roughdielectric`, `thindielectric`, and the adapters
+//! `twosided`, `blendbsdf`, `normalmap`. Each family's file documents its parameters and
+//! defaults and implements [`BsdfModel`]; the `bsdfs!` list at the end of this file registers
+//! it (docs/ARCHITECTURE.md, "Adding a BSDF").
 //!
 //! Delta lobes: `sample` returns `pdf` = the discrete probability of choosing the lobe and `lobe`
 //! one of the `DELTA_*` bits; `eval` and `pdf` never include delta lobes. Every routine returns
@@ -17,17 +19,18 @@
 //! - `roughdielectric` with `sample_visible = false`: the sample weight is the exact eval / pdf
 //!   (Mitsuba's omits the ratio of the unwidened to the widened D);
 //! - `thindielectric`'s straight-through lobe is `DELTA_TRANSMISSION` (Mitsuba: `Null`);
-//! - Mitsuba's `BackSide`, `Anisotropic` and `NonSymmetric` flags are not represented;
+//! - Mitsuba's `BackSide`, `Anisotropic`, `NonSymmetric` and `NormalMapped` flags are not
+//!   represented;
 //! - erf / erfinv (Beckmann visible-normal sampling) are our own f32 fits (≈1e-7);
 //! - the same densities are computed in better-conditioned forms (equal but for f32 rounding):
 //!   `roughdielectric`'s reflection pdf with visible-normal sampling as D G1(wi) / (4 |cos θi|),
 //!   as Mitsuba's `roughconductor` writes it, instead of with the ratio |wi·m| / |wo·m| = 1 of
 //!   Mitsuba's `roughdielectric`; `plastic` and `roughplastic` compute the diffuse lobe's
-//!   selection probability as its own ratio instead of 1 − P(specular).
-//!
-//! INTERFACE CONTRACT — filled in by the BSDF work; the signatures below are used by the loader
-//! and the integrators and must not change without updating them.
+//!   selection probability as its own ratio instead of 1 − P(specular);
+//! - `blendbsdf` sampling a delta lobe of one component reports that lobe's probability times
+//!   its selection probability (Mitsuba adds the other component's smooth density to it).
 
+pub mod blendbsdf;
 pub mod conductor;
 #[cfg(test)]
 mod consistency_tests;
@@ -36,6 +39,7 @@ pub mod diffuse;
 pub mod fresnel;
 pub mod ior;
 pub mod microfacet;
+pub mod normalmap;
 pub mod plastic;
 pub mod roughconductor;
 pub mod roughdielectric;
@@ -51,9 +55,11 @@ use crate::scene::properties::Properties;
 use crate::spectrum::{is_finite, Rgb};
 use crate::texture::Texture;
 
+pub use blendbsdf::BlendBsdf;
 pub use conductor::Conductor;
 pub use dielectric::Dielectric;
 pub use diffuse::Diffuse;
+pub use normalmap::NormalMap;
 pub use plastic::Plastic;
 pub use roughconductor::RoughConductor;
 pub use roughdielectric::RoughDielectric;
@@ -108,51 +114,73 @@ pub struct BsdfSample {
     pub weight: Rgb,
 }
 
-/// A BSDF.
-#[derive(Clone, Debug)]
-pub enum Bsdf {
-    /// Absorbs everything (not a Mitsuba plugin; a placeholder).
-    Black,
-    /// `diffuse`.
-    Diffuse(Diffuse),
-    /// `conductor`.
-    Conductor(Conductor),
-    /// `roughconductor`.
-    RoughConductor(RoughConductor),
-    /// `plastic`.
-    Plastic(Plastic),
-    /// `roughplastic`.
-    RoughPlastic(RoughPlastic),
-    /// `dielectric`.
-    Dielectric(Dielectric),
-    /// `roughdielectric`.
-    RoughDielectric(RoughDielectric),
-    /// `thindielectric`.
-    ThinDielectric(ThinDielectric),
-    /// `twosided`.
-    TwoSided(TwoSided),
+/// How the guided integrators' lobe tables (`integrator::guided::lobes`) see a BSDF's sides.
+#[derive(Clone, Copy, Debug)]
+pub enum Sides<'a> {
+    /// The BSDF itself answers from the front and is black from the back (one-sided), or it
+    /// mixes its parts in a way a side split does not capture (the table is fitted to it whole).
+    One,
+    /// `twosided` with one nested BSDF: it answers both sides, mirrored.
+    Mirrored(&'a Bsdf),
+    /// `twosided` with a front and a distinct back.
+    Distinct(&'a Bsdf, &'a Bsdf),
+    /// Its lobes move over the surface in a way one table per side cannot follow (`normalmap`):
+    /// no table; product guiding then uses the radiance field alone (unbiased, more variance).
+    Untabulated,
+}
+
+/// One BSDF family: the scattering routines the integrators call and what the guiding needs
+/// to know of its lobes. Every method is required (no defaults), so a new family that forgets
+/// one does not compile. Directions are in the local shading frame (module docs).
+pub trait BsdfModel {
+    /// Union of the lobe flags ([`flags`]).
+    fn flags(&self) -> u32;
+
+    /// Sample `wo` given `wi`; `u1` chooses a lobe, `u2` the direction within it.
+    fn sample(&self, mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, u2: Vec2) -> Option<BsdfSample>;
+
+    /// f(wi, wo)·|cos θo| (smooth lobes only).
+    fn eval(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> Rgb;
+
+    /// The pdf with which `sample` produces `wo` (smooth lobes only).
+    fn pdf(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> f32;
+
+    /// `eval` and `pdf` together.
+    fn eval_pdf(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> (Rgb, f32);
+
+    /// How the lobe tables see its sides (see [`Sides`]).
+    fn sides(&self) -> Sides<'_>;
+
+    /// The smallest microfacet roughness (alpha) at `uv` of a lobe with no diffuse part, 0 for
+    /// delta lobes, or infinity for diffuse or mixed lobes (guiding always helps a diffuse
+    /// part). The guided integrators do not guide below a threshold of it.
+    fn specular_roughness(&self, uv: Vec2, wi: Vec3) -> f32;
+
+    /// Whether the front side's lobes depend on the azimuth of `wi` (anisotropic roughness):
+    /// its lobe table then gets φ bins.
+    fn anisotropic(&self) -> bool;
+
+    /// The roughness texture of its glossy lobe when it varies over the surface and a lobe
+    /// table can follow it with rows of constant roughness ([`BsdfModel::with_roughness`]).
+    fn textured_roughness(&self) -> Option<&Texture>;
+
+    /// This BSDF with the roughness of side `side` (0 front, 1 back) replaced by the constant
+    /// `alpha`: the material a roughness row of its lobe table is fitted for. BSDFs without a
+    /// [`BsdfModel::textured_roughness`] return themselves.
+    fn with_roughness(&self, side: usize, alpha: f32) -> Bsdf;
 }
 
 impl Bsdf {
     /// Build from a `<bsdf type="...">` element's properties (nested BSDFs are in `props.bsdfs()`).
     pub fn from_props(props: &Properties) -> Result<Bsdf> {
-        Ok(match props.plugin.as_str() {
-            "diffuse" => Bsdf::Diffuse(Diffuse::from_props(props)?),
-            "conductor" => Bsdf::Conductor(Conductor::from_props(props)?),
-            "roughconductor" => Bsdf::RoughConductor(RoughConductor::from_props(props)?),
-            "plastic" => Bsdf::Plastic(Plastic::from_props(props)?),
-            "roughplastic" => Bsdf::RoughPlastic(RoughPlastic::from_props(props)?),
-            "dielectric" => Bsdf::Dielectric(Dielectric::from_props(props)?),
-            "roughdielectric" => Bsdf::RoughDielectric(RoughDielectric::from_props(props)?),
-            "thindielectric" => Bsdf::ThinDielectric(ThinDielectric::from_props(props)?),
-            "twosided" => Bsdf::TwoSided(TwoSided::from_props(props)?),
-            other => {
-                return Err(props.plugin_error(format!(
-                    "unsupported BSDF plugin '{other}' (supported: diffuse, conductor, roughconductor, plastic, \
-                     roughplastic, dielectric, roughdielectric, thindielectric, twosided)"
-                )))
-            }
-        })
+        match Bsdf::from_plugin(props) {
+            Some(b) => b,
+            None => Err(props.plugin_error(format!(
+                "unsupported BSDF plugin '{}' (supported: {})",
+                props.plugin,
+                Bsdf::PLUGINS.join(", ")
+            ))),
+        }
     }
 
     /// Mitsuba's default BSDF for shapes without one: `diffuse` with reflectance 0.5.
@@ -161,19 +189,9 @@ impl Bsdf {
     }
 
     /// Union of the lobe flags.
+    #[inline]
     pub fn flags(&self) -> u32 {
-        match self {
-            Bsdf::Black => 0,
-            Bsdf::Diffuse(b) => b.flags(),
-            Bsdf::Conductor(b) => b.flags(),
-            Bsdf::RoughConductor(b) => b.flags(),
-            Bsdf::Plastic(b) => b.flags(),
-            Bsdf::RoughPlastic(b) => b.flags(),
-            Bsdf::Dielectric(b) => b.flags(),
-            Bsdf::RoughDielectric(b) => b.flags(),
-            Bsdf::ThinDielectric(b) => b.flags(),
-            Bsdf::TwoSided(b) => b.flags(),
-        }
+        BsdfModel::flags(self)
     }
 
     /// True if every lobe is a Dirac delta (no MIS, no NEE).
@@ -182,49 +200,25 @@ impl Bsdf {
         f & flags::SMOOTH == 0 && f & flags::DELTA != 0
     }
 
-    /// Sample `wo` given `wi`; `u1` chooses a lobe, `u2` the direction within it.
+    /// Sample `wo` given `wi`; `u1` chooses a lobe, `u2` the direction within it. `None` for
+    /// an invalid (non-finite or zero-pdf) sample.
+    #[inline]
     pub fn sample(&self, mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, u2: Vec2) -> Option<BsdfSample> {
-        let s = match self {
-            Bsdf::Black => None,
-            Bsdf::Diffuse(b) => b.sample(uv, wi, u2),
-            Bsdf::Conductor(b) => b.sample(uv, wi),
-            Bsdf::RoughConductor(b) => b.sample(uv, wi, u2),
-            Bsdf::Plastic(b) => b.sample(uv, wi, u1, u2),
-            Bsdf::RoughPlastic(b) => b.sample(uv, wi, u1, u2),
-            Bsdf::Dielectric(b) => b.sample(mode, uv, wi, u1),
-            Bsdf::RoughDielectric(b) => b.sample(mode, uv, wi, u1, u2),
-            Bsdf::ThinDielectric(b) => b.sample(uv, wi, u1),
-            Bsdf::TwoSided(b) => b.sample(mode, uv, wi, u1, u2),
-        }?;
+        let s = BsdfModel::sample(self, mode, uv, wi, u1, u2)?;
         let ok = s.pdf > 0.0 && s.pdf.is_finite() && is_finite(s.weight) && s.wo.is_finite() && s.eta.is_finite();
         ok.then_some(s)
     }
 
-    /// f(wi, wo)·|cos θo| (smooth lobes only).
+    /// f(wi, wo)·|cos θo| (smooth lobes only), finite and non-negative.
+    #[inline]
     pub fn eval(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> Rgb {
-        let v = match self {
-            Bsdf::Black | Bsdf::Conductor(_) | Bsdf::Dielectric(_) | Bsdf::ThinDielectric(_) => return Rgb::ZERO,
-            Bsdf::Diffuse(b) => b.eval(uv, wi, wo),
-            Bsdf::RoughConductor(b) => b.eval(uv, wi, wo),
-            Bsdf::Plastic(b) => b.eval(uv, wi, wo),
-            Bsdf::RoughPlastic(b) => b.eval(uv, wi, wo),
-            Bsdf::RoughDielectric(b) => b.eval(mode, uv, wi, wo),
-            Bsdf::TwoSided(b) => b.eval(mode, uv, wi, wo),
-        };
-        finite_or_zero(v)
+        finite_or_zero(BsdfModel::eval(self, mode, uv, wi, wo))
     }
 
-    /// The pdf with which `sample` produces `wo` (smooth lobes only).
+    /// The pdf with which `sample` produces `wo` (smooth lobes only), finite and non-negative.
+    #[inline]
     pub fn pdf(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> f32 {
-        let p = match self {
-            Bsdf::Black | Bsdf::Conductor(_) | Bsdf::Dielectric(_) | Bsdf::ThinDielectric(_) => return 0.0,
-            Bsdf::Diffuse(b) => b.pdf(wi, wo),
-            Bsdf::RoughConductor(b) => b.pdf(uv, wi, wo),
-            Bsdf::Plastic(b) => b.pdf(wi, wo),
-            Bsdf::RoughPlastic(b) => b.pdf(wi, wo),
-            Bsdf::RoughDielectric(b) => b.pdf(uv, wi, wo),
-            Bsdf::TwoSided(b) => b.pdf(mode, uv, wi, wo),
-        };
+        let p = BsdfModel::pdf(self, mode, uv, wi, wo);
         if p.is_finite() && p > 0.0 {
             p
         } else {
@@ -233,18 +227,9 @@ impl Bsdf {
     }
 
     /// `eval` and `pdf` together.
+    #[inline]
     pub fn eval_pdf(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> (Rgb, f32) {
-        let (v, p) = match self {
-            Bsdf::Black | Bsdf::Conductor(_) | Bsdf::Dielectric(_) | Bsdf::ThinDielectric(_) => {
-                return (Rgb::ZERO, 0.0)
-            }
-            Bsdf::Diffuse(b) => (b.eval(uv, wi, wo), b.pdf(wi, wo)),
-            Bsdf::RoughConductor(b) => b.eval_pdf(uv, wi, wo),
-            Bsdf::Plastic(b) => b.eval_pdf(uv, wi, wo),
-            Bsdf::RoughPlastic(b) => b.eval_pdf(uv, wi, wo),
-            Bsdf::RoughDielectric(b) => b.eval_pdf(mode, uv, wi, wo),
-            Bsdf::TwoSided(b) => b.eval_pdf(mode, uv, wi, wo),
-        };
+        let (v, p) = BsdfModel::eval_pdf(self, mode, uv, wi, wo);
         (finite_or_zero(v), if p.is_finite() && p > 0.0 { p } else { 0.0 })
     }
 }
@@ -275,4 +260,100 @@ fn finite_or_zero(v: Rgb) -> Rgb {
     } else {
         Rgb::ZERO
     }
+}
+
+/// Generates [`Bsdf`] (one variant per family), its plugin table and its [`BsdfModel`]
+/// dispatch (one exhaustive `match` per method) from the registration list below.
+macro_rules! bsdfs {
+    ($($(#[$doc:meta])* $plugin:literal => $variant:ident($ty:ty),)*) => {
+        /// A BSDF: one variant per registered family (enum dispatch, no virtual calls).
+        #[derive(Clone, Debug)]
+        pub enum Bsdf {
+            $($(#[$doc])* $variant($ty),)*
+        }
+
+        impl Bsdf {
+            /// The registered plugin names.
+            pub const PLUGINS: &'static [&'static str] = &[$($plugin),*];
+
+            /// The family registered as `props.plugin`, built from `props`; `None` if none is.
+            fn from_plugin(props: &Properties) -> Option<Result<Bsdf>> {
+                match props.plugin.as_str() {
+                    $($plugin => Some(<$ty>::from_props(props).map(Bsdf::$variant)),)*
+                    _ => None,
+                }
+            }
+        }
+
+        $(impl From<$ty> for Bsdf {
+            fn from(b: $ty) -> Bsdf {
+                Bsdf::$variant(b)
+            }
+        })*
+
+        impl BsdfModel for Bsdf {
+            #[inline]
+            fn flags(&self) -> u32 {
+                match self { $(Bsdf::$variant(b) => BsdfModel::flags(b),)* }
+            }
+            #[inline]
+            fn sample(&self, mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, u2: Vec2) -> Option<BsdfSample> {
+                match self { $(Bsdf::$variant(b) => BsdfModel::sample(b, mode, uv, wi, u1, u2),)* }
+            }
+            #[inline]
+            fn eval(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> Rgb {
+                match self { $(Bsdf::$variant(b) => BsdfModel::eval(b, mode, uv, wi, wo),)* }
+            }
+            #[inline]
+            fn pdf(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> f32 {
+                match self { $(Bsdf::$variant(b) => BsdfModel::pdf(b, mode, uv, wi, wo),)* }
+            }
+            #[inline]
+            fn eval_pdf(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> (Rgb, f32) {
+                match self { $(Bsdf::$variant(b) => BsdfModel::eval_pdf(b, mode, uv, wi, wo),)* }
+            }
+            fn sides(&self) -> Sides<'_> {
+                match self { $(Bsdf::$variant(b) => b.sides(),)* }
+            }
+            #[inline]
+            fn specular_roughness(&self, uv: Vec2, wi: Vec3) -> f32 {
+                match self { $(Bsdf::$variant(b) => b.specular_roughness(uv, wi),)* }
+            }
+            fn anisotropic(&self) -> bool {
+                match self { $(Bsdf::$variant(b) => b.anisotropic(),)* }
+            }
+            fn textured_roughness(&self) -> Option<&Texture> {
+                match self { $(Bsdf::$variant(b) => b.textured_roughness(),)* }
+            }
+            fn with_roughness(&self, side: usize, alpha: f32) -> Bsdf {
+                match self { $(Bsdf::$variant(b) => b.with_roughness(side, alpha),)* }
+            }
+        }
+    };
+}
+
+// The registration list: one line per family (plugin name => variant(type)).
+bsdfs! {
+    /// `diffuse`.
+    "diffuse" => Diffuse(Diffuse),
+    /// `conductor`.
+    "conductor" => Conductor(Conductor),
+    /// `roughconductor`.
+    "roughconductor" => RoughConductor(RoughConductor),
+    /// `plastic`.
+    "plastic" => Plastic(Plastic),
+    /// `roughplastic`.
+    "roughplastic" => RoughPlastic(RoughPlastic),
+    /// `dielectric`.
+    "dielectric" => Dielectric(Dielectric),
+    /// `roughdielectric`.
+    "roughdielectric" => RoughDielectric(RoughDielectric),
+    /// `thindielectric`.
+    "thindielectric" => ThinDielectric(ThinDielectric),
+    /// `twosided`.
+    "twosided" => TwoSided(TwoSided),
+    /// `blendbsdf`.
+    "blendbsdf" => Blend(BlendBsdf),
+    /// `normalmap`.
+    "normalmap" => NormalMap(NormalMap),
 }

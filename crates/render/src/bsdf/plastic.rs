@@ -18,7 +18,9 @@
 
 use crate::bsdf::dielectric::relative_ior;
 use crate::bsdf::fresnel::{fresnel_dielectric, fresnel_diffuse_reflectance};
-use crate::bsdf::{flags, reflectance_texture, reflectance_texture_opt, BsdfSample};
+use crate::bsdf::{
+    flags, reflectance_texture, reflectance_texture_opt, Bsdf, BsdfModel, BsdfSample, Sides, TransportMode,
+};
 use crate::error::Result;
 use crate::math::{reflect_local, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -174,5 +176,45 @@ impl Plastic {
         let f_o = fresnel_dielectric(wo.z, self.eta).0;
         let hemi = warp::square_to_cosine_hemisphere_pdf(wo);
         (self.diffuse_value(uv, f_i, f_o) * hemi, hemi * self.lobe_probabilities(f_i).1)
+    }
+}
+
+impl BsdfModel for Plastic {
+    #[inline]
+    fn flags(&self) -> u32 {
+        Plastic::flags(self)
+    }
+    #[inline]
+    fn sample(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, u2: Vec2) -> Option<BsdfSample> {
+        Plastic::sample(self, uv, wi, u1, u2)
+    }
+    #[inline]
+    fn eval(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> Rgb {
+        Plastic::eval(self, uv, wi, wo)
+    }
+    #[inline]
+    fn pdf(&self, _mode: TransportMode, _uv: Vec2, wi: Vec3, wo: Vec3) -> f32 {
+        Plastic::pdf(self, wi, wo)
+    }
+    #[inline]
+    fn eval_pdf(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> (Rgb, f32) {
+        Plastic::eval_pdf(self, uv, wi, wo)
+    }
+    fn sides(&self) -> Sides<'_> {
+        Sides::One
+    }
+    // A diffuse part, which guiding always helps.
+    #[inline]
+    fn specular_roughness(&self, _uv: Vec2, _wi: Vec3) -> f32 {
+        f32::INFINITY
+    }
+    fn anisotropic(&self) -> bool {
+        false
+    }
+    fn textured_roughness(&self) -> Option<&Texture> {
+        None
+    }
+    fn with_roughness(&self, _side: usize, _alpha: f32) -> Bsdf {
+        self.clone().into()
     }
 }

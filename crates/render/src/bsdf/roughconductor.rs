@@ -17,7 +17,7 @@
 
 use crate::bsdf::conductor::ConductorIor;
 use crate::bsdf::microfacet::{Microfacet, MicrofacetParams};
-use crate::bsdf::{flags, reflectance_texture_opt, BsdfSample};
+use crate::bsdf::{flags, reflectance_texture_opt, Bsdf, BsdfModel, BsdfSample, Sides, TransportMode};
 use crate::error::Result;
 use crate::math::{reflect, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -119,5 +119,49 @@ impl RoughConductor {
         let value = self.ior.fresnel(uv, wi.dot(h)) * self.spec(uv) * (dd * g / (4.0 * wi.z));
         let pdf = if wi.dot(h) > 0.0 && wo.dot(h) > 0.0 { Self::lobe_pdf(&d, wi, wo, h, dd) } else { 0.0 };
         (value, pdf)
+    }
+}
+
+impl BsdfModel for RoughConductor {
+    #[inline]
+    fn flags(&self) -> u32 {
+        RoughConductor::flags(self)
+    }
+    #[inline]
+    fn sample(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, _u1: f32, u2: Vec2) -> Option<BsdfSample> {
+        RoughConductor::sample(self, uv, wi, u2)
+    }
+    #[inline]
+    fn eval(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> Rgb {
+        RoughConductor::eval(self, uv, wi, wo)
+    }
+    #[inline]
+    fn pdf(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> f32 {
+        RoughConductor::pdf(self, uv, wi, wo)
+    }
+    #[inline]
+    fn eval_pdf(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> (Rgb, f32) {
+        RoughConductor::eval_pdf(self, uv, wi, wo)
+    }
+    fn sides(&self) -> Sides<'_> {
+        Sides::One
+    }
+    #[inline]
+    fn specular_roughness(&self, uv: Vec2, _wi: Vec3) -> f32 {
+        let m = self.distr.at(uv);
+        m.alpha_u.min(m.alpha_v)
+    }
+    fn anisotropic(&self) -> bool {
+        !self.distr.isotropic
+    }
+    fn textured_roughness(&self) -> Option<&Texture> {
+        // Anisotropic textured roughness keeps one row (read at the table's uv).
+        (self.distr.isotropic && !self.distr.alpha_u.is_constant()).then_some(&self.distr.alpha_u)
+    }
+    fn with_roughness(&self, _side: usize, alpha: f32) -> Bsdf {
+        let mut b = self.clone();
+        b.distr.alpha_u = Texture::constant(Rgb::splat(alpha));
+        b.distr.alpha_v = b.distr.alpha_u.clone();
+        b.into()
     }
 }

@@ -24,7 +24,7 @@
 use crate::bsdf::dielectric::relative_ior;
 use crate::bsdf::fresnel::{fresnel_dielectric, refract};
 use crate::bsdf::microfacet::{Microfacet, MicrofacetParams};
-use crate::bsdf::{flags, reflectance_texture_opt, BsdfSample, TransportMode};
+use crate::bsdf::{flags, reflectance_texture_opt, Bsdf, BsdfModel, BsdfSample, Sides, TransportMode};
 use crate::error::Result;
 use crate::math::{reflect, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -209,5 +209,46 @@ impl RoughDielectric {
         };
         let f = fresnel_dielectric(dot_i, self.eta).0;
         (value, pdf_wo * if reflect { f } else { 1.0 - f })
+    }
+}
+
+impl BsdfModel for RoughDielectric {
+    #[inline]
+    fn flags(&self) -> u32 {
+        RoughDielectric::flags(self)
+    }
+    #[inline]
+    fn sample(&self, mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, u2: Vec2) -> Option<BsdfSample> {
+        RoughDielectric::sample(self, mode, uv, wi, u1, u2)
+    }
+    #[inline]
+    fn eval(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> Rgb {
+        RoughDielectric::eval(self, mode, uv, wi, wo)
+    }
+    #[inline]
+    fn pdf(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> f32 {
+        RoughDielectric::pdf(self, uv, wi, wo)
+    }
+    #[inline]
+    fn eval_pdf(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> (Rgb, f32) {
+        RoughDielectric::eval_pdf(self, mode, uv, wi, wo)
+    }
+    fn sides(&self) -> Sides<'_> {
+        Sides::One
+    }
+    #[inline]
+    fn specular_roughness(&self, uv: Vec2, _wi: Vec3) -> f32 {
+        let m = self.distr.at(uv);
+        m.alpha_u.min(m.alpha_v)
+    }
+    fn anisotropic(&self) -> bool {
+        !self.distr.isotropic
+    }
+    fn textured_roughness(&self) -> Option<&Texture> {
+        // Transmissive materials get no lobe table.
+        None
+    }
+    fn with_roughness(&self, _side: usize, _alpha: f32) -> Bsdf {
+        self.clone().into()
     }
 }

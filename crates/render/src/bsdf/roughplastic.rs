@@ -28,7 +28,9 @@ use crate::bsdf::dielectric::relative_ior;
 use crate::bsdf::fresnel::fresnel_dielectric;
 use crate::bsdf::microfacet::{eval_reflectance, eval_transmittance, gauss_legendre, Microfacet, MicrofacetType};
 use crate::bsdf::plastic::{internal_scattering, lobe_probabilities, specular_sampling_weight};
-use crate::bsdf::{flags, reflectance_texture, reflectance_texture_opt, BsdfSample};
+use crate::bsdf::{
+    flags, reflectance_texture, reflectance_texture_opt, Bsdf, BsdfModel, BsdfSample, Sides, TransportMode,
+};
 use crate::error::Result;
 use crate::math::{reflect, Vec2, Vec3, INV_PI};
 use crate::scene::properties::Properties;
@@ -245,5 +247,46 @@ impl RoughPlastic {
             internal_scattering(self.diffuse_reflectance.eval(uv), self.tables.internal_reflectance, self.nonlinear);
         value += diff * (INV_PI * self.inv_eta_2 * wo.z * t_i * t_o);
         (value, self.pdf_h(wi, wo, h, d))
+    }
+}
+
+impl BsdfModel for RoughPlastic {
+    #[inline]
+    fn flags(&self) -> u32 {
+        RoughPlastic::flags(self)
+    }
+    #[inline]
+    fn sample(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, u2: Vec2) -> Option<BsdfSample> {
+        RoughPlastic::sample(self, uv, wi, u1, u2)
+    }
+    #[inline]
+    fn eval(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> Rgb {
+        RoughPlastic::eval(self, uv, wi, wo)
+    }
+    #[inline]
+    fn pdf(&self, _mode: TransportMode, _uv: Vec2, wi: Vec3, wo: Vec3) -> f32 {
+        RoughPlastic::pdf(self, wi, wo)
+    }
+    #[inline]
+    fn eval_pdf(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> (Rgb, f32) {
+        RoughPlastic::eval_pdf(self, uv, wi, wo)
+    }
+    fn sides(&self) -> Sides<'_> {
+        Sides::One
+    }
+    // A diffuse part, which guiding always helps.
+    #[inline]
+    fn specular_roughness(&self, _uv: Vec2, _wi: Vec3) -> f32 {
+        f32::INFINITY
+    }
+    fn anisotropic(&self) -> bool {
+        false
+    }
+    fn textured_roughness(&self) -> Option<&Texture> {
+        None
+    }
+    // Its alpha is a float (as in Mitsuba): never textured.
+    fn with_roughness(&self, _side: usize, _alpha: f32) -> Bsdf {
+        self.clone().into()
     }
 }

@@ -835,6 +835,174 @@ fn twosided_mirrors_the_back_side() {
     assert!(Bsdf::from_props(&three).is_err());
 }
 
+// ---------------------------------------------------------------------------------------------
+// blendbsdf
+
+fn blend(weight: f32, a: &Arc<Bsdf>, b: &Arc<Bsdf>) -> Bsdf {
+    make("blendbsdf", &[("weight", f(weight)), ("a", Value::Bsdf(a.clone())), ("b", Value::Bsdf(b.clone()))])
+}
+
+#[test]
+fn blendbsdf_chi2_weights_and_mixture() {
+    let diff = Arc::new(make("diffuse", &[("reflectance", rgb(0.2, 0.4, 0.6))]));
+    let rough = Arc::new(make("roughconductor", &[("alpha", f(0.2)), ("distribution", st("ggx"))]));
+    let mirror = Arc::new(make("conductor", &[("material", st("Au"))]));
+    let plastic = Arc::new(make("roughplastic", &[("alpha", f(0.3))]));
+    let glossy_diffuse = blend(0.3, &rough, &diff);
+    // A delta component: its samples are discarded, so the smooth pdf integrates to 0.6.
+    let delta_smooth = blend(0.6, &mirror, &plastic);
+    assert_eq!(glossy_diffuse.flags(), rough.flags() | diff.flags());
+    for wi in wis() {
+        chi2_smooth("blendbsdf(roughconductor, diffuse)", &glossy_diffuse, wi, RAD, 6);
+        chi2_smooth("blendbsdf(conductor, roughplastic)", &delta_smooth, wi, RAD, 6);
+        assert!(check_weights("blendbsdf(roughconductor, diffuse)", &glossy_diffuse, wi, RAD, 20_000) > 10_000);
+        check_weights("blendbsdf(conductor, roughplastic)", &delta_smooth, wi, RAD, 20_000);
+        // The sampled albedo (delta lobes included) is the weighted sum of the components'.
+        for (name, b, w, c0, c1) in [
+            ("glossy/diffuse", &glossy_diffuse, 0.3, &rough, &diff),
+            ("delta/smooth", &delta_smooth, 0.6, &mirror, &plastic),
+        ] {
+            let (m, err) = albedo_sampled(b, wi, RAD, 200_000);
+            let (m0, e0) = albedo_sampled(c0, wi, RAD, 200_000);
+            let (m1, e1) = albedo_sampled(c1, wi, RAD, 200_000);
+            let want = m0 * (1.0 - w) + m1 * w;
+            let tol = 4.0 * (err + e0 * (1.0 - w) + e1 * w) + 1e-3;
+            assert_close_rgb(&format!("blendbsdf {name} albedo wi {wi}"), m, want, tol);
+        }
+    }
+    // eval and pdf are the weighted sums of the components'.
+    let mut rng = Uniform::new(31);
+    for _ in 0..2000 {
+        let wi = dir(89.0 * rng.next_f32(), 360.0 * rng.next_f32());
+        let wo = dir(89.0 * rng.next_f32(), 360.0 * rng.next_f32());
+        let want = rough.eval(RAD, UV, wi, wo) * 0.7 + diff.eval(RAD, UV, wi, wo) * 0.3;
+        let got = glossy_diffuse.eval(RAD, UV, wi, wo);
+        assert!((got - want).abs().max_element() <= 1e-6 * (1.0 + want.max_element()), "{got} vs {want}");
+        let want = rough.pdf(RAD, UV, wi, wo) * 0.7 + diff.pdf(RAD, UV, wi, wo) * 0.3;
+        assert!((glossy_diffuse.pdf(RAD, UV, wi, wo) - want).abs() <= 1e-6 * (1.0 + want));
+    }
+    // Weights 0 and 1 are the components themselves (out-of-range weights are clamped).
+    for (w, c) in [(0.0, &rough), (1.0, &diff), (-2.0, &rough), (3.0, &diff)] {
+        let b = blend(w, &rough, &diff);
+        for _ in 0..200 {
+            let wi = dir(89.0 * rng.next_f32(), 360.0 * rng.next_f32());
+            let (u1, u2) = (rng.next_f32(), Vec2::new(rng.next_f32(), rng.next_f32()));
+            let (s, r) = (b.sample(RAD, UV, wi, u1, u2), c.sample(RAD, UV, wi, u1, u2));
+            assert_eq!(s.is_some(), r.is_some(), "weight {w}");
+            if let (Some(s), Some(r)) = (s, r) {
+                assert!((s.wo - r.wo).length() < 1e-6 && (s.pdf - r.pdf).abs() <= 1e-6 * r.pdf);
+                assert!((s.weight - r.weight).abs().max_element() <= 1e-5 * r.weight.max_element() + 1e-7);
+            }
+        }
+    }
+    // Exactly two nested BSDFs.
+    assert!(Bsdf::from_props(&props("blendbsdf", &[("a", Value::Bsdf(diff.clone()))])).is_err());
+    let three = props(
+        "blendbsdf",
+        &[("a", Value::Bsdf(diff.clone())), ("b", Value::Bsdf(diff.clone())), ("c", Value::Bsdf(diff))],
+    );
+    assert!(Bsdf::from_props(&three).is_err());
+}
+
+// ---------------------------------------------------------------------------------------------
+// normalmap
+
+fn normalmap(c: Rgb, nested: &Arc<Bsdf>, extra: &[(&str, Value)]) -> Bsdf {
+    let mut params = vec![("normalmap", Value::Rgb(c)), ("a", Value::Bsdf(nested.clone()))];
+    params.extend(extra.iter().cloned());
+    make("normalmap", &params)
+}
+
+/// Estevez et al. 2019's shadowing for a bump normal at polar angle `theta_n` and a direction at
+/// polar angle `theta_o` (their eqs. 1-3: α² = tan²θn / 8, clamped to 1).
+fn estevez(theta_n: f32, theta_o: f32) -> f32 {
+    let a2 = (theta_n.tan().powi(2) / 8.0).min(1.0);
+    2.0 / (1.0 + (1.0 + a2 * theta_o.tan().powi(2)).sqrt())
+}
+
+#[test]
+fn normalmap_chi2_weights_and_frame() {
+    let diff = Arc::new(make("diffuse", &[("reflectance", rgb(0.2, 0.4, 0.6))]));
+    let rough = Arc::new(make("roughconductor", &[("alpha", f(0.2)), ("distribution", st("ggx"))]));
+    let glass = Arc::new(make("roughdielectric", &[("alpha", f(0.3)), ("distribution", st("ggx"))]));
+    // c = (0.65, 0.4, 0.9): the normal (0.3, −0.2, 0.8), normalised.
+    let c = Rgb::new(0.65, 0.4, 0.9);
+    let n = Vec3::new(0.3, -0.2, 0.8).normalize();
+    for (name, b) in [
+        ("normalmap(diffuse)", normalmap(c, &diff, &[])),
+        ("normalmap(roughconductor)", normalmap(c, &rough, &[])),
+        ("normalmap(roughdielectric)", normalmap(c, &glass, &[("use_shadowing_function", Value::Bool(false))])),
+    ] {
+        assert_eq!(
+            b.flags(),
+            if name.contains("dielectric") {
+                glass.flags()
+            } else if name.contains("diffuse") {
+                diff.flags()
+            } else {
+                rough.flags()
+            }
+        );
+        for wi in wis() {
+            chi2_smooth(name, &b, wi, RAD, 9);
+            check_weights(name, &b, wi, RAD, 20_000);
+        }
+    }
+    // A diffuse nested BSDF in the perturbed frame, in closed form: ρ/π (wo·n) times the
+    // shadowing, where wi and wo are above both the shading and the perturbed plane.
+    let b = normalmap(c, &diff, &[]);
+    let no_shadow = normalmap(c, &diff, &[("use_shadowing_function", Value::Bool(false))]);
+    let rho = Rgb::new(0.2, 0.4, 0.6);
+    let mut rng = Uniform::new(41);
+    let mut tested = 0;
+    for _ in 0..4000 {
+        let wi = dir(89.0 * rng.next_f32(), 360.0 * rng.next_f32());
+        let wo = dir(89.0 * rng.next_f32(), 360.0 * rng.next_f32());
+        if wi.dot(n) <= 0.0 {
+            continue;
+        }
+        let cos = wo.dot(n).max(0.0);
+        let want = rho * (cos / PI);
+        let shadow = estevez(n.z.acos(), wo.z.acos());
+        let got = b.eval(RAD, UV, wi, wo);
+        assert!((got - want * shadow).abs().max_element() <= 1e-5, "wi {wi} wo {wo}: {got} vs {}", want * shadow);
+        let got = no_shadow.eval(RAD, UV, wi, wo);
+        assert!((got - want).abs().max_element() <= 1e-5, "wi {wi} wo {wo}: {got} vs {want}");
+        let p = b.pdf(RAD, UV, wi, wo);
+        assert!((p - cos / PI).abs() <= 1e-5, "pdf {p} vs {}", cos / PI);
+        tested += 1;
+    }
+    assert!(tested > 1000);
+    // wi below the perturbed plane: the normal's tangential part is mirrored (flip_invalid_normals).
+    let wi = Vec3::new(-0.9, 0.3, 0.2).normalize();
+    assert!(wi.dot(n) < 0.0);
+    let flipped = Vec3::new(-n.x, -n.y, n.z);
+    let wo = dir(20.0, 60.0);
+    let want = rho * (wo.dot(flipped).max(0.0) / PI);
+    let got = no_shadow.eval(RAD, UV, wi, wo);
+    assert!((got - want).abs().max_element() <= 1e-5, "flipped: {got} vs {want}");
+    let unflipped = normalmap(
+        c,
+        &diff,
+        &[("use_shadowing_function", Value::Bool(false)), ("flip_invalid_normals", Value::Bool(false))],
+    );
+    assert_eq!(unflipped.eval(RAD, UV, wi, wo), Rgb::ZERO);
+    // The flat map (0.5, 0.5, 1) is the nested BSDF itself.
+    let flat = normalmap(Rgb::new(0.5, 0.5, 1.0), &rough, &[]);
+    for _ in 0..500 {
+        let wi = dir(89.0 * rng.next_f32(), 360.0 * rng.next_f32());
+        let wo = dir(89.0 * rng.next_f32(), 360.0 * rng.next_f32());
+        assert_eq!(flat.eval(RAD, UV, wi, wo), rough.eval(RAD, UV, wi, wo));
+        assert_eq!(flat.pdf(RAD, UV, wi, wo), rough.pdf(RAD, UV, wi, wo));
+    }
+    // Exactly one nested BSDF and a normal map.
+    assert!(Bsdf::from_props(&props("normalmap", &[("normalmap", Value::Rgb(c))])).is_err());
+    assert!(Bsdf::from_props(&props("normalmap", &[("a", Value::Bsdf(diff.clone()))])).is_err());
+    let two =
+        props("normalmap", &[("normalmap", Value::Rgb(c)), ("a", Value::Bsdf(diff.clone())), ("b", Value::Bsdf(diff))]);
+    assert!(Bsdf::from_props(&two).is_err());
+}
+
 #[test]
 fn unknown_plugins_and_parameters_are_refused() {
     let e = Bsdf::from_props(&props("principled", &[])).unwrap_err();

@@ -15,7 +15,7 @@
 
 use crate::bsdf::dielectric::relative_ior;
 use crate::bsdf::fresnel::fresnel_dielectric;
-use crate::bsdf::{flags, reflectance_texture_opt, BsdfSample};
+use crate::bsdf::{flags, reflectance_texture_opt, Bsdf, BsdfModel, BsdfSample, Sides, TransportMode};
 use crate::error::Result;
 use crate::math::{reflect_local, Vec2, Vec3};
 use crate::scene::properties::Properties;
@@ -64,5 +64,45 @@ impl ThinDielectric {
             let weight = self.specular_transmittance.as_ref().map_or(Rgb::ONE, |t| t.eval(uv));
             Some(BsdfSample { wo: -wi, pdf: 1.0 - r, eta: 1.0, lobe: flags::DELTA_TRANSMISSION, weight })
         }
+    }
+}
+
+impl BsdfModel for ThinDielectric {
+    #[inline]
+    fn flags(&self) -> u32 {
+        ThinDielectric::flags(self)
+    }
+    #[inline]
+    fn sample(&self, _mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, _u2: Vec2) -> Option<BsdfSample> {
+        ThinDielectric::sample(self, uv, wi, u1)
+    }
+    #[inline]
+    fn eval(&self, _mode: TransportMode, _uv: Vec2, _wi: Vec3, _wo: Vec3) -> Rgb {
+        Rgb::ZERO
+    }
+    #[inline]
+    fn pdf(&self, _mode: TransportMode, _uv: Vec2, _wi: Vec3, _wo: Vec3) -> f32 {
+        0.0
+    }
+    #[inline]
+    fn eval_pdf(&self, _mode: TransportMode, _uv: Vec2, _wi: Vec3, _wo: Vec3) -> (Rgb, f32) {
+        (Rgb::ZERO, 0.0)
+    }
+    fn sides(&self) -> Sides<'_> {
+        Sides::One
+    }
+    // A delta lobe: the smoothest there is.
+    #[inline]
+    fn specular_roughness(&self, _uv: Vec2, _wi: Vec3) -> f32 {
+        0.0
+    }
+    fn anisotropic(&self) -> bool {
+        false
+    }
+    fn textured_roughness(&self) -> Option<&Texture> {
+        None
+    }
+    fn with_roughness(&self, _side: usize, _alpha: f32) -> Bsdf {
+        self.clone().into()
     }
 }

@@ -11,11 +11,12 @@
 
 use std::sync::Arc;
 
-use crate::bsdf::{flags, Bsdf, BsdfSample, TransportMode};
+use crate::bsdf::{flags, Bsdf, BsdfModel, BsdfSample, Sides, TransportMode};
 use crate::error::Result;
 use crate::math::{Vec2, Vec3};
 use crate::scene::properties::Properties;
 use crate::spectrum::Rgb;
+use crate::texture::Texture;
 
 /// The two-sided adapter.
 #[derive(Clone, Debug)]
@@ -122,6 +123,58 @@ impl TwoSided {
                     None
                 }
             }
+        }
+    }
+}
+
+impl BsdfModel for TwoSided {
+    #[inline]
+    fn flags(&self) -> u32 {
+        TwoSided::flags(self)
+    }
+    #[inline]
+    fn sample(&self, mode: TransportMode, uv: Vec2, wi: Vec3, u1: f32, u2: Vec2) -> Option<BsdfSample> {
+        TwoSided::sample(self, mode, uv, wi, u1, u2)
+    }
+    #[inline]
+    fn eval(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> Rgb {
+        TwoSided::eval(self, mode, uv, wi, wo)
+    }
+    #[inline]
+    fn pdf(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> f32 {
+        TwoSided::pdf(self, mode, uv, wi, wo)
+    }
+    #[inline]
+    fn eval_pdf(&self, mode: TransportMode, uv: Vec2, wi: Vec3, wo: Vec3) -> (Rgb, f32) {
+        TwoSided::eval_pdf(self, mode, uv, wi, wo)
+    }
+    fn sides(&self) -> Sides<'_> {
+        match &self.back {
+            Some(back) => Sides::Distinct(&self.front, back),
+            None => Sides::Mirrored(&self.front),
+        }
+    }
+    #[inline]
+    fn specular_roughness(&self, uv: Vec2, wi: Vec3) -> f32 {
+        match (&self.back, wi.z < 0.0) {
+            (Some(back), true) => back.specular_roughness(uv, -wi),
+            _ => self.front.specular_roughness(uv, wi),
+        }
+    }
+    fn anisotropic(&self) -> bool {
+        self.front.anisotropic()
+    }
+    fn textured_roughness(&self) -> Option<&Texture> {
+        // The lobe tables ask each side's BSDF (`sides`).
+        None
+    }
+    fn with_roughness(&self, side: usize, alpha: f32) -> Bsdf {
+        // Without a distinct back, the front serves both sides.
+        match (side, &self.back) {
+            (1, Some(back)) => {
+                TwoSided { front: self.front.clone(), back: Some(Arc::new(back.with_roughness(0, alpha))) }.into()
+            }
+            (_, back) => TwoSided { front: Arc::new(self.front.with_roughness(0, alpha)), back: back.clone() }.into(),
         }
     }
 }

@@ -4,7 +4,10 @@
 //! The radiance mixtures learn from photon flux, i.e. L_i·cos; so the tables fit the BSDF value
 //! f *without* the cosine (sample weights f/pdf), or the cosine would count twice. Only materials
 //! with a glossy reflection lobe get a table: for a diffuse one f is constant and the product is
-//! the radiance mixture itself.
+//! the radiance mixture itself. What a material's sides are, whether it is anisotropic and
+//! whether its roughness is textured are its own answers ([`BsdfModel`]): a `blendbsdf` gets
+//! one front table fitted to the blend; a `normalmap` gets none, its lobes tilting with the map
+//! from point to point (product guiding there uses the radiance mixture alone).
 //!
 //! **Textured roughness.** When a side's microfacet roughness is a texture (an isotropic
 //! `roughconductor` with a textured `alpha`), its table gets rows over that roughness: the range
@@ -20,10 +23,10 @@ use std::sync::Arc;
 
 use guiding::{BsdfTable, LobeMixture, TableConfig, TableStore};
 
-use crate::bsdf::{flags, Bsdf, TransportMode, TwoSided};
+use crate::bsdf::{flags, Bsdf, BsdfModel, Sides, TransportMode};
 use crate::error::{Error, Result};
 use crate::math::{Frame, Vec2, Vec3};
-use crate::spectrum::{luminance, Rgb};
+use crate::spectrum::luminance;
 use crate::texture::Texture;
 
 /// uv at which textured material parameters other than the roughness are read for the table.
@@ -116,44 +119,10 @@ pub struct MaterialLobes {
 /// The BSDF of one side of `bsdf` (the front or back of a two-sided one; a one-sided BSDF is
 /// its own front).
 fn side_bsdf(bsdf: &Bsdf, side: usize) -> &Bsdf {
-    match (bsdf, side) {
-        (Bsdf::TwoSided(t), 0) => &t.front,
-        (Bsdf::TwoSided(t), _) => t.back.as_deref().unwrap_or(&t.front),
-        (other, _) => other,
-    }
-}
-
-/// The roughness texture of a side's glossy lobe when it varies over the surface: the `alpha`
-/// of an isotropic `roughconductor`. (`roughplastic` takes a float alpha, as in Mitsuba;
-/// anisotropic textured roughness keeps one row, read at [`TABLE_UV`].)
-fn textured_roughness(side: &Bsdf) -> Option<&Texture> {
-    match side {
-        Bsdf::RoughConductor(b) if b.distr.isotropic && !b.distr.alpha_u.is_constant() => Some(&b.distr.alpha_u),
-        _ => None,
-    }
-}
-
-/// `bsdf` with the roughness of side `side` replaced by the constant `alpha` (the material a
-/// roughness row is fitted for).
-fn with_side_alpha(bsdf: &Bsdf, side: usize, alpha: f32) -> Bsdf {
-    match bsdf {
-        Bsdf::RoughConductor(b) => {
-            let mut b = b.clone();
-            b.distr.alpha_u = Texture::constant(Rgb::splat(alpha));
-            b.distr.alpha_v = b.distr.alpha_u.clone();
-            Bsdf::RoughConductor(b)
-        }
-        // Without a distinct back, the front serves both sides.
-        Bsdf::TwoSided(t) => match (side, &t.back) {
-            (_, Some(back)) if side != 0 => Bsdf::TwoSided(TwoSided {
-                front: t.front.clone(),
-                back: Some(Arc::new(with_side_alpha(back, 0, alpha))),
-            }),
-            (_, back) => {
-                Bsdf::TwoSided(TwoSided { front: Arc::new(with_side_alpha(&t.front, 0, alpha)), back: back.clone() })
-            }
-        },
-        other => other.clone(),
+    match (bsdf.sides(), side) {
+        (Sides::Mirrored(front), _) | (Sides::Distinct(front, _), 0) => front,
+        (Sides::Distinct(_, back), _) => back,
+        (Sides::One | Sides::Untabulated, _) => bsdf,
     }
 }
 
@@ -189,45 +158,21 @@ fn glossy_sides(bsdf: &Bsdf) -> ([bool; 2], bool) {
     if bsdf.flags() & (flags::GLOSSY_TRANSMISSION | flags::DIFFUSE_TRANSMISSION) != 0 {
         return ([false, false], false);
     }
-    match bsdf {
-        Bsdf::TwoSided(t) => match &t.back {
-            Some(back) => ([glossy(&t.front), glossy(back)], false),
-            None => ([glossy(&t.front); 2], true),
-        },
+    match bsdf.sides() {
+        Sides::Distinct(front, back) => ([glossy(front), glossy(back)], false),
+        Sides::Mirrored(front) => ([glossy(front); 2], true),
         // One-sided materials are black from below.
-        other => ([glossy(other), false], false),
-    }
-}
-
-/// Whether `bsdf` (or its front side) is anisotropic.
-fn anisotropic(bsdf: &Bsdf) -> bool {
-    match bsdf {
-        Bsdf::RoughConductor(b) => !b.distr.isotropic,
-        Bsdf::RoughDielectric(b) => !b.distr.isotropic,
-        Bsdf::TwoSided(b) => anisotropic(&b.front),
-        _ => false,
+        Sides::One => ([glossy(bsdf), false], false),
+        Sides::Untabulated => ([false, false], false),
     }
 }
 
 /// The smallest microfacet roughness of a lobe that has no diffuse part at `uv`, or infinity
-/// (diffuse or mixed lobes: guiding always helps their diffuse part).
+/// (diffuse or mixed lobes: guiding always helps their diffuse part); each BSDF answers it
+/// ([`BsdfModel::specular_roughness`]).
+#[inline]
 pub fn specular_roughness(bsdf: &Bsdf, uv: Vec2, wi: Vec3) -> f32 {
-    match bsdf {
-        Bsdf::RoughConductor(b) => {
-            let m = b.distr.at(uv);
-            m.alpha_u.min(m.alpha_v)
-        }
-        Bsdf::RoughDielectric(b) => {
-            let m = b.distr.at(uv);
-            m.alpha_u.min(m.alpha_v)
-        }
-        Bsdf::TwoSided(b) => match (&b.back, wi.z < 0.0) {
-            (Some(back), true) => specular_roughness(back, uv, -wi),
-            _ => specular_roughness(&b.front, uv, wi),
-        },
-        Bsdf::Conductor(_) | Bsdf::Dielectric(_) | Bsdf::ThinDielectric(_) => 0.0,
-        _ => f32::INFINITY,
-    }
+    bsdf.specular_roughness(uv, wi)
 }
 
 impl MaterialLobes {
@@ -257,7 +202,7 @@ impl MaterialLobes {
                         t
                     }
                 };
-                let roughness = textured_roughness(side_bsdf(bsdf, side)).cloned();
+                let roughness = side_bsdf(bsdf, side).textured_roughness().cloned();
                 pair[side] = Some(SideLobe { table, roughness });
             }
             tables.push(pair);
@@ -355,18 +300,18 @@ impl MaterialLobes {
 fn fit_side(store: &TableStore, bsdf: &Bsdf, side: usize, config: &LobeConfig) -> Result<Arc<BsdfTable>> {
     let side_bsdf = side_bsdf(bsdf, side);
     // The material of each row: the BSDF itself, or one per row with that constant alpha.
-    let (roughness, row_bsdfs): (Vec<f32>, Vec<Bsdf>) = match textured_roughness(side_bsdf) {
+    let (roughness, row_bsdfs): (Vec<f32>, Vec<Bsdf>) = match side_bsdf.textured_roughness() {
         Some(texture) => {
             let (lo, hi) = texture.range_1();
             let rows = roughness_rows(lo, hi);
-            let materials = rows.iter().map(|&a| with_side_alpha(bsdf, side, a)).collect();
+            let materials = rows.iter().map(|&a| bsdf.with_roughness(side, a)).collect();
             (rows, materials)
         }
         None => (vec![0.0], vec![bsdf.clone()]),
     };
     let table_config = TableConfig {
         theta_bins: config.theta_bins,
-        phi_bins: if anisotropic(side_bsdf) { config.phi_bins_anisotropic } else { 1 },
+        phi_bins: if side_bsdf.anisotropic() { config.phi_bins_anisotropic } else { 1 },
         max_components: config.components,
         fit_samples: config.samples,
         validation_samples: config.samples,

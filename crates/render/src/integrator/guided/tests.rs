@@ -1041,3 +1041,44 @@ fn roughness_rows_cover_the_range() {
     // A constant texture: one row.
     assert_eq!(roughness_rows(0.3, 0.3), vec![0.3]);
 }
+
+/// The guiding's questions to `blendbsdf` and `normalmap` (their `BsdfModel` answers): a blend
+/// of a glossy and a diffuse part is guided and gets a lobe table fitted to the blend; a blend
+/// of two rough metals has the smaller roughness where both are present, and only the present
+/// one's at weight 0 or 1; a normal-mapped material has the nested roughness and no table
+/// (its lobes tilt over the surface: radiance-only product guiding).
+#[test]
+fn blend_and_normalmap_answer_the_guiding() {
+    let bsdf = |b: Bsdf| Value::Bsdf(Arc::new(b));
+    let rough = |alpha: f32| make("roughconductor", &[("alpha", fl(alpha)), ("distribution", st("ggx"))]);
+    let diffuse = make("diffuse", &[]);
+    let blend = |w: f32, a: Bsdf, b: Bsdf| make("blendbsdf", &[("weight", fl(w)), ("a", bsdf(a)), ("b", bsdf(b))]);
+    let glossy_diffuse = blend(0.5, rough(0.01), diffuse.clone());
+    let metals = blend(0.5, rough(0.02), rough(0.3));
+    let first_only = blend(0.0, rough(0.02), rough(0.3));
+    let second_only = blend(1.0, rough(0.02), rough(0.3));
+    let mapped = make("normalmap", &[("normalmap", Value::Rgb(Rgb::new(0.6, 0.5, 0.9))), ("a", bsdf(rough(0.2)))]);
+    let wi = dir(30.0, 10.0);
+    let r = |b: &Bsdf| super::lobes::specular_roughness(b, UV, wi);
+    assert_eq!(r(&glossy_diffuse), f32::INFINITY);
+    assert_eq!(r(&metals), 0.02);
+    assert_eq!(r(&first_only), 0.02);
+    assert_eq!(r(&second_only), 0.3);
+    assert_eq!(r(&mapped), 0.2);
+    let settings =
+        super::GuidedSettings::from_props(super::GuideKind::Product, &Properties::new("product", Location::default()))
+            .unwrap();
+    assert!(settings.guides(&glossy_diffuse, UV, wi));
+    assert!(!settings.guides(&metals, UV, wi), "a near-delta part is not guided");
+    assert!(settings.guides(&second_only, UV, wi));
+    assert!(settings.guides(&mapped, UV, wi));
+    let bsdfs = vec![glossy_diffuse, metals, mapped, blend(0.5, diffuse.clone(), diffuse)];
+    let lobes =
+        MaterialLobes::build(&bsdfs, &LobeConfig { samples: 256, theta_bins: 4, ..LobeConfig::default() }).unwrap();
+    let has: Vec<bool> = (0..4).map(|i| lobes.has_table(i)).collect();
+    assert_eq!(has, [true, true, false, false]);
+    let shading = shading_frame();
+    let record = test_record(&shading, wi);
+    assert!(lobes.lobe(0, UV, &shading, wi, &record).is_some());
+    assert!(lobes.lobe(2, UV, &shading, wi, &record).is_none());
+}
