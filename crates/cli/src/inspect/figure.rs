@@ -1,16 +1,29 @@
 //! The inspector's pictures: false-colour maps of directional distributions (an equal-area disk
 //! of the hemisphere, a latitude-longitude map of the sphere), laid out side by side with titles,
-//! a caption and one shared colour bar; and a small RGB8 canvas with the drawing the spatial-cache
-//! picture needs (text, circles, markers, blits), written as PNG.
+//! a caption and one shared colour bar, and the canvas the spatial-cache picture is drawn on.
 //!
-//! Conventions: pixel `(x, y)` is column `x`, row `y`, row 0 at the top; continuous coordinates
-//! put the centre of pixel `(x, y)` at `(x + 0.5, y + 0.5)`. Text is the public-domain 8×8
-//! bitmap font of `font8x8`, scaled by an integer factor. Colours are viridis
-//! ([`crate::report::colormap::viridis`]); pixels outside a map's domain (NaN) get the figure
-//! background [`BACKGROUND`], which is not a viridis colour.
+//! Drawing is `plotters` on its bitmap backend, drawing into an RGB8 buffer: rectangles, circles,
+//! text and the colour bar's axis (a plotters chart whose key points are the bar's ticks). Text
+//! is DejaVu Sans, embedded (`assets/DejaVuSans.ttf`, its licence beside it) and rasterised by
+//! plotters' `ab_glyph` feature, so no system font library is needed. `image` writes the PNG
+//! and enlarges the path-traced preview.
+//!
+//! Kept here, because no crate decides them for us: which values the colours span
+//! ([`Scale::auto`]: a robust percentile range, four decades at most), which ticks a log bar
+//! gets ([`Scale::ticks`]), the integer zoom and the placement of the panels. The colour map is
+//! the report's viridis ([`crate::report::colormap::viridis`]) so that the inspector's maps read
+//! like the report's; pixels outside a map's domain (NaN) get the figure background
+//! [`BACKGROUND`], which is not a viridis colour.
+//!
+//! Conventions: pixel `(x, y)` is column `x`, row `y`, row 0 at the top.
 
 use std::path::Path;
+use std::sync::Once;
 
+use plotters::coord::Shift;
+use plotters::element::BitMapElement;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use render::spectrum::linear_to_srgb;
 
 use crate::report::colormap::viridis;
@@ -19,8 +32,13 @@ use crate::report::colormap::viridis;
 pub const BACKGROUND: [u8; 3] = [255, 255, 255];
 /// The colour of text, tick marks and the colour bar's frame: near black.
 pub const INK: [u8; 3] = [25, 25, 25];
-/// Height in pixels of a line of text at text scale 1 (glyphs are at most as wide).
-pub const GLYPH: u32 = 8;
+/// Height in pixels of a line of text (the font's size; glyphs with descenders stay inside it).
+pub const LINE: u32 = 16;
+
+/// The name the embedded font is registered under with plotters.
+const FONT: &str = "pathguide-sans";
+/// DejaVu Sans 2.37, unmodified (Bitstream Vera licence: assets/DejaVuSans-LICENSE.txt).
+static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
 /// Space around a figure's content, and between its panels, in pixels.
 const MARGIN: u32 = 16;
@@ -30,16 +48,61 @@ const BAR_HEIGHT: u32 = 14;
 const BAR_INSET: u32 = 24;
 /// Length of a tick mark below the colour bar.
 const TICK_LEN: u32 = 5;
-/// The largest text scale used in figures (16-pixel lines).
-const TEXT_SCALE: u32 = 2;
 /// Smallest horizontal gap between two tick labels.
 const LABEL_GAP: u32 = 12;
+
+/// A drawing area over a [`Canvas`], in pixels from its top-left corner.
+pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+
+/// A plotters colour from 8-bit sRGB.
+pub fn rgb(c: [u8; 3]) -> RGBColor {
+    RGBColor(c[0], c[1], c[2])
+}
+
+/// The text style of figures: the embedded font at [`LINE`] pixels, in `colour`, anchored at
+/// its top-left corner.
+pub fn text_style(colour: [u8; 3]) -> TextStyle<'static> {
+    static REGISTER: Once = Once::new();
+    REGISTER.call_once(|| {
+        // The font is part of the binary: failing to parse it is a bug, not a user error.
+        plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).ok().expect("the embedded font parses");
+    });
+    TextStyle {
+        font: (FONT, LINE as f64).into_font(),
+        color: rgb(colour).to_backend_color(),
+        pos: Pos::new(HPos::Left, VPos::Top),
+    }
+}
+
+/// How far below its anchor plotters' `ab_glyph` text must be drawn for its glyphs to start at
+/// the anchor: at [`LINE`] pixels it puts the tops of the tallest glyphs 3 pixels above it
+/// (`text_stays_in_its_line` measures this).
+const TEXT_DROP: i32 = 3;
+
+/// Draw `s` on `area` in `style` at `(x, y)`: with the style's anchor at the top, the line's
+/// glyphs lie within [`LINE`] rows from `y`.
+pub fn draw_text(area: &Area, s: &str, style: &TextStyle, (x, y): (i32, i32)) -> Result<(), String> {
+    area.draw_text(s, style, (x, y + TEXT_DROP)).map_err(draw_error)
+}
+
+/// The width in pixels of `s` drawn in [`text_style`].
+pub fn text_width(s: &str) -> u32 {
+    if s.is_empty() {
+        return 0;
+    }
+    text_style(INK).font.box_size(s).map_or(0, |(w, _)| w)
+}
+
+/// A drawing error as the one-line message the inspector reports.
+pub fn draw_error(e: impl std::fmt::Display) -> String {
+    format!("cannot draw the figure: {e}")
+}
 
 /// A picture of values on a regular grid, row-major, row 0 at the top. NaN marks pixels outside
 /// the domain (drawn in the background colour, e.g. the corners around a disk).
 #[derive(Clone, Copy, Debug)]
 pub struct Map<'a> {
-    /// The panel's title, drawn above it (ASCII).
+    /// The panel's title, drawn above it.
     pub title: &'a str,
     /// Columns of the grid.
     pub width: u32,
@@ -50,12 +113,13 @@ pub struct Map<'a> {
 }
 
 impl Map<'_> {
-    /// The map in false colour under `scale`, each value a `zoom`×`zoom` block (zoom 0 counts as
-    /// 1); NaN pixels get [`BACKGROUND`].
+    /// Draw the map in false colour under `scale` with its top-left corner at `(x, y)` of
+    /// `area`, each value a `zoom`×`zoom` block (zoom 0 counts as 1); NaN pixels are left as
+    /// they are (the figure's background).
     ///
     /// # Panics
     /// If `values` does not hold `width * height` values (a bug in the caller).
-    pub fn render(&self, scale: &Scale, zoom: u32) -> Canvas {
+    fn draw(&self, area: &Area, (x, y): (u32, u32), scale: &Scale, zoom: u32) -> Result<(), String> {
         let n = self.width as usize * self.height as usize;
         assert_eq!(
             self.values.len(),
@@ -66,17 +130,17 @@ impl Map<'_> {
             self.width,
             self.height
         );
-        let zoom = zoom.max(1);
-        let mut c = Canvas::new(self.width * zoom, self.height * zoom, BACKGROUND);
-        for y in 0..self.height {
-            for x in 0..self.width {
-                let v = self.values[(y * self.width + x) as usize];
-                if let Some(col) = scale.colour(v) {
-                    c.fill_rect(x * zoom, y * zoom, zoom, zoom, col);
+        let z = zoom.max(1) as i32;
+        for row in 0..self.height {
+            for col in 0..self.width {
+                if let Some(c) = scale.colour(self.values[(row * self.width + col) as usize]) {
+                    let (x0, y0) = (x as i32 + col as i32 * z, y as i32 + row as i32 * z);
+                    // The bitmap backend fills [x0, x1) × [y0, y1).
+                    area.draw(&Rectangle::new([(x0, y0), (x0 + z, y0 + z)], rgb(c).filled())).map_err(draw_error)?;
                 }
             }
         }
-        c
+        Ok(())
     }
 }
 
@@ -204,7 +268,7 @@ impl Scale {
     }
 }
 
-/// An RGB8 canvas.
+/// An RGB8 picture, the buffer plotters draws into.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Canvas {
     /// Columns.
@@ -245,7 +309,7 @@ impl Canvas {
     }
 
     /// The colour of pixel `(x, y)`, or `None` outside the canvas.
-    // Offered to the inspector's pictures, which may not use it: not a dead-code warning.
+    // Read by the tests and by callers that check a picture.
     #[allow(dead_code)]
     pub fn pixel(&self, x: u32, y: u32) -> Option<[u8; 3]> {
         (x < self.width && y < self.height).then(|| {
@@ -254,176 +318,43 @@ impl Canvas {
         })
     }
 
-    /// Set pixel `(x, y)` (signed, so callers can draw past the edges); outside is ignored.
-    pub fn set(&mut self, x: i64, y: i64, colour: [u8; 3]) {
-        self.blend(x, y, colour, 1.0);
-    }
-
-    /// Blend `colour` over pixel `(x, y)` with opacity `alpha` in [0, 1]; outside is ignored.
-    pub fn blend(&mut self, x: i64, y: i64, colour: [u8; 3], alpha: f32) {
-        if x < 0 || y < 0 || x >= self.width as i64 || y >= self.height as i64 || !(alpha > 0.0) {
-            return;
-        }
-        let a = alpha.min(1.0);
-        let i = 3 * (y as usize * self.width as usize + x as usize);
-        for (c, dst) in self.rgb[i..i + 3].iter_mut().enumerate() {
-            *dst = if a >= 1.0 { colour[c] } else { (*dst as f32 * (1.0 - a) + colour[c] as f32 * a + 0.5) as u8 };
-        }
-    }
-
-    /// Fill the rectangle of `w`×`h` pixels at `(x, y)` (clipped).
-    pub fn fill_rect(&mut self, x: u32, y: u32, w: u32, h: u32, colour: [u8; 3]) {
-        let (x1, y1) = (x.saturating_add(w).min(self.width), y.saturating_add(h).min(self.height));
-        for yy in y.min(y1)..y1 {
-            let row = 3 * yy as usize * self.width as usize;
-            for xx in x.min(x1)..x1 {
-                let i = row + 3 * xx as usize;
-                self.rgb[i..i + 3].copy_from_slice(&colour);
-            }
-        }
-    }
-
-    /// Draw the one-pixel outline of the `w`×`h` rectangle at `(x, y)` (clipped).
-    pub fn rect_outline(&mut self, x: i64, y: i64, w: i64, h: i64, colour: [u8; 3]) {
-        if w <= 0 || h <= 0 {
-            return;
-        }
-        for i in 0..w {
-            self.set(x + i, y, colour);
-            self.set(x + i, y + h - 1, colour);
-        }
-        for j in 0..h {
-            self.set(x, y + j, colour);
-            self.set(x + w - 1, y + j, colour);
-        }
-    }
-
-    /// Draw `s` with its top-left corner at `(x, y)` in the 8×8 bitmap font, spaced
-    /// proportionally (each glyph as wide as its ink, then one blank column; a space is 3
-    /// columns wide), each font pixel a `scale`×`scale` block (0 counts as 1), on one line.
-    /// Characters outside printable ASCII (including newlines) are drawn as '?'. Clipped; only
-    /// pixels inside the box `text_width(s, scale)` × `8 * scale` at `(x, y)` change.
-    pub fn text(&mut self, x: i32, y: i32, s: &str, colour: [u8; 3], scale: u32) {
-        let scale = scale.max(1) as i64;
-        let mut pen = x as i64;
-        for ch in s.chars() {
-            let (glyph, left, width) = glyph(ch);
-            for (row, bits) in glyph.iter().enumerate() {
-                for col in 0..width as i64 {
-                    if bits & (1 << (col + left as i64)) != 0 {
-                        for dy in 0..scale {
-                            for dx in 0..scale {
-                                self.set(pen + col * scale + dx, y as i64 + row as i64 * scale + dy, colour);
-                            }
-                        }
-                    }
-                }
-            }
-            pen += (width + 1) as i64 * scale;
-        }
-    }
-
-    /// The outline of the circle of radius `r` about `(cx, cy)` (continuous coordinates: pixel
-    /// `(x, y)` has its centre at `(x + 0.5, y + 0.5)`), a one-pixel anti-aliased line: a pixel
-    /// whose centre is at distance `d` gets `colour` with opacity `alpha * (1 − |d − r|)`, so
-    /// only pixels within `r ± 1` change. Clipped.
-    pub fn circle(&mut self, cx: f32, cy: f32, r: f32, colour: [u8; 3], alpha: f32) {
-        if !(r >= 0.0) || !cx.is_finite() || !cy.is_finite() || !r.is_finite() {
-            return;
-        }
-        let (x0, x1) =
-            (((cx - r - 1.0).floor() as i64).max(0), ((cx + r + 1.0).ceil() as i64).min(self.width as i64 - 1));
-        let (y0, y1) =
-            (((cy - r - 1.0).floor() as i64).max(0), ((cy + r + 1.0).ceil() as i64).min(self.height as i64 - 1));
-        for y in y0..=y1 {
-            let dy = y as f32 + 0.5 - cy;
-            for x in x0..=x1 {
-                let dx = x as f32 + 0.5 - cx;
-                let cover = 1.0 - ((dx * dx + dy * dy).sqrt() - r).abs();
-                if cover > 0.0 {
-                    self.blend(x, y, colour, alpha * cover);
-                }
-            }
-        }
-    }
-
-    /// A filled disc of radius `r` about `(cx, cy)` (continuous coordinates), its edge
-    /// anti-aliased over one pixel, with opacity `alpha`. Clipped.
-    // Offered to the inspector's pictures, which may not use it: not a dead-code warning.
-    pub fn disc(&mut self, cx: f32, cy: f32, r: f32, colour: [u8; 3], alpha: f32) {
-        if !(r > 0.0) || !cx.is_finite() || !cy.is_finite() || !r.is_finite() {
-            return;
-        }
-        let (x0, x1) =
-            (((cx - r - 1.0).floor() as i64).max(0), ((cx + r + 1.0).ceil() as i64).min(self.width as i64 - 1));
-        let (y0, y1) =
-            (((cy - r - 1.0).floor() as i64).max(0), ((cy + r + 1.0).ceil() as i64).min(self.height as i64 - 1));
-        for y in y0..=y1 {
-            for x in x0..=x1 {
-                let (dx, dy) = (x as f32 + 0.5 - cx, y as f32 + 0.5 - cy);
-                let cover = (r + 0.5 - (dx * dx + dy * dy).sqrt()).clamp(0.0, 1.0);
-                if cover > 0.0 {
-                    self.blend(x, y, colour, alpha * cover);
-                }
-            }
-        }
-    }
-
-    /// A crosshair at `(x, y)` (continuous coordinates), visible on any background: four arms
-    /// from 4 to 12 pixels off the centre, each a one-pixel line in `colour` inside a white
-    /// band 3 pixels wide inside a black band 5 pixels wide (so one of the two always
-    /// contrasts), with the centre left free so the marked pixel stays visible.
-    pub fn marker(&mut self, x: f32, y: f32, colour: [u8; 3]) {
-        if !x.is_finite() || !y.is_finite() {
-            return;
-        }
-        let (px, py) = (x.floor() as i64, y.floor() as i64);
-        let (inner, outer) = (4i64, 12i64);
-        for (half, c) in [(2i64, [0, 0, 0]), (1, [255, 255, 255]), (0, colour)] {
-            // Each layer runs `half` pixels past the arm's ends, as wide across it.
-            for d in inner - half..=outer + half {
-                for o in -half..=half {
-                    for (sx, sy) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {
-                        self.set(px + sx * d + sy * o, py + sy * d + sx * o, c);
-                    }
-                }
-            }
-        }
+    /// A plotters drawing area over the whole canvas (what is drawn on it lands in `rgb`).
+    pub fn area(&mut self) -> Area<'_> {
+        BitMapBackend::with_buffer(&mut self.rgb, (self.width, self.height)).into_drawing_area()
     }
 
     /// This canvas enlarged `zoom` times (0 counts as 1), each pixel a `zoom`×`zoom` block
     /// (nearest neighbour), e.g. to draw a small render before circles go on it.
-    // Offered to the inspector's pictures, which may not use it: not a dead-code warning.
     pub fn upscale(&self, zoom: u32) -> Canvas {
         let z = zoom.max(1);
-        let mut c = Canvas::new(self.width * z, self.height * z, BACKGROUND);
-        for y in 0..self.height {
-            for x in 0..self.width {
-                if let Some(p) = self.pixel(x, y) {
-                    c.fill_rect(x * z, y * z, z, z, p);
-                }
-            }
-        }
-        c
+        let (w, h) = (self.width * z, self.height * z);
+        let small = image::RgbImage::from_raw(self.width, self.height, self.rgb.clone())
+            .expect("a canvas holds 3 bytes per pixel");
+        let big = image::imageops::resize(&small, w, h, image::imageops::FilterType::Nearest);
+        Canvas { width: w, height: h, rgb: big.into_raw() }
     }
 
-    /// Copy `other` onto this canvas with its top-left corner at `(x, y)` (clipped).
-    pub fn blit(&mut self, other: &Canvas, x: i32, y: i32) {
-        for oy in 0..other.height {
-            let ty = y as i64 + oy as i64;
-            if ty < 0 || ty >= self.height as i64 {
-                continue;
-            }
-            let ox0 = (-(x as i64)).max(0) as u32;
-            let ox1 = (self.width as i64 - x as i64).clamp(0, other.width as i64) as u32;
-            if ox0 >= ox1 {
-                return;
-            }
-            let src = 3 * (oy as usize * other.width as usize);
-            let dst = 3 * (ty as usize * self.width as usize + (x as i64 + ox0 as i64) as usize);
-            let n = 3 * (ox1 - ox0) as usize;
-            self.rgb[dst..dst + n].copy_from_slice(&other.rgb[src + 3 * ox0 as usize..src + 3 * ox0 as usize + n]);
+    /// Draw `other` with its top-left corner at `(x, y)` of this canvas. It must fit: plotters'
+    /// bitmap backend misplaces a bitmap clipped at the right or bottom edge.
+    pub fn blit(&mut self, other: &Canvas, x: i32, y: i32) -> Result<(), String> {
+        let fits = x >= 0
+            && y >= 0
+            && x as u64 + other.width as u64 <= self.width as u64
+            && y as u64 + other.height as u64 <= self.height as u64;
+        if !fits {
+            return Err(format!(
+                "cannot draw a {}x{} picture at ({x}, {y}) of a {}x{} one",
+                other.width, other.height, self.width, self.height
+            ));
         }
+        let element = BitMapElement::<_>::with_ref((x, y), (other.width, other.height), &other.rgb)
+            .expect("a canvas holds 3 bytes per pixel");
+        self.area().draw(&element).map_err(draw_error)
+    }
+
+    /// Draw `s` in [`text_style`] with its top-left corner at `(x, y)`.
+    pub fn text(&mut self, x: i32, y: i32, s: &str, colour: [u8; 3]) -> Result<(), String> {
+        draw_text(&self.area(), s, &text_style(colour), (x, y))
     }
 
     /// Write the canvas as an 8-bit RGB PNG, atomically (a temporary file beside `path`, then
@@ -450,44 +381,20 @@ impl Canvas {
     }
 }
 
-/// The font's glyph for `ch` ('?' for anything but printable ASCII), with the first column
-/// and the number of columns its ink spans (3 blank columns for a space).
-fn glyph(ch: char) -> ([u8; 8], u32, u32) {
-    let code = if (' '..='~').contains(&ch) { ch as usize } else { '?' as usize };
-    let g = font8x8::legacy::BASIC_LEGACY[code];
-    let ink = g.iter().fold(0u8, |a, b| a | b);
-    if ink == 0 {
-        return (g, 0, 3);
-    }
-    let left = ink.trailing_zeros();
-    (g, left, 8 - ink.leading_zeros() - left)
-}
-
-/// The width in pixels of `s` drawn by [`Canvas::text`] at `scale` (from the first glyph's
-/// first column to the last glyph's last column).
-pub fn text_width(s: &str, scale: u32) -> u32 {
-    let cols: u32 = s.chars().map(|c| glyph(c).2 + 1).sum();
-    cols.saturating_sub(1) * scale.max(1)
-}
-
 /// Where [`figure`] puts things (pixels in the figure).
 #[derive(Clone, Debug, PartialEq)]
 struct Layout {
     width: u32,
     height: u32,
     zoom: Vec<u32>,
-    caption: (u32, u32, u32),
+    caption: (u32, u32),
     /// Per map: (x, y) of the title, and of the panel.
     titles: Vec<(u32, u32)>,
-    title_scale: u32,
     panels: Vec<(u32, u32)>,
     /// The colour bar's rectangle (x, y, w, h), frame outside it.
     bar: (u32, u32, u32, u32),
-    /// Kept ticks as (x column, label).
-    ticks: Vec<(u32, String)>,
-    tick_scale: u32,
-    labels_y: u32,
-    scale_label: (u32, u32, u32),
+    /// Kept ticks as (position t on the bar in [0, 1], label).
+    ticks: Vec<(f64, String)>,
 }
 
 /// The integer zoom that makes the longer side of a `w`×`h` map about `panel_px` (at least 1).
@@ -500,40 +407,33 @@ fn zoom_for(w: u32, h: u32, panel_px: u32) -> u32 {
 fn layout(maps: &[Map], scale: &Scale, caption: &str, scale_label: &str, panel_px: u32) -> Layout {
     let zoom: Vec<u32> = maps.iter().map(|m| zoom_for(m.width, m.height, panel_px)).collect();
     let sizes: Vec<(u32, u32)> = maps.iter().zip(&zoom).map(|(m, z)| (m.width * z, m.height * z)).collect();
-    // One text size throughout; a title wider than its panel widens the panel's slot.
-    let title_scale = TEXT_SCALE;
-    let slots: Vec<u32> = maps.iter().zip(&sizes).map(|(m, s)| s.0.max(text_width(m.title, title_scale))).collect();
+    // A title wider than its panel widens the panel's slot.
+    let slots: Vec<u32> = maps.iter().zip(&sizes).map(|(m, s)| s.0.max(text_width(m.title))).collect();
     let panels_w = slots.iter().sum::<u32>() + MARGIN * (slots.len().saturating_sub(1) as u32);
     let panels_h = sizes.iter().map(|s| s.1).max().unwrap_or(0);
 
     // Ticks and their labels decide the bar's smallest width.
     let raw_ticks = scale.ticks();
-    let tick_scale = TEXT_SCALE;
-    let label_w = raw_ticks.iter().map(|(_, l)| text_width(l, tick_scale)).max().unwrap_or(0);
+    let label_w = raw_ticks.iter().map(|(_, l)| text_width(l)).max().unwrap_or(0);
     // The bar is inset by BAR_INSET on each side (the same in figures that get stacked),
     // more if the end labels, centred on the ends, would not fit in the margin.
     let pad = BAR_INSET.max((label_w / 2 + 4).saturating_sub(MARGIN));
     let min_bar = 4 * (label_w + LABEL_GAP);
-    let mut content_w =
-        panels_w.max(min_bar + 2 * pad).max(text_width(caption, TEXT_SCALE)).max(text_width(scale_label, TEXT_SCALE));
-    content_w = content_w.max(1);
+    let content_w = panels_w.max(min_bar + 2 * pad).max(text_width(caption)).max(text_width(scale_label)).max(1);
     let width = content_w + 2 * MARGIN;
 
-    let caption_scale = TEXT_SCALE;
-    let caption_pos = (MARGIN, MARGIN, caption_scale);
-    let mut y = MARGIN + if caption.is_empty() { 0 } else { GLYPH * caption_scale + 12 };
+    let caption_pos = (MARGIN, MARGIN);
+    let mut y = MARGIN + if caption.is_empty() { 0 } else { LINE + 12 };
     let title_y = y;
-    let has_titles = maps.iter().any(|m| !m.title.is_empty());
-    if has_titles {
-        y += GLYPH * title_scale + 6;
+    if maps.iter().any(|m| !m.title.is_empty()) {
+        y += LINE + 6;
     }
     let panel_y = y;
-    let x0 = MARGIN + (content_w - panels_w) / 2;
-    let mut x = x0;
+    let mut x = MARGIN + (content_w - panels_w) / 2;
     let mut titles = Vec::new();
     let mut panels = Vec::new();
     for ((m, s), slot) in maps.iter().zip(&sizes).zip(&slots) {
-        titles.push((x + (slot - text_width(m.title, title_scale)) / 2, title_y));
+        titles.push((x + (slot - text_width(m.title)) / 2, title_y));
         panels.push((x + (slot - s.0) / 2, panel_y));
         x += slot + MARGIN;
     }
@@ -542,97 +442,100 @@ fn layout(maps: &[Map], scale: &Scale, caption: &str, scale_label: &str, panel_p
     let bar_x = MARGIN + pad;
     let bar_w = content_w - 2 * pad;
     let bar = (bar_x, y, bar_w, BAR_HEIGHT);
-    y += BAR_HEIGHT + TICK_LEN + 4;
-    let labels_y = y;
-    // Tick columns, then thin them to every k-th so that labels do not overlap.
-    let cols: Vec<(u32, String)> = raw_ticks
+    y += BAR_HEIGHT + TICK_LEN + 4 + LINE + 8;
+    // Tick positions, then thin them to every k-th so that labels do not overlap.
+    let cols: Vec<(f64, String)> = raw_ticks
         .into_iter()
         .filter_map(|(v, l)| {
             let t = scale.t(v);
-            (t.is_finite()).then(|| (bar_x + (t * (bar_w.max(1) - 1) as f64).round() as u32, l))
+            t.is_finite().then_some((t, l))
         })
         .collect();
+    let span = bar_w.max(1) as f64 - 1.0;
     let mut k = 1;
     let ticks = loop {
-        let kept: Vec<(u32, String)> = cols.iter().step_by(k).cloned().collect();
+        let kept: Vec<(f64, String)> = cols.iter().step_by(k).cloned().collect();
         let ok = kept.windows(2).all(|w| {
-            let need = (text_width(&w[0].1, tick_scale) + text_width(&w[1].1, tick_scale)) / 2 + LABEL_GAP;
-            w[1].0 - w[0].0 >= need
+            let need = (text_width(&w[0].1) + text_width(&w[1].1)) as f64 / 2.0 + LABEL_GAP as f64;
+            (w[1].0 - w[0].0) * span >= need
         });
         if ok || kept.len() <= 2 {
             break kept;
         }
         k += 1;
     };
-    y += GLYPH * tick_scale + 8;
-    let sl_scale = TEXT_SCALE;
-    let scale_label_pos = (MARGIN + (content_w - text_width(scale_label, sl_scale)) / 2, y, sl_scale);
     if !scale_label.is_empty() {
-        y += GLYPH * sl_scale;
+        y += LINE;
     }
     let height = y + MARGIN;
-    Layout {
-        width,
-        height,
-        zoom,
-        caption: caption_pos,
-        titles,
-        title_scale,
-        panels,
-        bar,
-        ticks,
-        tick_scale,
-        labels_y,
-        scale_label: scale_label_pos,
+    Layout { width, height, zoom, caption: caption_pos, titles, panels, bar, ticks }
+}
+
+/// The colour bar of `l` on `root`: the gradient framed in ink, a tick mark and label at each of
+/// `l.ticks`, and `scale_label` centred under them.
+fn colour_bar(root: &Area, l: &Layout, scale_label: &str) -> Result<(), String> {
+    let (bx, by, bw, bh) = l.bar;
+    for i in 0..bw {
+        let t = if bw > 1 { i as f64 / (bw - 1) as f64 } else { 0.0 };
+        let x = (bx + i) as i32;
+        root.draw(&Rectangle::new([(x, by as i32), (x + 1, (by + bh) as i32)], rgb(viridis(t)).filled()))
+            .map_err(draw_error)?;
     }
+    let frame = [(bx as i32 - 1, by as i32 - 1), ((bx + bw) as i32, (by + bh) as i32)];
+    root.draw(&Rectangle::new(frame, rgb(INK).stroke_width(1))).map_err(draw_error)?;
+
+    // Tick marks hang from the bar's frame, each labelled centred below it.
+    let label_y = (by + bh + TICK_LEN + 4) as i32;
+    for (t, label) in &l.ticks {
+        let x = (bx as f64 + t * (bw - 1) as f64).round() as i32;
+        let mark = [(x, (by + bh + 1) as i32), (x + 1, (by + bh + 1 + TICK_LEN) as i32)];
+        root.draw(&Rectangle::new(mark, rgb(INK).filled())).map_err(draw_error)?;
+        let centred = text_style(INK).pos(Pos::new(HPos::Center, VPos::Top));
+        draw_text(root, label, &centred, (x, label_y))?;
+    }
+    let centre = (bx as f64 + bw as f64 / 2.0).round() as i32;
+    let desc = text_style(INK).pos(Pos::new(HPos::Center, VPos::Top));
+    draw_text(root, scale_label, &desc, (centre, label_y + (LINE + 8) as i32))
 }
 
 /// One figure: the maps side by side (each scaled up by an integer zoom so that its longer side
 /// is about `panel_px`), a title above each, a caption line at the top, and one horizontal colour
 /// bar for the shared scale at the bottom, with at least 3 tick labels (powers of ten for Log,
 /// e.g. "1e-2") and `scale_label` (e.g. "density per sr") centred below it. White background,
-/// 16-pixel margins; all text at scale 2 (16-pixel lines). The figure (or a panel's slot) is
-/// widened, not the text cut or shrunk, when a caption, title or label is longer.
+/// 16-pixel margins, 16-pixel text. The figure (or a panel's slot) is widened, not the text cut
+/// or shrunk, when a caption, title or label is longer.
 ///
 /// # Panics
 /// If a map's `values` does not hold `width * height` values (a bug in the caller).
-pub fn figure(maps: &[Map], scale: &Scale, caption: &str, scale_label: &str, panel_px: u32) -> Canvas {
+pub fn figure(maps: &[Map], scale: &Scale, caption: &str, scale_label: &str, panel_px: u32) -> Result<Canvas, String> {
     let l = layout(maps, scale, caption, scale_label, panel_px);
     let mut c = Canvas::new(l.width, l.height, BACKGROUND);
-    c.text(l.caption.0 as i32, l.caption.1 as i32, caption, INK, l.caption.2);
-    for (i, m) in maps.iter().enumerate() {
-        let (tx, ty) = l.titles[i];
-        c.text(tx as i32, ty as i32, m.title, INK, l.title_scale);
-        let (px, py) = l.panels[i];
-        c.blit(&m.render(scale, l.zoom[i]), px as i32, py as i32);
+    {
+        let root = c.area();
+        let text = |s: &str, (x, y): (u32, u32)| draw_text(&root, s, &text_style(INK), (x as i32, y as i32));
+        text(caption, l.caption)?;
+        for (i, m) in maps.iter().enumerate() {
+            text(m.title, l.titles[i])?;
+            m.draw(&root, l.panels[i], scale, l.zoom[i])?;
+        }
+        colour_bar(&root, &l, scale_label)?;
+        root.present().map_err(draw_error)?;
     }
-    let (bx, by, bw, bh) = l.bar;
-    for i in 0..bw {
-        let t = if bw > 1 { i as f64 / (bw - 1) as f64 } else { 0.0 };
-        c.fill_rect(bx + i, by, 1, bh, viridis(t));
-    }
-    c.rect_outline(bx as i64 - 1, by as i64 - 1, bw as i64 + 2, bh as i64 + 2, INK);
-    for (x, label) in &l.ticks {
-        c.fill_rect(*x, by + bh + 1, 1, TICK_LEN, INK);
-        let w = text_width(label, l.tick_scale) as i32;
-        c.text(*x as i32 - w / 2, l.labels_y as i32, label, INK, l.tick_scale);
-    }
-    c.text(l.scale_label.0 as i32, l.scale_label.1 as i32, scale_label, INK, l.scale_label.2);
-    c
+    Ok(c)
 }
 
 /// Several figures stacked vertically (e.g. the disk row above the lat-long row), each centred
 /// horizontally, `gap` pixels apart, on [`BACKGROUND`].
-pub fn stack(figures: &[Canvas], gap: u32) -> Canvas {
+pub fn stack(figures: &[Canvas], gap: u32) -> Result<Canvas, String> {
     let width = figures.iter().map(|f| f.width).max().unwrap_or(0);
     let height = figures.iter().map(|f| f.height).sum::<u32>() + gap * figures.len().saturating_sub(1) as u32;
     let mut c = Canvas::new(width, height, BACKGROUND);
     let mut y = 0;
     for f in figures {
-        c.blit(f, ((width - f.width) / 2) as i32, y as i32);
+        c.blit(f, ((width - f.width) / 2) as i32, y as i32)?;
         y += f.height + gap;
     }
-    c
+    Ok(c)
 }
 
 #[cfg(test)]
@@ -650,6 +553,19 @@ mod tests {
         fig.pixel(px + w / 2, py + h / 2).expect("inside")
     }
 
+    /// The bounding box (x0, y0, x1, y1), inclusive, of the pixels that differ from `bg`.
+    fn ink_box(c: &Canvas, bg: [u8; 3]) -> Option<(u32, u32, u32, u32)> {
+        let mut b: Option<(u32, u32, u32, u32)> = None;
+        for y in 0..c.height {
+            for x in 0..c.width {
+                if c.pixel(x, y) != Some(bg) {
+                    b = Some(b.map_or((x, y, x, y), |(x0, y0, x1, y1)| (x0.min(x), y0.min(y), x1.max(x), y1.max(y))));
+                }
+            }
+        }
+        b
+    }
+
     #[test]
     fn log_scale_maps_min_max_and_geometric_mean() {
         let (min, max) = (1e-3f32, 10.0f32);
@@ -659,7 +575,7 @@ mod tests {
         for (v, t) in cases {
             let vals = constant(v, 8, 8);
             let maps = [Map { title: "m", width: 8, height: 8, values: &vals }];
-            let fig = figure(&maps, &scale, "c", "s", 64);
+            let fig = figure(&maps, &scale, "c", "s", 64).expect("figure");
             let l = layout(&maps, &scale, "c", "s", 64);
             assert_eq!(panel_centre(&fig, &l, &maps, 0), viridis(t), "value {v}");
         }
@@ -674,7 +590,7 @@ mod tests {
         vals[5] = f32::NAN; // (x 1, y 1)
         let maps = [Map { title: "", width: 4, height: 4, values: &vals }];
         let scale = Scale::Log { min: 0.01, max: 1.0 };
-        let fig = figure(&maps, &scale, "", "", 40);
+        let fig = figure(&maps, &scale, "", "", 40).expect("figure");
         let l = layout(&maps, &scale, "", "", 40);
         assert_eq!(l.zoom[0], 10);
         let (px, py) = l.panels[0];
@@ -705,7 +621,7 @@ mod tests {
             Map { title: "sphere", width: 64, height: 32, values: &b },
         ];
         let scale = Scale::Log { min: 1e-4, max: 1.0 };
-        let fig = figure(&maps, &scale, "pixel (3, 4)", "density per sr", 256);
+        let fig = figure(&maps, &scale, "pixel (3, 4)", "density per sr", 256).expect("figure");
         assert_eq!((fig.width, fig.height), (560, 421));
         assert_eq!(fig.rgb.len(), 560 * 421 * 3);
         // The one top-valued pixel of each map is a zoom x zoom block: 64 + 16 pixels above the
@@ -723,6 +639,14 @@ mod tests {
         assert_eq!(count(280, 560), 16);
         assert_eq!(fig.pixel(l.panels[0].0 + 30 * 8, l.panels[0].1 + 7 * 8), Some(top));
         assert_eq!(fig.pixel(l.panels[1].0 + 3 * 4 + 3, l.panels[1].1 + 5 * 4 + 3), Some(top));
+        // The caption and the titles are drawn: ink above the panels.
+        let above = Canvas {
+            width: fig.width,
+            height: l.panels[0].1,
+            rgb: fig.rgb[..3 * (fig.width * l.panels[0].1) as usize].to_vec(),
+        };
+        let (x0, y0, _, y1) = ink_box(&above, BACKGROUND).expect("text above the panels");
+        assert!(x0 >= MARGIN - 1 && y0 >= MARGIN - 2 && y1 < l.panels[0].1, "{x0} {y0} {y1}");
     }
 
     #[test]
@@ -737,7 +661,7 @@ mod tests {
         ];
         for scale in scales {
             let maps = [Map { title: "t", width: 16, height: 8, values: &vals }];
-            let fig = figure(&maps, &scale, "caption", "label", 128);
+            let fig = figure(&maps, &scale, "caption", "label", 128).expect("figure");
             let l = layout(&maps, &scale, "caption", "label", 128);
             let (bx, by, bw, bh) = l.bar;
             assert!(by + bh < fig.height);
@@ -748,24 +672,27 @@ mod tests {
                 assert_eq!(fig.pixel(bx + bw, y), Some(INK));
             }
             assert!(l.ticks.len() >= 3, "{scale:?}: {:?}", l.ticks);
-            // Ticks inside the bar, increasing, labels inside the figure.
             assert!(l.ticks.windows(2).all(|w| w[0].0 < w[1].0));
-            for (x, label) in &l.ticks {
-                assert!((bx..bx + bw).contains(x));
-                let half = text_width(label, l.tick_scale) / 2;
-                assert!(*x >= half && x + half <= fig.width, "{label} at {x}");
-                assert_eq!(fig.pixel(*x, by + bh + 2), Some(INK), "tick mark of {label}");
+            // Each tick mark hangs below the bar where the colour of its value is (to the
+            // pixel the axis rounds to), and nowhere else does ink reach that far down.
+            let row = by + bh + 3;
+            let ink: Vec<u32> = (0..fig.width).filter(|&x| fig.pixel(x, row) == Some(INK)).collect();
+            assert_eq!(ink.len(), l.ticks.len(), "{scale:?}: tick marks at {ink:?}, ticks {:?}", l.ticks);
+            for ((t, label), x) in l.ticks.iter().zip(&ink) {
+                let want = bx as f64 + t * (bw - 1) as f64;
+                assert!((*x as f64 - want).abs() <= 1.0, "{scale:?}: tick {label} at {x}, colour at {want}");
             }
+            // The labels are drawn below the marks, inside the figure.
+            let below = Canvas {
+                width: fig.width,
+                height: fig.height - row - 2,
+                rgb: fig.rgb[3 * (fig.width * (row + 2)) as usize..].to_vec(),
+            };
+            let (x0, _, x1, _) = ink_box(&below, BACKGROUND).expect("labels");
+            assert!(x0 > 0 && x1 < fig.width - 1, "{scale:?}: labels from {x0} to {x1}");
         }
         let labels: Vec<String> = Scale::Log { min: 1e-4, max: 1.0 }.ticks().into_iter().map(|t| t.1).collect();
         assert_eq!(labels, ["1e-4", "1e-3", "1e-2", "1e-1", "1e0"]);
-        // The power-of-ten tick sits where the colour of that value is.
-        let s = Scale::Log { min: 1e-4, max: 1.0 };
-        let l = layout(&[Map { title: "", width: 16, height: 8, values: &vals }], &s, "", "", 128);
-        let (bx, _, bw, _) = l.bar;
-        let x_1e2 = l.ticks.iter().find(|t| t.1 == "1e-2").expect("1e-2 tick").0;
-        // Halfway along the bar, to the nearest column.
-        assert!((x_1e2 as f64 - (bx as f64 + (bw - 1) as f64 * 0.5)).abs() <= 0.5, "{x_1e2} in {bx}+{bw}");
         let labels: Vec<String> = Scale::Linear { min: 0.0, max: 1.0 }.ticks().into_iter().map(|t| t.1).collect();
         assert_eq!(labels, ["0.0", "0.2", "0.4", "0.6", "0.8", "1.0"]);
     }
@@ -798,114 +725,62 @@ mod tests {
     }
 
     #[test]
-    fn text_stays_in_its_box() {
+    fn text_stays_in_its_line() {
         let bg = [0, 0, 0];
-        let (x, y, scale) = (10, 7, 2);
-        let s = "Ag?~ 1e-2";
-        let mut c = Canvas::new(200, 40, bg);
-        c.text(x, y, s, [255, 255, 255], scale);
-        let (w, h) = (text_width(s, scale), GLYPH * scale);
-        let (mut n, mut first, mut last) = (0, u32::MAX, 0);
-        for py in 0..c.height {
-            for px in 0..c.width {
-                if c.pixel(px, py) != Some(bg) {
-                    n += 1;
-                    let inside = (x as u32..x as u32 + w).contains(&px) && (y as u32..y as u32 + h).contains(&py);
-                    assert!(inside, "pixel ({px}, {py}) outside the text box");
-                    (first, last) = (first.min(px), last.max(px));
-                }
-            }
-        }
-        assert!(n > 100, "{n} pixels drawn");
-        // The box is tight: ink from its first column to its last ('A' and '2' touch them).
-        assert_eq!((first, last), (x as u32, x as u32 + w - 1));
-        // Proportional: an 'i' is narrower than an 'M', a space narrower than both.
-        assert!(text_width(" ", 1) < text_width("i", 1) && text_width("i", 1) < text_width("M", 1));
-        assert_eq!(text_width("MM", 3), 2 * text_width("M", 3) + 3);
-        // Unknown glyphs are drawn as '?'.
-        let (mut a, mut b) = (Canvas::new(8, 8, bg), Canvas::new(8, 8, bg));
-        a.text(0, 0, "é", [255; 3], 1);
-        b.text(0, 0, "?", [255; 3], 1);
-        assert_eq!(a, b);
-        assert_ne!(a, Canvas::new(8, 8, bg));
+        let (x, y) = (10, 7);
+        // Capitals, a descender and a digit: the extremes of a line.
+        let s = "Ag|y 1e-2";
+        let mut c = Canvas::new(300, 40, bg);
+        c.text(x, y, s, [255, 255, 255]).expect("text");
+        let (x0, y0, x1, y1) = ink_box(&c, bg).expect("ink");
+        let w = text_width(s);
+        assert!(w > 40, "width {w}");
+        // Inside the box text_width × LINE at (x, y), give or take the rasteriser's pixel of
+        // anti-aliasing at the edges.
+        assert!(x0 + 1 >= x as u32 && x1 <= x as u32 + w, "ink from {x0} to {x1}, box from {x} width {w}");
+        assert!(y0 + 1 >= y as u32 && y1 <= y as u32 + LINE, "ink rows {y0}..={y1}, line from {y} height {LINE}");
+        // Proportional: an 'i' is narrower than an 'M'; widths add up (to the rounding of each).
+        assert!(2 * text_width("i") < text_width("M"), "{} {}", text_width("i"), text_width("M"));
+        assert!(text_width("MM").abs_diff(2 * text_width("M")) <= 1);
         // Clipped at every edge without panicking.
-        c.text(-30, -5, s, [9; 3], 3);
-        c.text(190, 35, s, [9; 3], 3);
-    }
-
-    #[test]
-    fn circle_outline_lies_at_radius() {
-        let bg = [0, 0, 0];
-        let (cx, cy, r) = (50.3f32, 41.7f32, 20.0f32);
-        let mut c = Canvas::new(100, 90, bg);
-        c.circle(cx, cy, r, [255, 0, 0], 1.0);
-        let mut n = 0;
-        for py in 0..c.height {
-            for px in 0..c.width {
-                if c.pixel(px, py) != Some(bg) {
-                    n += 1;
-                    let d = ((px as f32 + 0.5 - cx).powi(2) + (py as f32 + 0.5 - cy).powi(2)).sqrt();
-                    assert!((d - r).abs() < 1.0, "pixel ({px}, {py}) at distance {d}");
-                }
-            }
-        }
-        // Closed: every direction crosses the outline (about 2 pi r pixels).
-        for k in 0..360 {
-            let a = (k as f32).to_radians();
-            let (px, py) = ((cx + r * a.cos()).floor() as u32, (cy + r * a.sin()).floor() as u32);
-            assert_ne!(c.pixel(px, py), Some(bg), "gap at {k} degrees");
-        }
-        assert!(n as f32 > 2.0 * std::f32::consts::PI * r);
-        // Clipped circles (partly or wholly outside, huge) are fine.
-        c.circle(-5.0, 3.0, 30.0, [0, 255, 0], 0.5);
-        c.circle(1e4, 1e4, 3.0, [0, 255, 0], 1.0);
-        c.circle(50.0, 45.0, 1e5, [0, 255, 0], 1.0);
-    }
-
-    #[test]
-    fn marker_is_visible_on_any_background() {
-        for bg in [[0, 0, 0], [255, 255, 255], viridis(0.0), viridis(1.0), [255, 0, 0]] {
-            for colour in [[255, 0, 255], [255, 255, 255], [0, 0, 0]] {
-                let mut c = Canvas::new(40, 40, bg);
-                c.marker(20.5, 20.5, colour);
-                let changed = c.rgb.chunks(3).filter(|p| *p != bg).count();
-                // At least the white band differs from a black background: 4 arms of 3 x 11
-                // pixels less their 9-pixel core = 96 (the black band from a white one: more).
-                assert!(changed >= 96, "{colour:?} on {bg:?}: {changed} pixels");
-                // Some of it contrasts strongly: a grey level at least 128 off the background's.
-                let grey = |p: &[u8]| (p[0] as i32 * 299 + p[1] as i32 * 587 + p[2] as i32 * 114) / 1000;
-                let contrast = c.rgb.chunks(3).map(|p| (grey(p) - grey(&bg)).abs()).max().unwrap_or(0);
-                assert!(contrast >= 128, "{colour:?} on {bg:?}: contrast {contrast}");
-                // Nothing beyond 14 pixels of the centre changes.
-                for (i, p) in c.rgb.chunks(3).enumerate() {
-                    let (px, py) = ((i % 40) as i64 - 20, (i / 40) as i64 - 20);
-                    assert!(p == bg || px.abs().max(py.abs()) <= 14, "({px}, {py})");
-                }
-                // The marked pixel itself is left as it was.
-                assert_eq!(c.pixel(20, 20), Some(bg));
-            }
-        }
+        c.text(-30, -5, s, [9; 3]).expect("clipped text");
+        c.text(290, 35, s, [9; 3]).expect("clipped text");
     }
 
     #[test]
     fn blit_and_stack() {
         let mut a = Canvas::new(5, 4, [1, 2, 3]);
-        a.set(0, 0, [9, 9, 9]);
+        a.rgb[..3].copy_from_slice(&[9, 9, 9]);
         let mut c = Canvas::new(10, 10, [0; 3]);
-        c.blit(&a, 7, -1);
-        assert_eq!(c.pixel(7, 0), Some([1, 2, 3]));
-        assert_eq!(c.pixel(9, 2), Some([1, 2, 3]));
-        assert_eq!(c.pixel(6, 0), Some([0; 3]));
-        assert_eq!(c.pixel(7, 3), Some([0; 3]));
-        c.blit(&a, -4, 9);
-        assert_eq!(c.pixel(0, 9), Some([1, 2, 3]));
-        assert_eq!(c.pixel(1, 9), Some([0; 3]));
-        let s = stack(&[a.clone(), Canvas::new(9, 2, [7; 3])], 3);
+        c.blit(&a, 5, 1).expect("blit");
+        assert_eq!(c.pixel(5, 1), Some([9, 9, 9]));
+        assert_eq!(c.pixel(9, 4), Some([1, 2, 3]));
+        assert_eq!(c.pixel(4, 1), Some([0; 3]));
+        assert_eq!(c.pixel(5, 5), Some([0; 3]));
+        assert_eq!(c.pixel(5, 0), Some([0; 3]));
+        // One that does not fit is refused, not misplaced.
+        assert!(c.blit(&a, 7, 1).is_err() && c.blit(&a, -1, 0).is_err() && c.blit(&a, 0, 7).is_err());
+        let s = stack(&[a.clone(), Canvas::new(9, 2, [7; 3])], 3).expect("stack");
         assert_eq!((s.width, s.height), (9, 9));
         assert_eq!(s.pixel(2, 0), Some([9, 9, 9]));
         assert_eq!(s.pixel(0, 0), Some(BACKGROUND));
         assert_eq!(s.pixel(0, 7), Some([7; 3]));
         assert_eq!(s.pixel(4, 5), Some(BACKGROUND));
+    }
+
+    #[test]
+    fn upscale_makes_blocks() {
+        let mut small = Canvas::new(7, 5, [0; 3]);
+        for (i, v) in small.rgb.iter_mut().enumerate() {
+            *v = (i * 41 % 256) as u8;
+        }
+        let big = small.upscale(3);
+        assert_eq!((big.width, big.height), (21, 15));
+        for y in 0..big.height {
+            for x in 0..big.width {
+                assert_eq!(big.pixel(x, y), small.pixel(x / 3, y / 3), "({x}, {y})");
+            }
+        }
     }
 
     #[test]
@@ -939,8 +814,9 @@ mod tests {
         std::fs::remove_dir_all(&dir).expect("clean up");
     }
 
-    /// An equal-area disk (NaN outside the unit disk) with a Gaussian blob, and a lat-long map;
-    /// written to the temp dir as figure-example.png for a person to look at.
+    /// An equal-area disk (NaN outside the unit disk) with a Gaussian blob, and a lat-long map,
+    /// on a log and a linear scale; written to the temp dir as figure-example.png for a person
+    /// to look at.
     #[test]
     fn example_figure() {
         let n = 64u32;
@@ -974,39 +850,14 @@ mod tests {
             Map { title: "lat-long", width: w, height: h, values: &latlong },
         ];
         let scale = Scale::auto(&[&disk, &latlong]);
-        let top = figure(&maps, &scale, "pixel (120, 84): learnt radiance, spp 64", "density per sr", 256);
+        let top =
+            figure(&maps, &scale, "pixel (120, 84): learnt radiance, spp 64", "density per sr", 256).expect("figure");
         let lin = Scale::Linear { min: 0.0, max: 5.0 };
-        let bottom = figure(&maps, &lin, "the same, linear scale", "density per sr", 256);
-        let fig = stack(&[top.clone(), bottom], 8);
+        let bottom = figure(&maps, &lin, "the same, linear scale", "density per sr", 256).expect("figure");
+        let fig = stack(&[top.clone(), bottom], 8).expect("stack");
         let path = std::env::temp_dir().join("figure-example.png");
         fig.write_png(&path).expect("write example");
         assert!(path.exists());
         assert_eq!(fig.width, top.width);
-
-        // A spatial-cache picture: a rendered image, records as circles, the pixel marked.
-        let (w, h) = (160u32, 120u32);
-        let img: Vec<[f32; 3]> = (0..w * h)
-            .map(|i| {
-                let (x, y) = ((i % w) as f32 / w as f32, (i / w) as f32 / h as f32);
-                [0.2 + 0.6 * x, 0.3 * y, 0.5 - 0.4 * x * y]
-            })
-            .collect();
-        let z = 3;
-        let small = Canvas::from_linear_rgb(w, h, &img, 0.0);
-        let mut c = small.upscale(z);
-        assert_eq!((c.width, c.height), (3 * w, 3 * h));
-        assert_eq!(c.pixel(3 * 17 + 2, 3 * 9 + 1), small.pixel(17, 9));
-        let zf = z as f32;
-        for k in 0..40 {
-            let (x, y) = ((k * 37 % w as usize) as f32 + 0.5, (k * 53 % h as usize) as f32 + 0.5);
-            c.disc(x * zf, y * zf, 2.0, [255, 255, 255], 1.0);
-            c.circle(x * zf, y * zf, zf * (4.0 + (k % 7) as f32 * 3.0), [255, 255, 255], 0.6);
-        }
-        c.marker(80.5 * zf, 60.5 * zf, [255, 0, 255]);
-        let (w, h) = (c.width, c.height);
-        let mut framed = Canvas::new(w + 2 * MARGIN, h + 2 * MARGIN + 24, BACKGROUND);
-        framed.text(MARGIN as i32, MARGIN as i32 - 4, "spatial cache: 40 records", INK, 2);
-        framed.blit(&c, MARGIN as i32, MARGIN as i32 + 24);
-        framed.write_png(&std::env::temp_dir().join("figure-cache-example.png")).expect("write cache example");
     }
 }

@@ -15,6 +15,7 @@ use render::Error;
 
 use crate::render_cmd::{check_budget, parse_kv, progress_bar, thread_pool};
 use figure::{Canvas, Map, Scale};
+use plotters::prelude::{Circle, Color, Rectangle};
 
 /// Samples per pixel of the path-traced picture under the cache overlay.
 const PREVIEW_SPP: u32 = 16;
@@ -203,7 +204,7 @@ const ROWS: &[(&str, &[&str])] = &[
 ];
 
 /// The PNG of one view: one row per group of [`ROWS`] with maps present.
-fn view_figure(ins: &Inspection, view: &str) -> Canvas {
+fn view_figure(ins: &Inspection, view: &str) -> Result<Canvas, String> {
     let mut rows = Vec::new();
     for (caption, names) in ROWS {
         let maps: Vec<&inspect::Map> = names.iter().filter_map(|n| ins.map(n, view)).collect();
@@ -216,16 +217,41 @@ fn view_figure(ins: &Inspection, view: &str) -> Canvas {
             .collect();
         let scale = Scale::auto(&maps.iter().map(|m| m.values.as_slice()).collect::<Vec<_>>());
         let panel = if view == "disk" { 220 } else { 300 };
-        rows.push(figure::figure(&pictures, &scale, caption, "density per sr", panel));
+        rows.push(figure::figure(&pictures, &scale, caption, "density per sr", panel)?);
     }
     figure::stack(&rows, 12)
 }
 
+/// A crosshair at pixel `(x, y)` of `area`, visible on any background: four arms from 4 to 12
+/// pixels off the centre, each a one-pixel line in `colour` inside a white band 3 pixels wide
+/// inside a black band 5 pixels wide (so one of the two always contrasts), with the centre left
+/// free so the marked pixel stays visible.
+fn marker(area: &figure::Area, (x, y): (i32, i32), colour: [u8; 3]) -> Result<(), String> {
+    let (inner, outer) = (4, 12);
+    for (half, c) in [(2, [0, 0, 0]), (1, [255, 255, 255]), (0, colour)] {
+        // Each layer runs `half` pixels past the arm's ends, as wide across it; the backend
+        // fills [x0, x1) × [y0, y1).
+        let (a, b) = (inner - half, outer + half + 1);
+        let arms = [
+            [(x + a, y - half), (x + b, y + half + 1)],
+            [(x - b + 1, y - half), (x - a + 1, y + half + 1)],
+            [(x - half, y + a), (x + half + 1, y + b)],
+            [(x - half, y - b + 1), (x + half + 1, y - a + 1)],
+        ];
+        for arm in arms {
+            area.draw(&Rectangle::new(arm, figure::rgb(c).filled())).map_err(figure::draw_error)?;
+        }
+    }
+    Ok(())
+}
+
 /// The spatial cache over a path-traced preview: pixels whose surface finds no record are
 /// darkened, visible records are circles of their validity radius, the inspected record is
-/// highlighted and the pixel marked. For `ppg`, each S-tree leaf gets its own tint.
-fn cache_figure(field: &LearntField, ins: &Inspection, view: &CacheView, preview: &Image) -> Canvas {
+/// highlighted and the pixel marked. Where the records are cells of a subdivision (`ppg`'s
+/// S-tree leaves), each gets its own tint instead of a circle.
+fn cache_figure(field: &LearntField, ins: &Inspection, view: &CacheView, preview: &Image) -> Result<Canvas, String> {
     let exposure = 1.0;
+    let cells = matches!(field, LearntField::Ppg { .. });
     let rgb: Vec<[f32; 3]> = preview.data.iter().map(|p| [p.x, p.y, p.z]).collect();
     let mut c = Canvas::from_linear_rgb(view.width, view.height, &rgb, exposure);
     for (i, &id) in view.lookup.iter().enumerate() {
@@ -234,8 +260,8 @@ fn cache_figure(field: &LearntField, ins: &Inspection, view: &CacheView, preview
             for v in px.iter_mut() {
                 *v = (*v as f32 * 0.35) as u8;
             }
-        } else if Some(id) == ins.record_index || matches!(field, LearntField::Ppg { .. }) {
-            // Where the inspected record (leaf) answers lookups: cyan; other ppg leaves: a tint each.
+        } else if Some(id) == ins.record_index || cells {
+            // Where the inspected record (leaf) answers lookups: cyan; other cells: a tint each.
             let h = render::sampler::mix64(id as u64 + 1);
             let tint = if Some(id) == ins.record_index {
                 [40.0, 230.0, 255.0]
@@ -250,35 +276,40 @@ fn cache_figure(field: &LearntField, ins: &Inspection, view: &CacheView, preview
     // Draw the overlay at the scale it is looked at: small images are enlarged first.
     let zoom = (768 / view.width.max(view.height)).max(1);
     let mut big = c.upscale(zoom);
-    let z = zoom as f32;
-    for r in view.records.iter().filter(|r| Some(r.index) != ins.record_index) {
-        big.circle(r.x * z, r.y * z, r.radius * z, [255, 210, 60], 0.25);
-        big.disc(r.x * z, r.y * z, 1.5, [255, 210, 60], 0.8);
-    }
-    for r in view.records.iter().filter(|r| Some(r.index) == ins.record_index) {
-        for k in 0..3 {
-            big.circle(r.x * z, r.y * z, r.radius * z + k as f32, [40, 230, 255], 1.0);
+    {
+        let area = big.area();
+        let z = zoom as f32;
+        // The pixel that holds a continuous position.
+        let at = |x: f32, y: f32| ((x * z).floor() as i32, (y * z).floor() as i32);
+        let draw = |e: &Circle<(i32, i32), f32>| area.draw(e).map_err(figure::draw_error);
+        let yellow = figure::rgb([255, 210, 60]);
+        for r in view.records.iter().filter(|r| Some(r.index) != ins.record_index) {
+            draw(&Circle::new(at(r.x, r.y), r.radius * z, yellow.mix(0.25).stroke_width(1)))?;
+            draw(&Circle::new(at(r.x, r.y), 1.5, yellow.mix(0.8).filled()))?;
         }
-    }
-    big.marker((ins.vertex.pixel.0 as f32 + 0.5) * z, (ins.vertex.pixel.1 as f32 + 0.5) * z, [255, 60, 60]);
-    let lines: &[&str] = match field {
-        LearntField::Ppg { .. } => {
-            &["tint: S-tree leaf; cyan: the leaf used here", "dark: no surface", "cross: the inspected pixel"]
+        for r in view.records.iter().filter(|r| Some(r.index) == ins.record_index) {
+            draw(&Circle::new(at(r.x, r.y), r.radius * z + 1.0, figure::rgb([40, 230, 255]).stroke_width(3)))?;
         }
-        _ => &[
+        let (px, py) = ins.vertex.pixel;
+        marker(&area, at(px as f32 + 0.5, py as f32 + 0.5), [255, 60, 60])?;
+        area.present().map_err(figure::draw_error)?;
+    }
+    let lines: &[&str] = if cells {
+        &["tint: S-tree leaf; cyan: the leaf used here", "dark: no surface", "cross: the inspected pixel"]
+    } else {
+        &[
             "yellow: records, validity radius",
             "cyan: the record used here, and where it is used",
             "dark: no valid record",
-        ],
+        ]
     };
-    let line_height = 2 * figure::GLYPH as i32 + 6;
-    let mut out =
-        Canvas::new(big.width, big.height + (lines.len() as i32 * line_height + 12) as u32, figure::BACKGROUND);
-    out.blit(&big, 0, 0);
+    let line_height = figure::LINE + 6;
+    let mut out = Canvas::new(big.width, big.height + lines.len() as u32 * line_height + 12, figure::BACKGROUND);
+    out.blit(&big, 0, 0)?;
     for (i, line) in lines.iter().enumerate() {
-        out.text(8, big.height as i32 + 8 + i as i32 * line_height, line, figure::INK, 2);
+        out.text(8, (big.height + 8 + i as u32 * line_height) as i32, line, figure::INK)?;
     }
-    out
+    Ok(out)
 }
 
 /// Every picture and raw map; returns the written file names.
@@ -289,14 +320,14 @@ fn write_outputs(
     view: &CacheView,
     preview: &Image,
 ) -> render::Result<Vec<String>> {
-    let png = |c: &Canvas, name: &str| -> render::Result<String> {
-        c.write_png(&dir.join(name)).map_err(Error::msg)?;
+    let png = |c: Result<Canvas, String>, name: &str| -> render::Result<String> {
+        c.and_then(|c| c.write_png(&dir.join(name))).map_err(Error::msg)?;
         Ok(name.to_string())
     };
     let mut files = vec![
-        png(&view_figure(ins, "disk"), "disk.png")?,
-        png(&view_figure(ins, "latlong"), "latlong.png")?,
-        png(&cache_figure(field, ins, view, preview), "cache.png")?,
+        png(view_figure(ins, "disk"), "disk.png")?,
+        png(view_figure(ins, "latlong"), "latlong.png")?,
+        png(cache_figure(field, ins, view, preview), "cache.png")?,
     ];
     // The raw maps as single-channel-grey OpenEXR (NaN outside the domain becomes 0).
     let maps_dir = dir.join("maps");
@@ -383,4 +414,38 @@ fn print_summary(ins: &Inspection, dir: &Path) {
         println!("note: {note}");
     }
     println!("wrote {}/{{disk,latlong,cache}}.png, inspect.json, maps/*.exr", dir.display());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn marker_is_visible_on_any_background() {
+        for bg in [[0, 0, 0], [255, 255, 255], crate::report::colormap::viridis(0.0), [255, 0, 0]] {
+            for colour in [[255, 0, 255], [255, 255, 255], [0, 0, 0]] {
+                let mut c = Canvas::new(40, 40, bg);
+                marker(&c.area(), (20, 20), colour).expect("marker");
+                let changed = c.rgb.chunks(3).filter(|p| *p != bg).count();
+                // At least the white band differs from a black background: 4 arms of 3 x 11
+                // pixels less their 9-pixel core = 96 (the black band from a white one: more).
+                assert!(changed >= 96, "{colour:?} on {bg:?}: {changed} pixels");
+                // Some of it contrasts strongly: a grey level at least 128 off the background's.
+                let grey = |p: &[u8]| (p[0] as i32 * 299 + p[1] as i32 * 587 + p[2] as i32 * 114) / 1000;
+                let contrast = c.rgb.chunks(3).map(|p| (grey(p) - grey(&bg)).abs()).max().unwrap_or(0);
+                assert!(contrast >= 128, "{colour:?} on {bg:?}: contrast {contrast}");
+                // Nothing beyond 14 pixels of the centre changes, and the four arms are alike.
+                for (i, p) in c.rgb.chunks(3).enumerate() {
+                    let (px, py) = ((i % 40) as i64 - 20, (i / 40) as i64 - 20);
+                    assert!(p == bg || px.abs().max(py.abs()) <= 14, "({px}, {py})");
+                    if px.abs() < 20 && py.abs() < 20 {
+                        let turned = c.pixel((20 - py) as u32, (20 + px) as u32).expect("inside");
+                        assert_eq!(p, turned, "({px}, {py}) against its quarter turn");
+                    }
+                }
+                // The marked pixel itself is left as it was.
+                assert_eq!(c.pixel(20, 20), Some(bg));
+            }
+        }
+    }
 }
