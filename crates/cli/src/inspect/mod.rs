@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use render::film::Image;
-use render::inspect::{self, CacheView, InspectSettings, Inspection, LearntField};
+use render::inspect::{self, CacheView, InspectSettings, Inspection, LearntField, RecordKind};
 use render::integrator::{self, Integrator, RenderSettings};
 use render::math::Vec3;
 use render::scene::Scene;
@@ -251,7 +251,7 @@ fn marker(area: &figure::Area, (x, y): (i32, i32), colour: [u8; 3]) -> Result<()
 /// S-tree leaves), each gets its own tint instead of a circle.
 fn cache_figure(field: &LearntField, ins: &Inspection, view: &CacheView, preview: &Image) -> Result<Canvas, String> {
     let exposure = 1.0;
-    let cells = matches!(field, LearntField::Ppg { .. });
+    let cells = field.record_kind() == RecordKind::Cell;
     let rgb: Vec<[f32; 3]> = preview.data.iter().map(|p| [p.x, p.y, p.z]).collect();
     let mut c = Canvas::from_linear_rgb(view.width, view.height, &rgb, exposure);
     for (i, &id) in view.lookup.iter().enumerate() {

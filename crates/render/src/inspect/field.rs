@@ -1,43 +1,36 @@
-//! A learnt guiding distribution that can be queried anywhere: the trained radiance field of
-//! `vorba`/`product` (Vorba et al. 2014's records) or the SD-tree of `ppg`.
+//! A learnt guiding distribution that can be queried anywhere, through the one interface the
+//! inspector (and the Python `Guiding` object) asks it: [`InspectField`]. Each guiding field
+//! answers it beside its own type: the trained radiance field of `vorba`/`product`/`guided`
+//! (Vorba et al. 2014's records) in `integrator::guided::inspect`, the SD-tree of `ppg` in
+//! `integrator::ppg::inspect`. Which integrator learns which field is
+//! [`Integrator::learn`](crate::integrator::Integrator::learn).
 
+use std::fmt::Debug;
+use std::ops::Deref;
 use std::path::Path;
 
-use guiding::sdtree::SdTree;
-use guiding::GuidingField;
-
-use crate::error::{Error, Result};
-use crate::integrator::guided::{self, GuidedSettings, GuidingState};
-use crate::integrator::ppg::{self, PpgSettings};
+use crate::bsdf::{Bsdf, TransportMode};
+use crate::error::Result;
+use crate::geometry::SurfaceInteraction;
+use crate::integrator::guided::vertex::{Guide, GuidedBsdf};
+use crate::integrator::path::PathSettings;
 use crate::integrator::{Integrator, RenderSettings};
 use crate::math::Vec3;
 use crate::scene::Scene;
 
-/// A trained guiding distribution.
-// One lives per inspection or Python object, never in an array: its size does not matter.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug)]
-pub enum LearntField {
-    /// `vorba` or `product`: the radiance field (records with validity radii) and the frozen
-    /// state rendering reads.
-    Guided {
-        /// The integrator's settings.
-        settings: GuidedSettings,
-        /// The trained field (what a cache file holds).
-        field: GuidingField,
-        /// What rendering samples (learnt or reduced mixtures, lobe tables).
-        state: GuidingState,
-        /// `guided`'s learnt probability of BSDF sampling per record index, as rendering uses
-        /// it; empty where `bsdf_fraction` holds everywhere (`vorba`, `product`, a loaded cache).
-        fractions: Vec<f32>,
-    },
-    /// `ppg`: the SD-tree whose sampling trees guided the kept iteration.
-    Ppg {
-        /// The integrator's settings.
-        settings: PpgSettings,
-        /// The tree.
-        tree: SdTree,
-    },
+use super::truth::Quantity;
+use super::InspectVertex;
+
+/// A density per steradian as a function of the world direction.
+pub type Density<'a> = Box<dyn Fn(Vec3) -> f32 + Sync + 'a>;
+
+/// How a field's spatial records partition space, which decides how the cache picture shows them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RecordKind {
+    /// Validity spheres around points (`vorba`, `product`, `guided`): drawn as circles.
+    Sphere,
+    /// Cells of a subdivision of the scene's box (`ppg`'s S-tree leaves): each gets a tint.
+    Cell,
 }
 
 /// One spatial record of a learnt field: a validity sphere (`vorba`, `product`) or an S-tree
@@ -66,100 +59,112 @@ impl CacheRecord {
     }
 }
 
+/// What a field gives the inspected vertex: its distributions, as functions of the world
+/// direction, how the vertex samples, and what the learnt distribution aims at.
+pub struct AtVertex<'a> {
+    /// The learnt incident-radiance distribution (zero where nothing was learnt).
+    pub learnt: Density<'a>,
+    /// The learnt map's title.
+    pub learnt_title: &'static str,
+    /// The BSDF's lobe mixture, where the field has one for this vertex.
+    pub bsdf_mixture: Option<Density<'a>>,
+    /// The reduced product of radiance and lobe mixtures, where the field builds one.
+    pub product: Option<Density<'a>>,
+    /// The density the integrator's camera paths sample here.
+    pub sampling: Density<'a>,
+    /// Whether `bsdf_mixture` is a fitted lobe (not the constant of a diffuse material).
+    pub lobe_table: bool,
+    /// The record (or `ppg` leaf) the guide comes from.
+    pub record: Option<CacheRecord>,
+    /// Its index among [`InspectField::records`].
+    pub record_index: Option<u32>,
+    /// Probability of BSDF sampling.
+    pub bsdf_fraction: f32,
+    /// How the vertex samples, in words.
+    pub guide: String,
+    /// What the learnt distribution aims at, in words.
+    pub target: String,
+    /// The brute-force quantity the learnt radiance aims at.
+    pub truth_radiance: Quantity,
+    /// The brute-force quantity the product aims at.
+    pub truth_product: Quantity,
+    /// What the field has to say about this vertex (no record here, …).
+    pub notes: Vec<String>,
+}
+
+/// What the inspector asks of a learnt guiding field. Directions and points are world
+/// coordinates; `n` is the unit normal on the side the light arrives from.
+pub trait InspectField: Debug + Send + Sync {
+    /// The integrator's name.
+    fn name(&self) -> &'static str;
+
+    /// The path settings its camera paths use (depth limits for the brute force).
+    fn path_settings(&self) -> &PathSettings;
+
+    /// Density per steradian, at the world direction `d`, of the learnt incident-radiance
+    /// distribution at point `p` with normal `n`: the record's full learnt mixture (`vorba`,
+    /// `product`), the leaf's quadtree (`ppg`). Zero where nothing was learnt (no valid record).
+    fn pdf(&self, p: [f32; 3], n: [f32; 3], d: [f32; 3]) -> f32;
+
+    /// A world direction drawn from the distribution [`InspectField::pdf`] describes at `p`,
+    /// `n` from the uniforms `u`, with its density; `None` without a record or for a failed
+    /// sample.
+    fn sample(&self, p: [f32; 3], n: [f32; 3], u: [f32; 3]) -> Option<([f32; 3], f32)>;
+
+    /// The spatial records (see [`CacheRecord`]).
+    fn records(&self) -> Vec<CacheRecord>;
+
+    /// What the records are, for pictures.
+    fn record_kind(&self) -> RecordKind;
+
+    /// The index of the record a lookup at `p`, `n` uses, if any.
+    fn record_at(&self, p: [f32; 3], n: [f32; 3]) -> Option<u32>;
+
+    /// Write the field as a guiding cache for `scene`; an error for fields without one.
+    fn save(&self, scene: &Scene, file: &Path) -> Result<()>;
+
+    /// Build what the field gives `vertex` of `scene` and hand it to `look`, returning what
+    /// `look` returns (the distributions borrow buffers that live only for this call).
+    fn at_vertex(
+        &self,
+        scene: &Scene,
+        vertex: &InspectVertex,
+        look: &mut dyn FnMut(AtVertex<'_>) -> Result<super::Inspection>,
+    ) -> Result<super::Inspection>;
+}
+
+/// A trained guiding distribution: any [`InspectField`], whose methods it offers.
+#[derive(Debug)]
+pub struct LearntField(Box<dyn InspectField>);
+
 impl LearntField {
-    /// Train the guide of `integrator` on `scene` as a render with `settings` would: `vorba` and
-    /// `product` run their photon/importon passes (or read `settings.load_guiding`), `guided` and
-    /// `ppg` render their iterations and keep the field or tree. `path` has nothing to learn: an error.
+    /// Wrap a field.
+    pub fn new(field: impl InspectField + 'static) -> LearntField {
+        LearntField(Box::new(field))
+    }
+
+    /// Train the guide of `integrator` on `scene` as a render with `settings` would (see
+    /// [`Integrator::learn`]); `path` has nothing to learn: an error.
     pub fn train(
         scene: &Scene,
         integrator: &Integrator,
         settings: &RenderSettings,
         progress: &(dyn Fn(f64) + Sync),
     ) -> Result<LearntField> {
-        match integrator {
-            Integrator::Path(_) => Err(Error::msg("the path integrator learns no guiding distribution")),
-            Integrator::Guided(g) => {
-                if let Some(file) = &settings.load_guiding {
-                    return LearntField::load(scene, g, file);
-                }
-                if g.kind == guided::GuideKind::Guided {
-                    // `guided` learns while it renders: render, and keep what it learnt.
-                    let (_, learnt) = guided::online::render(scene, g, settings, progress, None)?;
-                    let state = GuidingState::new(&learnt.field, g, guided::lobes_for(scene, g)?);
-                    let fractions = learnt.fractions.iter().map(|&f| guided::online::render_fraction(f)).collect();
-                    return Ok(LearntField::Guided { settings: g.clone(), field: learnt.field, state, fractions });
-                }
-                let limit = g.training_time_limit(settings.time_budget);
-                let (field, lobes, _) = guided::train::train(scene, g, limit, progress)?;
-                let state = GuidingState::new(&field, g, lobes);
-                Ok(LearntField::Guided { settings: g.clone(), field, state, fractions: Vec::new() })
-            }
-            Integrator::Ppg(p) => {
-                if settings.load_guiding.is_some() || settings.save_guiding.is_some() {
-                    return Err(Error::msg("ppg learns while it renders: guiding cache files do not apply"));
-                }
-                let (_, tree) = ppg::render::render_keeping_tree(scene, p, settings, progress, None)?;
-                Ok(LearntField::Ppg { settings: p.clone(), tree })
-            }
-        }
+        integrator.learn(scene, settings, progress)
     }
+}
 
-    /// Read a guiding cache saved for `scene`, for the guided integrator `settings`.
-    pub fn load(scene: &Scene, settings: &GuidedSettings, file: &Path) -> Result<LearntField> {
-        let field = guided::load_field(file, scene)?;
-        let state = GuidingState::new(&field, settings, guided::lobes_for(scene, settings)?);
-        Ok(LearntField::Guided { settings: settings.clone(), field, state, fractions: Vec::new() })
-    }
+impl Deref for LearntField {
+    type Target = dyn InspectField;
 
-    /// Write the field as a guiding cache (`vorba`, `product`; `ppg` has no cache format).
-    pub fn save(&self, scene: &Scene, file: &Path) -> Result<()> {
-        match self {
-            LearntField::Guided { field, .. } => guided::save_field(field, scene, file),
-            LearntField::Ppg { .. } => Err(Error::msg("ppg learns while it renders: it has no guiding cache to save")),
-        }
+    fn deref(&self) -> &Self::Target {
+        &*self.0
     }
+}
 
-    /// The integrator's name.
-    pub fn name(&self) -> &'static str {
-        match self {
-            LearntField::Guided { settings, .. } => settings.kind.name(),
-            LearntField::Ppg { .. } => "ppg",
-        }
-    }
-
-    /// Density per steradian, at the world direction `d`, of the learnt incident-radiance
-    /// distribution at point `p` with unit normal `n` (the side the light arrives from): the
-    /// record's full learnt mixture (`vorba`, `product`), the leaf's quadtree (`ppg`). Zero where
-    /// nothing was learnt (no valid record).
-    pub fn pdf(&self, p: [f32; 3], n: [f32; 3], d: [f32; 3]) -> f32 {
-        match self {
-            LearntField::Guided { field, .. } => field.lookup(p, n).map_or(0.0, |r| r.pdf(d)),
-            LearntField::Ppg { tree, .. } => tree.sampling(tree.leaf_at(p).0).pdf(d),
-        }
-    }
-
-    /// A world direction drawn from the distribution [`LearntField::pdf`] describes at `p`, `n`
-    /// from the uniforms `u`, with its density; `None` without a record or for a failed sample.
-    pub fn sample(&self, p: [f32; 3], n: [f32; 3], u: [f32; 3]) -> Option<([f32; 3], f32)> {
-        match self {
-            LearntField::Guided { field, .. } => {
-                let r = field.lookup(p, n)?;
-                let d = r.sample(u)?;
-                let pdf = r.pdf(d);
-                (pdf > 0.0 && d.iter().all(|v| v.is_finite())).then_some((d, pdf))
-            }
-            LearntField::Ppg { tree, .. } => {
-                let (d, pdf) = tree.sampling(tree.leaf_at(p).0).sample_with_pdf(u);
-                (pdf > 0.0 && d.iter().all(|v| v.is_finite())).then_some((d, pdf))
-            }
-        }
-    }
-
-    /// The spatial records (see [`CacheRecord`]).
-    pub fn records(&self) -> Vec<CacheRecord> {
-        match self {
-            LearntField::Guided { field, .. } => field.records().iter().map(CacheRecord::of_record).collect(),
-            LearntField::Ppg { tree, .. } => tree.leaf_boxes().into_iter().map(CacheRecord::of_box).collect(),
-        }
-    }
+/// The density a camera path's vertex at `si` samples with `guide` and BSDF fraction `c`.
+pub(crate) fn sampling_density<'a>(bsdf: &'a Bsdf, si: &SurfaceInteraction, guide: Guide<'a>, c: f32) -> Density<'a> {
+    let gb = GuidedBsdf::at(si, bsdf, TransportMode::Radiance, guide, c);
+    Box::new(move |d: Vec3| gb.pdf(d))
 }

@@ -11,23 +11,17 @@
 
 pub mod field;
 
-pub use field::{CacheRecord, LearntField};
+pub use field::{AtVertex, CacheRecord, Density, InspectField, LearntField, RecordKind};
 #[cfg(test)]
 mod tests;
 pub mod truth;
 pub mod views;
 
-use guiding::ProductTerms;
 use rayon::prelude::*;
 
 use crate::bsdf::{flags, TransportMode};
 use crate::error::{Error, Result};
 use crate::geometry::SurfaceInteraction;
-use crate::integrator::guided::lobes::MaterialLobes;
-use crate::integrator::guided::path::vertex_guide;
-use crate::integrator::guided::train::frame_of;
-use crate::integrator::guided::vertex::{Guide, GuidedBsdf};
-use crate::integrator::guided::{GuideKind, GuidedSettings, GuidingState};
 use crate::integrator::path::PathSettings;
 use crate::integrator::{check_cancel, Cancel};
 use crate::math::{Frame, Vec2, Vec3};
@@ -169,7 +163,7 @@ pub struct Inspection {
     pub vertex: InspectVertex,
     /// The record (or `ppg` leaf) its guide came from, if any.
     pub record: Option<CacheRecord>,
-    /// Its index among [`LearntField::records`].
+    /// Its index among [`InspectField::records`].
     pub record_index: Option<u32>,
     /// The probability of BSDF sampling at the vertex (1 where it is not guided).
     pub bsdf_fraction: f32,
@@ -199,28 +193,6 @@ impl Inspection {
     }
 }
 
-/// What a field gives a vertex: its distributions, as functions of the world direction, and
-/// how it samples and what it aims at.
-struct Densities<'a> {
-    learnt: Box<dyn Fn(Vec3) -> f32 + Sync + 'a>,
-    bsdf_mixture: Option<Box<dyn Fn(Vec3) -> f32 + Sync + 'a>>,
-    product: Option<Box<dyn Fn(Vec3) -> f32 + Sync + 'a>>,
-    sampling: Box<dyn Fn(Vec3) -> f32 + Sync + 'a>,
-    /// Whether `bsdf_mixture` is a fitted lobe (not the constant of a diffuse material).
-    lobe_table: bool,
-    /// The record (or `ppg` leaf) the guide comes from, and its index.
-    record: Option<CacheRecord>,
-    record_index: Option<u32>,
-    /// Probability of BSDF sampling.
-    bsdf_fraction: f32,
-    /// How the vertex samples, in words.
-    guide: String,
-    /// What the learnt distribution aims at, in words, and as truth quantities.
-    target: String,
-    truth_radiance: Quantity,
-    truth_product: Quantity,
-}
-
 /// Look at the vertex seen through `pixel` with the learnt `field`: see the module docs.
 /// `progress` receives the fraction of the brute force done.
 pub fn inspect(
@@ -242,152 +214,30 @@ pub fn inspect(
             settings.truth_spp
         )));
     }
-    let path_settings: PathSettings = match field {
-        LearntField::Guided { settings, .. } => settings.path.clone(),
-        LearntField::Ppg { settings, .. } => settings.path.clone(),
-    };
+    let path_settings = field.path_settings().clone();
     let vertex = find_vertex(scene, pixel, path_settings.max_depth, settings.seed)?;
+    let name = field.name();
+    field.at_vertex(scene, &vertex, &mut |at| judge(scene, &vertex, name, &path_settings, settings, at, progress))
+}
+
+/// The maps and correlations of what a field gives `vertex` (`at`), against the brute force.
+fn judge(
+    scene: &Scene,
+    vertex: &InspectVertex,
+    name: &'static str,
+    path_settings: &PathSettings,
+    settings: &InspectSettings,
+    densities: AtVertex<'_>,
+    progress: &(dyn Fn(f64) + Sync),
+) -> Result<Inspection> {
+    let vertex = *vertex;
     let si = vertex.si;
     let bsdf = &scene.bsdfs[vertex.bsdf as usize];
-    let p = si.p.to_array();
-    let n = vertex.normal().to_array();
-    let mut notes = Vec::new();
     let views = [
         View::Disk { size: settings.disk_size },
         View::LatLong { width: settings.latlong.0, height: settings.latlong.1 },
     ];
-
-    // Buffers the product guides are written into; they outlive the closures that read them.
-    let mut product_buffer = ProductTerms::default();
-    let mut sampling_buffer = ProductTerms::default();
-    let product_state_owned;
-    let densities = match field {
-        LearntField::Guided { settings: g, field: trained, state, fractions } => {
-            let found = trained.lookup(p, n);
-            let record = found.map(|r| CacheRecord::of_record(r.record));
-            let record_index = found.map(|r| r.index);
-            let learnt: Box<dyn Fn(Vec3) -> f32 + Sync> = match found {
-                Some(r) => Box::new(move |d: Vec3| r.pdf(d.to_array())),
-                None => {
-                    notes.push("no valid record covers this point: nothing learnt here".into());
-                    Box::new(|_| 0.0)
-                }
-            };
-            // What `product` samples here (built for `vorba` too, to show what it would do).
-            let product_settings = GuidedSettings { kind: GuideKind::Product, ..g.clone() };
-            let product_state: &GuidingState = if g.kind.uses_lobes() {
-                state
-            } else {
-                product_state_owned = GuidingState::new(
-                    trained,
-                    &product_settings,
-                    MaterialLobes::build(&scene.bsdfs, &product_settings.lobe_config())?,
-                );
-                &product_state_owned
-            };
-            let lobe_table = product_state.lobes.has_table(vertex.bsdf);
-            let product_guide =
-                vertex_guide(&product_settings, product_state, &si, bsdf, vertex.bsdf, &mut product_buffer);
-            let bsdf_mixture: Option<Box<dyn Fn(Vec3) -> f32 + Sync>> = match found {
-                Some(r) if product_state.lobes.has_table(vertex.bsdf) => {
-                    let record_frame = frame_of(r.frame());
-                    match product_state.lobes.lobe(vertex.bsdf, si.uv, &si.sh, si.wi, &record_frame) {
-                        Some(lobe) => Some(Box::new(move |d: Vec3| lobe.pdf_dir(record_frame.to_local(d).to_array()))),
-                        None => None,
-                    }
-                }
-                Some(_) => {
-                    notes.push("the material has no glossy lobe table: f is taken as constant (the product is the radiance mixture)".into());
-                    let nn = vertex.normal();
-                    Some(Box::new(
-                        move |d: Vec3| if d.dot(nn) > 0.0 { 1.0 / (2.0 * std::f32::consts::PI) } else { 0.0 },
-                    ))
-                }
-                None => None,
-            };
-            let product: Option<Box<dyn Fn(Vec3) -> f32 + Sync>> = match product_guide {
-                Guide::None => None,
-                guide => Some(Box::new(move |d: Vec3| guide.pdf(d))),
-            };
-            let sampling_guide = vertex_guide(g, state, &si, bsdf, vertex.bsdf, &mut sampling_buffer);
-            let guided = sampling_guide.is_some();
-            // `guided`'s own probability at this record where it learnt one.
-            let fraction = record_index.and_then(|i| fractions.get(i as usize)).copied().unwrap_or(g.bsdf_fraction);
-            let c = if guided { fraction } else { 1.0 };
-            // The two probabilities as the summary prints them (thousandths, summing to one).
-            let (c_text, rest_text) = {
-                let m = (c * 1000.0).round();
-                (format!("{}", m / 1000.0), format!("{}", (1000.0 - m) / 1000.0))
-            };
-            let words = match (&sampling_guide, g.kind) {
-                (Guide::None, _) if !g.guides(bsdf, si.uv, si.wi) => {
-                    "BSDF sampling only (delta or near-delta lobe)".to_string()
-                }
-                (Guide::None, _) => "BSDF sampling only (no record)".to_string(),
-                (Guide::Radiance { .. } | Guide::Learnt { .. }, _) => {
-                    format!("{c_text} BSDF + {rest_text} learnt radiance mixture")
-                }
-                (Guide::Reduced { .. }, _) => {
-                    format!("{c_text} BSDF + {rest_text} reduced radiance mixture (diffuse: f constant)")
-                }
-                (Guide::Product { .. }, _) => {
-                    format!("{c_text} BSDF + {rest_text} product of reduced radiance and BSDF mixtures")
-                }
-                (Guide::Tree { .. }, _) => String::new(),
-            };
-            let sampling = sampling_density(bsdf, &si, sampling_guide, fraction);
-            let (tr, tp, target) = if g.guide_direct {
-                (Quantity::RadianceCos, Quantity::Product, "L_i·cos (guide_direct=true: direct light included)")
-            } else {
-                (
-                    Quantity::IndirectCos,
-                    Quantity::IndirectProduct,
-                    "indirect L_i·cos (guide_direct=false: NEE samples the emitters seen directly)",
-                )
-            };
-            Densities {
-                learnt,
-                bsdf_mixture,
-                product,
-                sampling,
-                lobe_table,
-                record,
-                record_index,
-                bsdf_fraction: c,
-                guide: words,
-                target: target.to_string(),
-                truth_radiance: tr,
-                truth_product: tp,
-            }
-        }
-        LearntField::Ppg { settings: ps, tree } => {
-            let (leaf, _) = tree.leaf_at(p);
-            let record = Some(CacheRecord::of_box(tree.leaf_boxes()[leaf as usize]));
-            let dtree = tree.sampling(leaf);
-            let learnt: Box<dyn Fn(Vec3) -> f32 + Sync> = Box::new(move |d: Vec3| dtree.pdf(d.to_array()));
-            let c = if ps.fraction_loss != guiding::FractionLoss::None {
-                tree.bsdf_fraction(leaf)
-            } else {
-                ps.bsdf_fraction
-            };
-            let sampling = sampling_density(bsdf, &si, Guide::Tree { tree: dtree }, c);
-            Densities {
-                learnt,
-                bsdf_mixture: None,
-                product: None,
-                sampling,
-                lobe_table: false,
-                record,
-                record_index: Some(leaf),
-                bsdf_fraction: c,
-                guide: format!("{c} BSDF + {} quadtree of leaf {leaf}", 1.0 - c),
-                target: "L_i as ppg splats it: the indirect light plus the emission seen directly, weighted by the power heuristic of this vertex's sampling density against NEE".to_string(),
-                truth_radiance: Quantity::MisRadiance,
-                truth_product: Quantity::MisProduct,
-            }
-        }
-    };
-
+    let mut notes = densities.notes;
     let (truth_radiance, truth_product) = (densities.truth_radiance, densities.truth_product);
     let mut maps = Vec::new();
     let mut correlations = Vec::new();
@@ -402,7 +252,7 @@ pub fn inspect(
     for &v in &views {
         let share = v.len() as f64 / total_pixels;
         let report = |f: f64| progress(before + share * f);
-        truths.push(truth::brute_force(scene, &vertex, v, settings, &path_settings, &*densities.sampling, &report));
+        truths.push(truth::brute_force(scene, &vertex, v, settings, path_settings, &*densities.sampling, &report));
         check_cancel(&cancel)?;
         before += share;
     }
@@ -463,13 +313,9 @@ pub fn inspect(
                 })
                 .collect()
         };
-        let learnt_title = match field {
-            LearntField::Ppg { .. } => "learnt radiance (quadtree)",
-            _ => "learnt radiance (mixture)",
-        };
         maps.push(Map {
             name: "learnt",
-            title: learnt_title.into(),
+            title: densities.learnt_title.into(),
             view,
             values: analytic(view, &vertex, &densities.learnt),
         });
@@ -489,16 +335,13 @@ pub fn inspect(
             values: f_map.iter().map(|v| v * k_f as f32).collect(),
         });
         if let Some(m) = &densities.product {
-            let title = if field.name() == "product" {
-                "product (reduced)"
-            } else {
-                "product (reduced; what `product` samples)"
-            };
+            let title =
+                if name == "product" { "product (reduced)" } else { "product (reduced; what `product` samples)" };
             maps.push(Map { name: "product", title: title.into(), view, values: analytic(view, &vertex, m) });
         }
         maps.push(Map {
             name: "sampling",
-            title: format!("{} sampling density", field.name()),
+            title: format!("{name} sampling density"),
             view,
             values: analytic(view, &vertex, &densities.sampling),
         });
@@ -596,17 +439,6 @@ pub fn inspect(
     })
 }
 
-/// The density a camera path's vertex at `si` samples with `guide` and BSDF fraction `c`.
-fn sampling_density<'a>(
-    bsdf: &'a crate::bsdf::Bsdf,
-    si: &SurfaceInteraction,
-    guide: Guide<'a>,
-    c: f32,
-) -> Box<dyn Fn(Vec3) -> f32 + Sync + 'a> {
-    let gb = GuidedBsdf::at(si, bsdf, TransportMode::Radiance, guide, c);
-    Box::new(move |d: Vec3| gb.pdf(d))
-}
-
 /// A density evaluated at the centre of every pixel of `view` (NaN outside its domain).
 fn analytic(view: View, vertex: &InspectVertex, density: &(dyn Fn(Vec3) -> f32 + Sync)) -> Vec<f32> {
     (0..view.len())
@@ -663,7 +495,7 @@ pub fn correlation(view: View, a: &[f32], b: &[f32]) -> f64 {
 /// A record of the spatial cache as the camera sees it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ProjectedRecord {
-    /// Index among [`LearntField::records`].
+    /// Index among [`InspectField::records`].
     pub index: u32,
     /// Raster position of its centre (pixels, x right, y down).
     pub x: f32,
@@ -697,18 +529,12 @@ pub fn cache_view(scene: &Scene, field: &LearntField) -> CacheView {
         .map(|i| {
             let (x, y) = ((i as u32) % w, (i as u32) / w);
             let Some(si) = primary((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32) else { return u32::MAX };
-            let n = si.side_normal();
-            match field {
-                LearntField::Guided { field, .. } => {
-                    field.lookup(si.p.to_array(), n.to_array()).map_or(u32::MAX, |r| r.index)
-                }
-                LearntField::Ppg { tree, .. } => tree.leaf_at(si.p.to_array()).0,
-            }
+            field.record_at(si.p.to_array(), si.side_normal().to_array()).unwrap_or(u32::MAX)
         })
         .collect();
-    let records = match field {
-        LearntField::Ppg { .. } => Vec::new(),
-        LearntField::Guided { .. } => field
+    let records = match field.record_kind() {
+        RecordKind::Cell => Vec::new(),
+        RecordKind::Sphere => field
             .records()
             .par_iter()
             .enumerate()

@@ -82,6 +82,26 @@ impl Integrator {
         }
     }
 
+    /// Learn the guide this integrator renders with on `scene`, as a render with `settings`
+    /// would, and keep it for the inspector ([`crate::inspect`]): `vorba`, `product` and
+    /// `guided` their radiance field (`settings.load_guiding` reads a saved one), `ppg` its
+    /// SD-tree. `path` has nothing to learn: an error.
+    pub fn learn(
+        &self,
+        scene: &Scene,
+        settings: &RenderSettings,
+        progress: &(dyn Fn(f64) + Sync),
+    ) -> Result<crate::inspect::LearntField> {
+        use crate::inspect::LearntField;
+        match self {
+            Integrator::Path(_) => Err(Error::msg("the path integrator learns no guiding distribution")),
+            Integrator::Guided(g) => {
+                Ok(LearntField::new(guided::inspect::TrainedField::learn(scene, g, settings, progress)?))
+            }
+            Integrator::Ppg(p) => Ok(LearntField::new(ppg::inspect::LearntTree::learn(scene, p, settings, progress)?)),
+        }
+    }
+
     /// The guided settings, for integrators that train.
     pub fn guided(&self) -> Option<&GuidedSettings> {
         match self {

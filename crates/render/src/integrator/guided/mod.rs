@@ -63,6 +63,7 @@
 //! The rendered image is unbiased for any trained field: the guide only changes the sampling
 //! density, and the estimator divides by the exact density of the procedure it runs.
 
+pub mod inspect;
 pub mod lobes;
 pub mod online;
 pub mod path;

@@ -47,6 +47,7 @@
 //! splats of a pass are applied in a fixed order after it, so that images are bit-identical at
 //! any thread count (their code adds atomically while rendering).
 
+pub mod inspect;
 pub mod path;
 pub mod render;
 #[cfg(test)]
