@@ -107,25 +107,9 @@ impl fmt::Display for Failure {
     }
 }
 
-/// A small deterministic generator for the uniform inputs (SplitMix64).
-#[derive(Clone, Debug)]
-pub struct Uniform(u64);
-
-impl Uniform {
-    /// Seeded generator.
-    pub fn new(seed: u64) -> Self {
-        Uniform(seed)
-    }
-    /// Uniform in [0, 1) with 24 bits (exact in f32).
-    pub fn next_f32(&mut self) -> f32 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        (z >> 40) as f32 * (1.0 / 16_777_216.0)
-    }
-}
+/// The small deterministic generator of the uniform inputs: the workspace's SplitMix64
+/// (`Uniform::new(seed)`, then `next_f32` for 24-bit uniforms in [0, 1)).
+pub type Uniform = splitmix::SplitMix64;
 
 /// Test a sampler of unit directions against its solid-angle pdf.
 ///

@@ -54,17 +54,15 @@ impl Measurement for CpuTime {
     }
 }
 
-/// SplitMix64 uniforms for deterministic inputs.
-struct Rng(u64);
+/// SplitMix64 uniforms for deterministic inputs (the workspace's generator).
+struct Rng(guiding::SplitMix64);
 
 impl Rng {
+    fn new(seed: u64) -> Self {
+        Rng(guiding::SplitMix64::new(seed))
+    }
     fn f32(&mut self) -> f32 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        (z >> 40) as f32 * (1.0 / 16_777_216.0)
+        self.0.next_f32()
     }
     fn u3(&mut self) -> [f32; 3] {
         [self.f32(), self.f32(), self.f32()]
@@ -73,7 +71,7 @@ impl Rng {
 
 /// A mixture of `k` random anisotropic components spread over the Lambert disk (radius √2).
 fn random_mixture<const N: usize>(k: usize, seed: u64) -> Mixture<N> {
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     let cs: Vec<Component> = (0..k)
         .map(|_| {
             let r = 1.2 * rng.f32().sqrt();
@@ -90,7 +88,7 @@ fn random_mixture<const N: usize>(k: usize, seed: u64) -> Mixture<N> {
 
 /// Points over the disk at which densities are evaluated.
 fn points(n: usize) -> Vec<[f32; 2]> {
-    let mut rng = Rng(99);
+    let mut rng = Rng::new(99);
     (0..n).map(|_| [2.8 * rng.f32() - 1.4, 2.8 * rng.f32() - 1.4]).collect()
 }
 
@@ -113,7 +111,7 @@ fn mixtures<M: Measurement + 'static>(c: &mut Criterion<M>) {
         })
     });
     let g = random_mixture::<8>(8, 8);
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     c.bench_function("sample/8", |b| b.iter(|| black_box(&g).sample(black_box(rng.u3()))));
     c.bench_function("sample_dir+pdf_dir/8", |b| {
         b.iter(|| {
@@ -128,7 +126,7 @@ fn mixtures<M: Measurement + 'static>(c: &mut Criterion<M>) {
 /// with a 2-component lobe rotated into its chart, their density and a sample.
 fn vertex<M: Measurement + 'static>(c: &mut Criterion<M>) {
     let dirs: Vec<Dir> = {
-        let mut rng = Rng(7);
+        let mut rng = Rng::new(7);
         (0..256)
             .map(|_| {
                 let (z, phi) = (rng.f32(), std::f32::consts::TAU * rng.f32());
@@ -167,7 +165,7 @@ fn vertex<M: Measurement + 'static>(c: &mut Criterion<M>) {
             black_box(&terms).pdf_dir(&g4, &lobe, black_box(dirs[i]))
         })
     });
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     c.bench_function("product_terms_sample_dir/4x2", |b| {
         b.iter(|| black_box(&terms).sample_dir(&g4, &lobe, black_box(rng.u3())))
     });
@@ -176,7 +174,7 @@ fn vertex<M: Measurement + 'static>(c: &mut Criterion<M>) {
 fn em<M: Measurement + 'static>(c: &mut Criterion<M>) {
     // A state that has absorbed a batch fit, then one on-line sample per iteration.
     let truth = random_mixture::<8>(8, 3);
-    let mut rng = Rng(11);
+    let mut rng = Rng::new(11);
     let data: Vec<Sample> = (0..4096)
         .filter_map(|_| truth.sample_in(&LambertDisk, rng.u3()).map(|p| Sample { point: p, weight: 0.5 + rng.f32() }))
         .collect();
@@ -192,7 +190,7 @@ fn em<M: Measurement + 'static>(c: &mut Criterion<M>) {
 }
 
 fn products<M: Measurement + 'static>(c: &mut Criterion<M>) {
-    let mut rng = Rng(17);
+    let mut rng = Rng::new(17);
     for k in [4, 8] {
         let (l, _) = reduce(&random_mixture::<16>(16, 100 + k as u64), k, 0.0);
         let (f, _) = reduce(&random_mixture::<16>(16, 200 + k as u64), k, 0.0);
@@ -277,7 +275,7 @@ fn bench_table_config() -> TableConfig {
 
 fn tables<M: Measurement + 'static>(c: &mut Criterion<M>) {
     let table = BsdfTable::fit(&bench_table_config(), phong_sample, phong_eval).expect("valid configuration");
-    let mut rng = Rng(23);
+    let mut rng = Rng::new(23);
     let wis: Vec<Dir> = (0..256)
         .map(|_| {
             let (z, phi) = (rng.f32(), std::f32::consts::TAU * rng.f32());

@@ -55,8 +55,8 @@
 
 use crate::chart::{Chart, ConcentricSquare, Domain, Point};
 use crate::gmm::{fast_exp, fast_ln, Gmm, MAX_COMPONENTS};
-use crate::rng::SplitMix64;
 use crate::simd::F4;
+use splitmix::SplitMix64;
 
 /// A weighted point of a chart's plane: a training particle.
 #[derive(Clone, Copy, Debug, PartialEq)]

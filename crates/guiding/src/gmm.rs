@@ -81,8 +81,10 @@ pub(crate) fn fast_exp(x: f32) -> f32 {
 /// x = m·2ᵉ with m ∈ [√½, √2), then ln m = 2 atanh s with s = (m − 1)/(m + 1), |s| ≤ 0.1716,
 /// by the series 2(s + s³/3 + … + s⁹/9), whose truncation error is below
 /// 2·s¹¹/(11(1 − s²)) ≤ 1.1e−9. The error stays below 2e−7 + 6e−8·|ln x| (a few units of
-/// f32 rounding of the result; tested against f64 over the whole normal range). For x ≤ 0, subnormal x, +∞ or NaN the result is NaN, so callers can
-/// tell a failure by `is_finite`.
+/// f32 rounding of the result; tested against f64 over the whole normal range).
+///
+/// For x ≤ 0, subnormal x, +∞ or NaN the result is NaN, so callers can tell a failure by
+/// `is_finite`.
 #[inline(always)]
 pub(crate) fn fast_ln(x: f32) -> f32 {
     const LN2_HI: f32 = 0.693_359_4;
@@ -342,7 +344,7 @@ impl<const N: usize> Mixture<N> {
         (0..self.len).map(|i| self.component(i))
     }
 
-    /// Density of component `i` alone (without its weight) at `p`.
+    /// Log density ln N_i(p) of component `i` alone (without its weight) at `p`.
     #[inline]
     pub(crate) fn component_log_pdf(&self, i: usize, p: Point) -> f32 {
         let dx = p[0] - self.mean_x[i];

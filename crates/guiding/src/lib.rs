@@ -20,6 +20,8 @@
 //!   validity radii, progressive refresh, lock-free lookups; and the [`FrozenField`] rendering
 //!   reads (the lookup structure and one mixture per record, nothing of training).
 //! * [`persist`]: saving and loading a trained field (versioned, checksummed binary format).
+//! * `binary` (internal): the byte writer, bounds-checked reader and FNV-1a checksum both binary
+//!   formats (saved fields, BSDF tables) use.
 //! * `simd` (internal): four f32 lanes (SSE2 on x86-64, arrays elsewhere) for the render-time
 //!   kernels and the stepwise EM.
 //! * [`sdtree`]: the SD-tree of Müller et al. 2017 (Practical Path Guiding): a spatial binary
@@ -29,6 +31,7 @@
 // Structure-of-arrays code indexes several arrays in lockstep.
 #![allow(clippy::needless_range_loop)]
 
+mod binary;
 pub mod bsdf_table;
 pub mod cache;
 pub mod chart;
@@ -38,7 +41,6 @@ pub mod gmm;
 pub mod persist;
 pub mod product;
 pub mod reduce;
-mod rng;
 pub mod sdtree;
 mod simd;
 
@@ -58,3 +60,6 @@ pub use persist::PersistError;
 pub use product::{product, product_into, prune, Product, ProductGmm, PRODUCT_CAPACITY};
 pub use reduce::{reduce, ReduceInfo};
 pub use sdtree::{Adam, DTree, DirectionalFilter, FractionLoss, SdRecord, SdTree};
+/// The workspace's one SplitMix64 generator and finaliser (the `splitmix` crate), for the
+/// renderer's seed mixing and tests.
+pub use splitmix::{mix64, SplitMix64};

@@ -29,6 +29,7 @@
 //! loading; the particles of the last pass and the queued queries are not saved, so a loaded
 //! field answers lookups and can continue training with new passes.
 
+use crate::binary::{fnv1a64, Reader, Truncated, Writer};
 use crate::cache::{Bounds, FieldConfig, FieldError, Frame, GuidingField, Record, RecordStats};
 use crate::chart::Domain;
 use crate::em::{EmConfig, EmRaw, EmState};
@@ -122,95 +123,18 @@ fn corrupt(what: impl Into<String>) -> PersistError {
     PersistError::Corrupt(what.into())
 }
 
-/// FNV-1a, 64 bits. Every step is a bijection of the state, so any single changed byte changes
-/// the result.
-fn fnv1a(data: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in data {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
-}
-
-struct Writer(Vec<u8>);
-
-impl Writer {
-    fn u8(&mut self, v: u8) {
-        self.0.push(v);
-    }
-    fn u32(&mut self, v: u32) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn u64(&mut self, v: u64) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn f32(&mut self, v: f32) {
-        self.u32(v.to_bits());
-    }
-    fn f64(&mut self, v: f64) {
-        self.u64(v.to_bits());
-    }
-    fn f32s(&mut self, v: &[f32]) {
-        v.iter().for_each(|&x| self.f32(x));
+impl From<Truncated> for PersistError {
+    fn from(t: Truncated) -> Self {
+        PersistError::Truncated { needed: t.needed, available: t.available }
     }
 }
 
-struct Reader<'a> {
-    data: &'a [u8],
-    pos: usize,
-    /// Offset of `data` in the whole file (for error messages).
-    base: usize,
-}
-
-impl<'a> Reader<'a> {
-    fn take(&mut self, n: usize) -> Result<&'a [u8], PersistError> {
-        if self.data.len() - self.pos < n {
-            return Err(PersistError::Truncated {
-                needed: (self.base + self.pos + n) as u64,
-                available: (self.base + self.data.len()) as u64,
-            });
-        }
-        let s = &self.data[self.pos..self.pos + n];
-        self.pos += n;
-        Ok(s)
-    }
-    fn array<const N: usize>(&mut self) -> Result<[u8; N], PersistError> {
-        let mut a = [0u8; N];
-        a.copy_from_slice(self.take(N)?);
-        Ok(a)
-    }
-    fn u8(&mut self) -> Result<u8, PersistError> {
-        Ok(self.take(1)?[0])
-    }
-    fn u32(&mut self) -> Result<u32, PersistError> {
-        Ok(u32::from_le_bytes(self.array()?))
-    }
-    fn u64(&mut self) -> Result<u64, PersistError> {
-        Ok(u64::from_le_bytes(self.array()?))
-    }
-    fn f32(&mut self) -> Result<f32, PersistError> {
-        Ok(f32::from_bits(self.u32()?))
-    }
-    fn f64(&mut self) -> Result<f64, PersistError> {
-        Ok(f64::from_bits(self.u64()?))
-    }
-    fn f32s<const N: usize>(&mut self) -> Result<[f32; N], PersistError> {
-        let mut a = [0f32; N];
-        for v in &mut a {
-            *v = self.f32()?;
-        }
-        Ok(a)
-    }
-    fn bool(&mut self) -> Result<bool, PersistError> {
-        match self.u8()? {
-            0 => Ok(false),
-            1 => Ok(true),
-            _ => Err(corrupt("a flag is neither 0 nor 1")),
-        }
-    }
-    fn remaining(&self) -> usize {
-        self.data.len() - self.pos
+/// A flag byte: 0 or 1, anything else is corruption.
+fn get_bool(r: &mut Reader) -> Result<bool, PersistError> {
+    match r.u8()? {
+        0 => Ok(false),
+        1 => Ok(true),
+        _ => Err(corrupt("a flag is neither 0 nor 1")),
     }
 }
 
@@ -272,12 +196,12 @@ fn get_config(r: &mut Reader) -> Result<FieldConfig, PersistError> {
     let knn = r.u32()? as usize;
     let [size_mult, min_radius, max_radius, kl_threshold, search_clamp_min, search_clamp_max] = r.f32s()?;
     let undersampled_coef = r.u32()?;
-    let neighbour_clamping = r.bool()?;
+    let neighbour_clamping = get_bool(r)?;
     let [neighbour_dot, filter_direction_dot, filter_normal_dot] = r.f32s()?;
     let reduce_components = r.u32()? as usize;
     let reduce_tau = r.f32()?;
     let max_rounds = r.u32()?;
-    let parallax = r.bool()?;
+    let parallax = get_bool(r)?;
     let seed = r.u64()?;
     Ok(FieldConfig {
         em,
@@ -357,7 +281,7 @@ fn get_record(r: &mut Reader, field: &GuidingField) -> Result<Record, PersistErr
         weighted_distance: r.f64()?,
         search_radius: r.f32()?,
         last_found: r.u32()?,
-        undersampled: r.bool()?,
+        undersampled: get_bool(r)?,
         created_pass: r.u32()?,
         updates: r.u32()?,
     };
@@ -427,7 +351,7 @@ fn get_record(r: &mut Reader, field: &GuidingField) -> Result<Record, PersistErr
 impl GuidingField {
     /// The field in the binary format (see [`crate::persist`]).
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut p = Writer(Vec::with_capacity(256 + self.records.len() * RECORD_BYTES));
+        let mut p = Writer::with_capacity(256 + self.records.len() * RECORD_BYTES);
         put_config(&mut p, &self.config);
         p.f32s(&self.bounds.min);
         p.f32s(&self.bounds.max);
@@ -437,16 +361,16 @@ impl GuidingField {
             put_record(&mut p, rec);
         }
         let payload = p.0;
-        let mut h = Writer(Vec::with_capacity(payload.len() + 128));
-        h.0.extend_from_slice(&MAGIC);
+        let mut h = Writer::with_capacity(payload.len() + 128);
+        h.bytes(&MAGIC);
         h.u32(FORMAT_VERSION);
         h.u8(CRATE_VERSION.len() as u8);
-        h.0.extend_from_slice(CRATE_VERSION.as_bytes());
+        h.bytes(CRATE_VERSION.as_bytes());
         h.u64(payload.len() as u64);
-        h.u64(fnv1a(&payload));
-        let hc = fnv1a(&h.0);
+        h.u64(fnv1a64(&payload));
+        let hc = fnv1a64(&h.0);
         h.u64(hc);
-        h.0.extend_from_slice(&payload);
+        h.bytes(&payload);
         h.0
     }
 
@@ -477,7 +401,7 @@ impl GuidingField {
 
     /// Parses and validates a field from the bytes of [`GuidingField::to_bytes`].
     pub fn from_bytes(data: &[u8]) -> Result<GuidingField, PersistError> {
-        let mut r = Reader { data, pos: 0, base: 0 };
+        let mut r = Reader::new(data, 0);
         // Magic and format version first: their place never changes between versions.
         let magic: [u8; 8] = r.array().map_err(|_| {
             if data.len() < MAGIC.len() && MAGIC.starts_with(data) {
@@ -500,9 +424,9 @@ impl GuidingField {
         let version = r.take(vlen)?;
         let payload_len = r.u64()?;
         let payload_sum = r.u64()?;
-        let header_end = r.pos;
+        let header_end = r.pos();
         let header_sum = r.u64()?;
-        if fnv1a(&data[..header_end]) != header_sum {
+        if fnv1a64(&data[..header_end]) != header_sum {
             return Err(corrupt("header checksum mismatch"));
         }
         if version != CRATE_VERSION.as_bytes() {
@@ -513,16 +437,16 @@ impl GuidingField {
         }
         let available = r.remaining() as u64;
         if payload_len > available {
-            return Err(PersistError::Truncated { needed: r.pos as u64 + payload_len, available: data.len() as u64 });
+            return Err(PersistError::Truncated { needed: r.pos() as u64 + payload_len, available: data.len() as u64 });
         }
         if payload_len < available {
             return Err(corrupt("trailing bytes after the payload"));
         }
-        let payload = &data[r.pos..];
-        if fnv1a(payload) != payload_sum {
+        let payload = &data[r.pos()..];
+        if fnv1a64(payload) != payload_sum {
             return Err(corrupt("payload checksum mismatch"));
         }
-        let mut p = Reader { data: payload, pos: 0, base: r.pos };
+        let mut p = Reader::new(payload, r.pos());
         let config = get_config(&mut p)?;
         let bounds = Bounds { min: p.f32s()?, max: p.f32s()? };
         let pass = p.u32()?;

@@ -86,9 +86,9 @@ pub fn product_into<const A: usize, const B: usize, const C: usize>(
         let row = i * kb;
         let len = ((row + kb4).min(C) - row).min(LANES);
         let (pxx, pxy, pyy) = (fa.pxx[i], fa.pxy[i], fa.pyy[i]);
-        let (ex, ey) = (fa.ex[i], fa.ey[i]);
+        let (eta_x, eta_y) = (fa.eta_x[i], fa.eta_y[i]);
         let (cxx, cxy, cyy) = (fa.cxx[i], fa.cxy[i], fa.cyy[i]);
-        let (mx, my, la) = (fa.mx[i], fa.my[i], fa.l[i]);
+        let (mx, my, la) = (fa.mx[i], fa.my[i], fa.log_weight_norm[i]);
         let (o_mx, o_my) = (&mut out.mean_x[row..row + len], &mut out.mean_y[row..row + len]);
         let o_xx = &mut out.prec_xx[row..row + len];
         let o_xy = &mut out.prec_xy[row..row + len];
@@ -98,7 +98,7 @@ pub fn product_into<const A: usize, const B: usize, const C: usize>(
             // Precision form of the product component: Λc = Λa + Λb, ηc = ηa + ηb, c = Λc⁻¹ηc.
             let (qxx, qxy, qyy) = (pxx + fb.pxx[j], pxy + fb.pxy[j], pyy + fb.pyy[j]);
             let dc = qxx * qyy - qxy * qxy;
-            let (tx, ty) = (ex + fb.ex[j], ey + fb.ey[j]);
+            let (tx, ty) = (eta_x + fb.eta_x[j], eta_y + fb.eta_y[j]);
             let inv_dc = 1.0 / dc;
             o_mx[j] = (qyy * tx - qxy * ty) * inv_dc;
             o_my[j] = (qxx * ty - qxy * tx) * inv_dc;
@@ -117,7 +117,7 @@ pub fn product_into<const A: usize, const B: usize, const C: usize>(
             let ds = if ds > 0.0 { ds } else { 0.0 };
             let (dx, dy) = (mx - fb.mx[j], my - fb.my[j]);
             let q = (syy * dx * dx - 2.0 * sxy * dx * dy + sxx * dy * dy) / ds;
-            o_lw[j] = la + fb.l[j] - 0.5 * q;
+            o_lw[j] = la + fb.log_weight_norm[j] - 0.5 * q;
         }
     }
     // Lanes past n written by the last row go back to zero (and benign scratch values).
@@ -372,18 +372,23 @@ fn product_into_reference<const A: usize, const B: usize, const C: usize>(
 /// factor's length are benign (identity precision and covariance, log weight −∞), so blocks of
 /// four lanes never divide by zero.
 struct Factor {
+    /// Precision Λ = Σ⁻¹ `[xx, xy, yy]`.
     pxx: [f32; LANES],
     pxy: [f32; LANES],
     pyy: [f32; LANES],
-    ex: [f32; LANES],
-    ey: [f32; LANES],
+    /// η = Λμ, the precision-weighted mean (the information vector of the module docs' ηc =
+    /// Λa a + Λb b): products add these.
+    eta_x: [f32; LANES],
+    eta_y: [f32; LANES],
+    /// Covariance Σ `[xx, xy, yy]`.
     cxx: [f32; LANES],
     cxy: [f32; LANES],
     cyy: [f32; LANES],
+    /// Mean μ.
     mx: [f32; LANES],
     my: [f32; LANES],
-    /// ln λ + ln normaliser.
-    l: [f32; LANES],
+    /// ln λ + ln normaliser: the log weight plus the log normaliser ln(1/(2π√det Σ)).
+    log_weight_norm: [f32; LANES],
 }
 
 impl Factor {
@@ -392,14 +397,14 @@ impl Factor {
         pxx: [1.0; LANES],
         pxy: [0.0; LANES],
         pyy: [1.0; LANES],
-        ex: [0.0; LANES],
-        ey: [0.0; LANES],
+        eta_x: [0.0; LANES],
+        eta_y: [0.0; LANES],
         cxx: [1.0; LANES],
         cxy: [0.0; LANES],
         cyy: [1.0; LANES],
         mx: [0.0; LANES],
         my: [0.0; LANES],
-        l: [f32::NEG_INFINITY; LANES],
+        log_weight_norm: [f32::NEG_INFINITY; LANES],
     };
 
     /// Writes the components of `m` (at most [`LANES`]) into the first lanes of an
@@ -419,10 +424,10 @@ impl Factor {
             f.cyy[i] = c[2];
             f.mx[i] = mx;
             f.my[i] = my;
-            f.ex[i] = pxx * mx + pxy * my;
-            f.ey[i] = pxy * mx + pyy * my;
+            f.eta_x[i] = pxx * mx + pxy * my;
+            f.eta_y[i] = pxy * mx + pyy * my;
             // ln 0 = −∞ for a zero weight: its pairs are dropped as invalid.
-            f.l[i] = m.log_weight[i] + m.log_norm[i];
+            f.log_weight_norm[i] = m.log_weight[i] + m.log_norm[i];
         }
         Some(())
     }

@@ -37,18 +37,24 @@ pub struct ReduceInfo {
     pub total_bound: f64,
 }
 
+/// A component as the merges need it: weight, mean and covariance (the moments a merge
+/// preserves) in f64, with ln det Σ for Runnalls' bound.
 #[derive(Clone, Copy)]
-struct G {
+struct MomentGaussian {
+    /// Weight.
     w: f64,
+    /// Mean.
     m: [f64; 2],
+    /// Covariance `[Σxx, Σxy, Σyy]`.
     c: [f64; 3],
-    ld: f64, // ln det Σ
+    /// ln det Σ.
+    ld: f64,
 }
 
-fn merged(a: &G, b: &G) -> G {
+fn merged(a: &MomentGaussian, b: &MomentGaussian) -> MomentGaussian {
     let w = a.w + b.w;
     if !(w > 0.0) {
-        return G { w: 0.0, ..*a };
+        return MomentGaussian { w: 0.0, ..*a };
     }
     let (fa, fb) = (a.w / w, b.w / w);
     let m = [fa * a.m[0] + fb * b.m[0], fa * a.m[1] + fb * b.m[1]];
@@ -60,11 +66,11 @@ fn merged(a: &G, b: &G) -> G {
         fa * (a.c[2] + ay * ay) + fb * (b.c[2] + by * by),
     ];
     let ld = (c[0] * c[2] - c[1] * c[1]).ln();
-    G { w, m, c, ld }
+    MomentGaussian { w, m, c, ld }
 }
 
 /// Runnalls' bound for merging `a` and `b`, with the merged component.
-fn bound(a: &G, b: &G) -> (f64, G) {
+fn bound(a: &MomentGaussian, b: &MomentGaussian) -> (f64, MomentGaussian) {
     let g = merged(a, b);
     let bnd = 0.5 * (g.w * g.ld - a.w * a.ld - b.w * b.ld);
     // Non-negative in exact arithmetic (w ln det is convex along moment-preserving merges).
@@ -82,11 +88,11 @@ pub fn reduce<const N: usize>(mix: &Mixture<N>, max_components: usize, tau: f64)
     if k <= 1 {
         return (*mix, info);
     }
-    let mut gs = [G { w: 0.0, m: [0.0; 2], c: [0.0; 3], ld: 0.0 }; N];
+    let mut gs = [MomentGaussian { w: 0.0, m: [0.0; 2], c: [0.0; 3], ld: 0.0 }; N];
     for (i, g) in gs.iter_mut().enumerate().take(k) {
         let c = mix.covariance(i).map(|v| v as f64);
         let m = mix.mean(i).map(|v| v as f64);
-        *g = G { w: mix.weight(i) as f64, m, c, ld: (c[0] * c[2] - c[1] * c[1]).ln() };
+        *g = MomentGaussian { w: mix.weight(i) as f64, m, c, ld: (c[0] * c[2] - c[1] * c[1]).ln() };
     }
     let mut alive = [false; N];
     alive[..k].fill(true);

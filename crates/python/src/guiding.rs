@@ -13,25 +13,10 @@ use render::scene::Scene;
 
 use crate::{error, prepare, run_interruptible, worker_pool};
 use render::integrator::check_budget;
-
-/// SplitMix64 (Steele, Lea and Flood 2014): the documented generator of [`PyGuiding::sample`].
-/// The state starts at the seed; each draw adds 0x9E3779B97F4A7C15 and mixes the state; a
-/// uniform float is the top 24 bits of a draw times 2⁻²⁴ (in [0, 1)).
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn next_f32(&mut self) -> f32 {
-        (self.next_u64() >> 40) as f32 * (1.0 / (1u32 << 24) as f32)
-    }
-}
+// SplitMix64 (Steele, Lea and Flood 2014), the workspace's one: the documented generator of
+// [`PyGuiding::sample`]. The state starts at the seed; each draw adds 0x9E3779B97F4A7C15 and
+// mixes the state; a uniform float is the top 24 bits of a draw times 2⁻²⁴ (in [0, 1)).
+use splitmix::SplitMix64;
 
 /// Directions `(N, 3)` and their densities `(N,)`.
 type Samples<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>);
@@ -129,7 +114,7 @@ impl PyGuiding {
         let n = vec3(py, normal, "normal")?;
         let field = self.field.clone();
         let (dirs, pdfs) = py.allow_threads(move || {
-            let mut rng = SplitMix64(seed);
+            let mut rng = SplitMix64::new(seed);
             let mut dirs = Vec::with_capacity(count * 3);
             let mut pdfs = Vec::with_capacity(count);
             for _ in 0..count {

@@ -307,18 +307,11 @@ mod tests {
     }
 
     /// SplitMix64 and Box–Muller: standard normal draws, the same on every run.
-    struct Normal(u64);
+    struct Normal(guiding::SplitMix64);
     impl Normal {
-        fn uniform(&mut self) -> f64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-        }
         fn next(&mut self) -> f64 {
-            let u1 = self.uniform().max(1e-300);
-            let u2 = self.uniform();
+            let u1 = self.0.next_f64().max(1e-300);
+            let u2 = self.0.next_f64();
             (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
         }
     }
@@ -335,13 +328,13 @@ mod tests {
         rel_r: f64,
         seed: u64,
     ) -> (Image, Image, Image, Image, Vec<f64>, Vec<f64>) {
-        let mut g = Normal(seed);
+        let mut g = Normal(guiding::SplitMix64::new(seed));
         let n = (w * h) as usize;
         let (mut i, mut r, mut a, mut b) = (Image::new(w, h), Image::new(w, h), Image::new(w, h), Image::new(w, h));
         let (mut var_i, mut var_r) = (Vec::new(), Vec::new());
         for p in 0..n {
             for c in 0..3 {
-                let t = 0.3 + 1.7 * g.uniform();
+                let t = 0.3 + 1.7 * g.0.next_f64();
                 let (si, sr) = (rel_i * t, rel_r * t);
                 let av = t + (2.0f64).sqrt() * sr * g.next();
                 let bv = t + (2.0f64).sqrt() * sr * g.next();

@@ -14,13 +14,8 @@ pub struct Sampler {
 
 const PCG_MULT: u64 = 0x5851_f42d_4c95_7f2d;
 
-/// SplitMix64 finaliser: decorrelates consecutive seeds.
-#[inline]
-pub fn mix64(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
+/// SplitMix64 finaliser (the workspace's one, from `guiding`): decorrelates consecutive seeds.
+pub use guiding::mix64;
 
 impl Sampler {
     /// A stream from an explicit state and sequence.

@@ -32,13 +32,8 @@ pub(crate) fn normalize(a: Vec3) -> Option<Vec3> {
     is_finite(r).then_some(r)
 }
 
-/// A 64-bit finaliser (SplitMix64's), for hashing keys and deriving seeds.
-#[inline]
-pub(crate) fn mix64(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
+/// The 64-bit finaliser (SplitMix64's), for hashing keys and deriving seeds.
+pub(crate) use splitmix::mix64;
 
 /// Hash of a sequence of 32-bit words.
 #[inline]

@@ -31,9 +31,9 @@ fn reseal(mut data: Vec<u8>) -> Vec<u8> {
     let payload_start = at + 24;
     let payload_len = (data.len() - payload_start) as u64;
     data[at..at + 8].copy_from_slice(&payload_len.to_le_bytes());
-    let ps = fnv1a(&data[payload_start..]);
+    let ps = fnv1a64(&data[payload_start..]);
     data[at + 8..at + 16].copy_from_slice(&ps.to_le_bytes());
-    let hs = fnv1a(&data[..at + 16]);
+    let hs = fnv1a64(&data[..at + 16]);
     data[at + 16..at + 24].copy_from_slice(&hs.to_le_bytes());
     data
 }

@@ -25,8 +25,8 @@
 //!   Mitsuba's `roughdielectric`; `plastic` and `roughplastic` compute the diffuse lobe's
 //!   selection probability as its own ratio instead of 1 − P(specular).
 //!
-//! INTERFACE CONTRACT — filled in by the BSDF work; the signatures below are used by the loader
-//! and the integrators and must not change without updating them.
+//! The scene loader builds a [`Bsdf`] with [`Bsdf::from_props`]; the integrators call its
+//! `sample`, `eval`, `pdf` and `eval_pdf`, which dispatch to the families' files.
 
 pub mod conductor;
 #[cfg(test)]

@@ -1,4 +1,7 @@
-//! Training (Vorba et al. 2014, §1.4 of ALGORITHMS.md): importons and photons guide each other.
+//! Training (Vorba, Karlík, Šik, Ritschel and Křivánek 2014, "On-line Learning of Parametric
+//! Mixture Models for Light Transport Simulation"; the loop of the authors' code,
+//! `GuidingSamplers::trainingPhase` in UPMM's `include/mitsuba/render/guiding.h`): importons and
+//! photons guide each other.
 //!
 //! Pass k:
 //! 1. `importons` importons leave the camera (uniform film positions, weight 1) and scatter with

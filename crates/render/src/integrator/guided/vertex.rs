@@ -160,9 +160,10 @@ impl<'a> GuidedBsdf<'a> {
         GuidedBsdf { bsdf, mode, uv: si.uv, shading: si.sh, wi: si.wi, guide, bsdf_fraction }
     }
 
-    /// The effective BSDF-sampling probability: 1 without a guide.
+    /// The probability c of choosing BSDF sampling at this vertex: `bsdf_fraction` with a
+    /// guide, 1 without one.
     #[inline]
-    fn c(&self) -> f32 {
+    fn bsdf_probability(&self) -> f32 {
         if self.guide.is_some() {
             self.bsdf_fraction
         } else {
@@ -173,7 +174,7 @@ impl<'a> GuidedBsdf<'a> {
     /// Sample a direction: `u_sel` chooses the strategy, `u1, u2` feed it. One BSDF evaluation
     /// per direction: a BSDF sample's f·|cos| is its weight times its density.
     pub fn sample(&self, u_sel: f32, u1: f32, u2: Vec2) -> Option<ScatterSample> {
-        let c = self.c();
+        let c = self.bsdf_probability();
         if u_sel < c {
             let bs = self.bsdf.sample(self.mode, self.uv, self.wi, u1, u2)?;
             let d = self.shading.to_world(bs.wo);
@@ -231,7 +232,7 @@ impl<'a> GuidedBsdf<'a> {
     pub fn eval_pdf_if(&self, d: Vec3, need_pdf: bool) -> (Rgb, f32) {
         let wo = self.shading.to_local(d);
         let (f, bsdf_pdf) = self.bsdf.eval_pdf(self.mode, self.uv, self.wi, wo);
-        let c = self.c();
+        let c = self.bsdf_probability();
         if c >= 1.0 || !need_pdf || f == Rgb::ZERO {
             return (f, bsdf_pdf);
         }
@@ -248,7 +249,7 @@ impl<'a> GuidedBsdf<'a> {
     pub fn pdf(&self, d: Vec3) -> f32 {
         let wo = self.shading.to_local(d);
         let bsdf_pdf = self.bsdf.pdf(self.mode, self.uv, self.wi, wo);
-        let c = self.c();
+        let c = self.bsdf_probability();
         if c >= 1.0 {
             bsdf_pdf
         } else {
