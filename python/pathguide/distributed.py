@@ -524,6 +524,8 @@ def render(
         render_start = time.time()
         bar = _Bar(len(passes), sys.stderr.isatty() if progress is None else bool(progress))
         bar.update(0)
+        # Cancellable from the first submission on (a Ctrl-C may come while submitting).
+        pending = order
         for a, b in passes:
             r = chunk_task.remote(remote, scene_ref, cache_key, cache_ref, name, a, b, seed, cpus_per_task, options)
             order.append(r)
