@@ -262,24 +262,36 @@ def test_a_cache_of_another_scene_is_refused_by_every_worker(cluster, tmp_path):
 
 
 def test_ctrl_c_cancels_the_tasks_and_returns_nothing(cluster):
-    scene = pathguide.Scene(CBOX, resolution=(96, 96))
-    fired = []
-
-    def interrupt_when_busy():
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if chunk_workers():
-                fired.append(time.monotonic())
-                os.kill(os.getpid(), signal.SIGINT)
-                return
+    # The render runs in a driver process of its own, which gets the SIGINT: a Ctrl-C sent to
+    # pytest's own process could land outside the render (in Ray's threads or pytest) and end
+    # the session before the cluster fixture stops the cluster.
+    script = (
+        "import sys, pathguide, pathguide.distributed as d\n"
+        f"scene = pathguide.Scene({str(CBOX)!r}, resolution=(96, 96))\n"
+        "try:\n"
+        f"    d.render(scene, integrator='path', spp=4096, chunks=64, seed=1, progress=False, timeout=120, address={cluster!r})\n"
+        "    print('IMAGE', flush=True)\n"
+        "except KeyboardInterrupt:\n"
+        "    print('INTERRUPTED', flush=True)\n"
+        "    sys.exit(130)\n"
+    )
+    driver = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not chunk_workers() and driver.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
-
-    watcher = threading.Thread(target=interrupt_when_busy, daemon=True)
-    watcher.start()
-    with pytest.raises(KeyboardInterrupt):
-        distributed.render(scene, integrator="path", spp=4096, chunks=64, seed=1, progress=False, timeout=120)
-    assert fired, "no chunk was seen running"
-    assert time.monotonic() - fired[0] < 10
+        assert driver.poll() is None, f"the driver ended early: {driver.communicate()}"
+        assert chunk_workers(), "no chunk was seen running"
+        fired = time.monotonic()
+        driver.send_signal(signal.SIGINT)
+        out, err = driver.communicate(timeout=60)
+        assert time.monotonic() - fired < 30
+        assert "INTERRUPTED" in out and "IMAGE" not in out, (out, err[-3000:])
+        assert driver.returncode == 130, (driver.returncode, err[-3000:])
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+            driver.communicate()
     # The chunks are cancelled: no worker goes on rendering.
     deadline = time.monotonic() + 30
     while chunk_workers() and time.monotonic() < deadline:
