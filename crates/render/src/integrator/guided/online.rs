@@ -74,26 +74,39 @@
 //! bias this can cause is far below the noise, and the reference-image tests (mean within 3
 //! standard errors, block z-test, convergence as 1/spp) check that it stays undetectable.
 //!
-//! # Falling back where guiding does not pay
+//! # Falling back where guiding does not pay (`fallback`, off by default)
 //!
 //! A guided sample costs more than an unguided one (the record lookup, the product, two
 //! densities), so guiding pays only where its per-sample gain exceeds its cost ratio. With a
-//! time budget (`fallback` = true, the default) `guided` measures both at equal time and renders
-//! on unguided (BSDF sampling alone, `path`'s estimator) where guiding loses. An iteration's
+//! time budget and `fallback` = true, `guided` measures both at equal time and renders on
+//! unguided (BSDF sampling alone, `path`'s estimator) where guiding loses. An iteration's
 //! efficiency is 1 / (v × t): v the mean over pixels and channels of its per-sample variance
-//! relative to the image so far, Var·spp / (R² + 0.01) (relMSE's normalisation, with the largest
-//! 0.1 % of values dropped as the trimmed relMSE drops them), and t the seconds per sample per
-//! pixel of its passes that recorded no training samples. The first guided iteration that has
-//! such passes is followed by an unguided probe of as many samples per pixel (2 to 4); after
-//! every later training iteration, guiding stops where it is less efficient than the probe and
-//! its per-sample gain (the probe's v over its own) grew by less than 10 % since the previous
-//! comparison: training no longer makes it pay. Before the final guide renders to the end, a
-//! trial of 4 spp measures it (followed by the probe if none ran yet), and the rest of the
-//! budget renders with whichever is more efficient. Probe, trial and fallback are iterations
-//! like the others, combined by the same weights, so nothing rendered is lost; the choices
-//! depend only on earlier samples, so each iteration stays unbiased. Without a time budget (a
-//! fixed sample count) nothing is compared: every iteration after the first is guided, and the
-//! image is reproducible bit for bit.
+//! relative to the other iterations' image R, Var·spp / (R² − Var(R) + 0.01) (relMSE's
+//! normalisation, with R²'s own noise removed and the largest 0.1 % of values dropped as the
+//! trimmed relMSE drops them), and t the seconds per sample per pixel of its passes that
+//! recorded no training samples. The first guided iteration that has such passes is followed
+//! by an unguided probe of as many samples per pixel (2 to 4); after every later training
+//! iteration, guiding stops where it is less efficient than the probe and its per-sample gain
+//! (the probe's v over its own) grew by less than 10 % since the previous comparison. Before the
+//! final guide renders to the end, a trial of 4 spp measures it (followed by the probe if none
+//! ran yet), and the rest of the budget renders with whichever is more efficient. Probe, trial
+//! and fallback are iterations like the others, combined by the same weights, so nothing
+//! rendered is lost; the choices depend only on earlier samples, so each iteration stays
+//! unbiased (tested on veach-mis, where it falls back).
+//!
+//! It is off because the estimate misjudges where guiding wins. Measured with `pathguide bench
+//! scenes/{cbox,cbox-glossy,living-room,veach-mis,caustic-glass,rings}/scene.xml --integrators
+//! path,guided --time 30 --threads 2 --opt guided:fallback=true` (the first version of the
+//! measure: each iteration normalised by the image of all iterations, itself included; equal-time
+//! speed-up over `path`, trimmed, reference noise removed; without fallback in brackets): cbox
+//! 0.81× (0.68×), cbox-glossy 0.87× (1.11×), living-room 0.96× (1.18×), veach-mis 0.82× (0.39×),
+//! caustic-glass 0.91× (0.75×), rings 0.79× (0.58×). It lifts the scenes where guiding loses but
+//! falls back on the two where it wins: at 2–4 spp per pixel the variance estimates miss the
+//! rare, large contributions that guiding removes, and at the final trial cbox-glossy measured a
+//! per-sample gain of 1.5 (the full render's is 2.25) for a cost ratio of 1.7. Normalising by
+//! the other iterations' image and removing its noise (the measure above) still fell back on
+//! both (final efficiency ratios 0.71 and 0.88, `PATHGUIDE_DEBUG=1` prints them). Without a time
+//! budget nothing is compared, and the image is reproducible bit for bit.
 //!
 //! # Learnt selection
 //!
@@ -558,33 +571,49 @@ fn keep_guiding(guided: Efficiency, unguided: Efficiency, final_guide: bool, pre
 /// Growth of the per-sample gain between comparisons that counts as still learning.
 const LEARNING_GAIN: f64 = 1.1;
 
-/// The efficiency of `iterations[i]` (none without unrecorded passes, a variance estimate or
-/// a positive cost). Its relative variance is measured against the samples-weighted mean of
-/// all iterations so far, the same reference for every iteration compared.
-fn efficiency(iterations: &[Iteration], i: usize) -> Option<Efficiency> {
-    let it = &iterations[i];
-    let seconds_per_spp = it.cost?;
-    if it.spp < 2 || !(seconds_per_spp > 0.0) {
-        return None;
+/// The efficiencies of `iterations[i]` and `iterations[j]` (none without unrecorded passes, a
+/// variance estimate or a positive cost). Their relative variances are measured against the
+/// same reference, the samples-weighted mean of the other iterations (of all, when there are
+/// no others): a pixel's own estimate in its normalisation would favour the estimator with
+/// rarer, larger values.
+fn efficiencies(iterations: &[Iteration], i: usize, j: usize) -> Option<(Efficiency, Efficiency)> {
+    let others = |k: usize| k != i && k != j;
+    let mut total: f64 = iterations.iter().enumerate().filter(|(k, _)| others(*k)).map(|(_, it)| it.spp as f64).sum();
+    let all = total == 0.0;
+    if all {
+        total = iterations.iter().map(|it| it.spp as f64).sum();
     }
-    let total: f64 = iterations.iter().map(|it| it.spp as f64).sum();
-    let mut values: Vec<f64> = Vec::with_capacity(it.variance.data.len() * 3);
-    for px in 0..it.variance.data.len() {
-        let mut reference = [0f64; 3];
-        for other in iterations {
-            let w = other.spp as f64 / total;
-            for (c, r) in reference.iter_mut().enumerate() {
-                *r += w * other.image.data[px][c] as f64;
+    // relMSE's denominator R² + 0.01, with R² estimated without the reference's own noise:
+    // R² − Var(R) estimates the squared mean (a noisy R² would hide noisy pixels' variance).
+    let reference: Vec<[f64; 3]> = (0..iterations[i].image.data.len())
+        .map(|px| {
+            let (mut r, mut v) = ([0f64; 3], [0f64; 3]);
+            for (_, it) in iterations.iter().enumerate().filter(|(k, _)| all || others(*k)) {
+                let w = it.spp as f64 / total;
+                for c in 0..3 {
+                    r[c] += w * it.image.data[px][c] as f64;
+                    v[c] += w * w * it.variance.data[px][c] as f64;
+                }
+            }
+            std::array::from_fn(|c| (r[c] * r[c] - v[c]).max(0.0) + 0.01)
+        })
+        .collect();
+    let measure = |it: &Iteration| -> Option<Efficiency> {
+        let seconds_per_spp = it.cost?;
+        if it.spp < 2 || !(seconds_per_spp > 0.0) {
+            return None;
+        }
+        let mut values: Vec<f64> = Vec::with_capacity(it.variance.data.len() * 3);
+        for (var, r) in it.variance.data.iter().zip(&reference) {
+            for c in 0..3 {
+                values.push(var[c] as f64 * it.spp as f64 / r[c]);
             }
         }
-        let var = it.variance.data[px];
-        for (c, r) in reference.iter().enumerate() {
-            values.push(var[c] as f64 * it.spp as f64 / (r * r + 0.01));
-        }
-    }
-    let relative_variance = trimmed_mean(&mut values);
-    (relative_variance > 0.0 && relative_variance.is_finite())
-        .then_some(Efficiency { relative_variance, seconds_per_spp })
+        let relative_variance = trimmed_mean(&mut values);
+        (relative_variance > 0.0 && relative_variance.is_finite())
+            .then_some(Efficiency { relative_variance, seconds_per_spp })
+    };
+    Some((measure(&iterations[i])?, measure(&iterations[j])?))
 }
 
 /// The mean of `values` without their largest 0.1 % (the trimmed relMSE's rule: a few
@@ -740,7 +769,8 @@ pub fn render(
     // The equal-time comparison of guided and unguided sampling (see the module docs).
     let compare = learning && settings.fallback && rs.time_budget.is_some();
     let mut phase = Phase::Guided;
-    let mut probe: Option<Efficiency> = None;
+    // The index of the unguided probe iteration.
+    let mut probe: Option<usize> = None;
     let (mut probed, mut tried) = (false, false);
     let mut field_passes = 0u32;
     let mut previous_gain: Option<f64> = None;
@@ -893,7 +923,7 @@ pub fn render(
         let finished = phase;
         phase = Phase::Guided;
         match finished {
-            Phase::Probe(_) => probe = efficiency(&iterations, iterations.len() - 1),
+            Phase::Probe(_) => probe = Some(iterations.len() - 1),
             Phase::Trial(_) => tried = true,
             Phase::Guided => k += 1,
             Phase::Unguided => {}
@@ -901,12 +931,14 @@ pub fn render(
         if compare && !last {
             // The latest guided iteration, against the probe.
             let latest = iterations.len() - 1 - matches!(finished, Phase::Probe(_)) as usize;
-            match (efficiency(&iterations, latest), probe) {
-                (Some(_), None) if !probed => {
+            let measured = iterations[latest].cost.is_some() && iterations[latest].spp >= 2;
+            match probe {
+                None if measured && !probed => {
                     probed = true;
                     phase = Phase::Probe(iterations[latest].unrecorded_spp.clamp(2, COMPARISON_SPP));
                 }
-                (Some(g), Some(p)) => {
+                Some(probe) if measured => {
+                    let Some((g, p)) = efficiencies(&iterations, latest, probe) else { continue };
                     // After the trial the guide is final; before it, training may still pay.
                     let keep = keep_guiding(g, p, tried, previous_gain);
                     previous_gain = Some(p.relative_variance / g.relative_variance);
@@ -1061,20 +1093,36 @@ mod tests {
     fn efficiency_is_per_sample_relative_variance_times_cost() {
         // 2 000 pixels of value 1 and pixel-estimate variance 0.01 at 4 spp (per sample 0.04),
         // but for one firefly pixel: its three values are the largest 0.1 % and are dropped.
-        let mut it = constant(1.0, 0.01, 4);
-        it.image = Image::new(2000, 1);
-        it.image.data.iter_mut().for_each(|v| *v = Rgb::splat(1.0));
-        it.variance = Image::new(2000, 1);
-        it.variance.data.iter_mut().for_each(|v| *v = Rgb::splat(0.01));
-        it.variance.data[7] = Rgb::splat(1e6);
-        it.cost = Some(0.5);
-        let e = efficiency(std::slice::from_ref(&it), 0).unwrap();
+        // The reference is a third, noiseless iteration of value 1: R² − Var(R) + 0.01 = 1.01.
+        let pixels = |value: f32, var: f32| {
+            let mut it = constant(value, var, 4);
+            it.image = Image::new(2000, 1);
+            it.image.data.iter_mut().for_each(|v| *v = Rgb::splat(value));
+            it.variance = Image::new(2000, 1);
+            it.variance.data.iter_mut().for_each(|v| *v = Rgb::splat(var));
+            it
+        };
+        let mut guided = pixels(1.0, 0.01);
+        guided.variance.data[7] = Rgb::splat(1e6);
+        guided.cost = Some(0.5);
+        let mut unguided = pixels(1.0, 0.02);
+        unguided.cost = Some(0.25);
+        let reference = pixels(1.0, 0.0);
+        let its = [reference, guided, unguided];
+        let (g, u) = efficiencies(&its, 1, 2).unwrap();
         let expect = 0.04 / 1.01;
-        assert!((e.relative_variance - expect).abs() < 1e-6 * expect, "{e:?}");
-        assert!((e.value() - 1.0 / (expect * 0.5)).abs() < 1e-6 * e.value());
+        assert!((g.relative_variance - expect).abs() < 1e-6 * expect, "{g:?}");
+        assert!((g.value() - 1.0 / (expect * 0.5)).abs() < 1e-6 * g.value());
+        assert!((u.relative_variance - 2.0 * expect).abs() < 1e-6 * expect, "{u:?}");
+        // Twice the variance at half the cost: equally efficient.
+        assert!((g.value() - u.value()).abs() < 1e-6 * g.value());
         // No unrecorded passes, or a single sample per pixel: nothing to compare.
-        assert!(efficiency(&[Iteration { cost: None, ..constant(1.0, 0.01, 4) }], 0).is_none());
-        assert!(efficiency(&[Iteration { cost: Some(0.5), ..constant(1.0, 0.01, 1) }], 0).is_none());
+        let mut its = its;
+        its[1].cost = None;
+        assert!(efficiencies(&its, 1, 2).is_none());
+        its[1].cost = Some(0.5);
+        its[2].spp = 1;
+        assert!(efficiencies(&its, 1, 2).is_none());
     }
 
     /// With a time budget on veach-mis, where guiding's per-sample gain is about 1 and a guided
@@ -1092,6 +1140,8 @@ mod tests {
             .filter(|k| props.has(k))
             .map(|k| (k.to_string(), props.int(k, 0).unwrap().to_string()))
             .collect();
+        let mut opts = opts;
+        opts.push(("fallback".into(), "true".into()));
         let integrator = crate::integrator::Integrator::new("guided", Some(props), &opts).unwrap();
         let settings = integrator.guided().unwrap();
         let rs = RenderSettings { time_budget: Some(6.0), seed: 11, ..Default::default() };
