@@ -102,10 +102,11 @@
 //! 0.81× (0.68×), cbox-glossy 0.87× (1.11×), living-room 0.96× (1.18×), veach-mis 0.82× (0.39×),
 //! caustic-glass 0.91× (0.75×), rings 0.79× (0.58×). It lifts the scenes where guiding loses but
 //! falls back on the two where it wins: at 2–4 spp per pixel the variance estimates miss the
-//! rare, large contributions that guiding removes, and at the final trial cbox-glossy measured a
-//! per-sample gain of 1.5 (the full render's is 2.25) for a cost ratio of 1.7. Normalising by
-//! the other iterations' image and removing its noise (the measure above) still fell back on
-//! both (final efficiency ratios 0.71 and 0.88, `PATHGUIDE_DEBUG=1` prints them). Without a time
+//! rare, large contributions that guiding removes. At the final trial cbox-glossy measured a
+//! per-sample gain of 1.02 (the full render's is 2.25) for a cost ratio of 1.7; normalising by
+//! the other iterations' image raised it to 1.52, and removing that image's noise (the measure
+//! above) gave 1.50: final efficiency ratios 0.88 and 0.71, living-room 0.88 with the latter,
+//! still falling back (`PATHGUIDE_DEBUG=1` prints them). Without a time
 //! budget nothing is compared, and the image is reproducible bit for bit.
 //!
 //! # Learnt selection
