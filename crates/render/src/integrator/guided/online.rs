@@ -772,7 +772,7 @@ pub fn render(
     let mut phase = Phase::Guided;
     // The index of the unguided probe iteration.
     let mut probe: Option<usize> = None;
-    let (mut probed, mut tried) = (false, false);
+    let mut tried = false;
     let mut field_passes = 0u32;
     let mut previous_gain: Option<f64> = None;
     loop {
@@ -934,8 +934,7 @@ pub fn render(
             let latest = iterations.len() - 1 - matches!(finished, Phase::Probe(_)) as usize;
             let measured = iterations[latest].cost.is_some() && iterations[latest].spp >= 2;
             match probe {
-                None if measured && !probed => {
-                    probed = true;
+                None if measured => {
                     phase = Phase::Probe(iterations[latest].unrecorded_spp.clamp(2, COMPARISON_SPP));
                 }
                 Some(probe) if measured => {
