@@ -21,4 +21,23 @@ fi
 if [ -z "${PATHGUIDE_BIN:-}" ] && [ -x target/debug/pathguide ]; then
     export PATHGUIDE_BIN="$PWD/target/debug/pathguide"
 fi
-"$venv/bin/python" -m pytest python/tests -q
+# The distributed tests start a Ray cluster, which advertises the machine's reachable address
+# and listens on every interface. Where this script may make a network namespace (as root, with
+# iproute2), the tests run in one of their own that has only the loopback interface, so the
+# cluster can reach no other host and none can reach it; the fixture then checks that every node
+# is on 127.0.0.1. Elsewhere they run as they are.
+netns=""
+if [ "$(id -u)" = 0 ] && command -v ip >/dev/null 2>&1; then
+    netns="pathguide-test-$$"
+    if ip netns add "$netns" 2>/dev/null && ip netns exec "$netns" ip link set lo up; then
+        trap 'ip netns delete "$netns" 2>/dev/null || true' EXIT
+    else
+        ip netns delete "$netns" 2>/dev/null || true
+        netns=""
+    fi
+fi
+if [ -n "$netns" ]; then
+    PATHGUIDE_LOOPBACK_ONLY=1 ip netns exec "$netns" "$venv/bin/python" -m pytest python/tests -q
+else
+    "$venv/bin/python" -m pytest python/tests -q
+fi

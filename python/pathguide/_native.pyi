@@ -18,6 +18,12 @@ INTEGRATORS: Tuple[str, ...]
 #: The definitions of relMSE, trimmed and noise-corrected relMSE, in words.
 RELMSE_DEFINITION: str
 
+def integrators() -> List[Dict[str, Any]]:
+    """The renderer's integrator registry: per integrator ``name``, ``summary``, ``learns``,
+    ``cache``, ``inspectable``, ``benched_by_default`` and ``options`` (dicts of ``name``,
+    ``default``, ``doc``)."""
+    ...
+
 class PathguideError(RuntimeError):
     """An error reported by the renderer (its one-line message, with file and line)."""
 

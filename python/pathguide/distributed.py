@@ -53,8 +53,10 @@ from . import _native
 
 __all__ = ["DistributedError", "render"]
 
+#: The renderer's integrator registry, by name.
+_REGISTRY = {e["name"]: e for e in _native.integrators()}
 #: Integrators whose guiding is trained once and shipped as a cache.
-LEARNING = ("vorba", "product", "guided")
+LEARNING = tuple(n for n, e in _REGISTRY.items() if e["cache"])
 
 
 class DistributedError(pathguide.PathguideError):
@@ -383,8 +385,11 @@ def render(
     name = integrator
     if name is None:
         raise ValueError("pathguide.distributed.render needs the integrator's name")
-    if name == "ppg":
-        raise DistributedError("ppg learns while it renders and has no guiding cache: it cannot be distributed")
+    entry = _REGISTRY.get(name)
+    if entry is None:
+        raise DistributedError(f"unknown integrator '{name}' (available: {', '.join(_REGISTRY)})")
+    if entry["learns"] and not entry["cache"]:
+        raise DistributedError(f"{name} learns while it renders and has no guiding cache: it cannot be distributed")
     if isinstance(scene, pathguide.Scene):
         scene_file, defines, resolution = scene.path, dict(scene.defines), scene.resolution
     else:
@@ -409,7 +414,9 @@ def render(
     cache_blob = None
     if load_guiding is not None:
         if name not in LEARNING:
-            raise DistributedError(f"load_guiding needs a guided integrator (vorba, product or guided), not '{name}'")
+            raise DistributedError(
+                f"load_guiding needs an integrator with a guiding cache ({', '.join(LEARNING)}), not '{name}'"
+            )
         with open(load_guiding, "rb") as f:
             cache_blob = f.read()
 

@@ -2,8 +2,11 @@
 
 The cluster is a head started with ``ray start --head --node-ip-address=127.0.0.1`` and a second
 node joined with ``ray start --address``, one CPU each, in a temporary directory of their own,
-with a random authentication token. (Ray 2.61 replaces 127.0.0.1 by the machine's reachable
-address and binds its servers to every interface; the token keeps others out.) The fixture stops
+with a random authentication token. Ray 2.61 replaces 127.0.0.1 by the machine's reachable
+address and binds its servers to every interface, so ``scripts/test.sh`` runs these tests in a
+network namespace of their own with only the loopback interface (and sets
+``PATHGUIDE_LOOPBACK_ONLY=1``, on which the fixture checks that every node is on 127.0.0.1);
+run elsewhere, the token keeps others out. The fixture stops
 both nodes when the tests end, pass or fail: it ends the processes that carry its temporary
 directory on their command line, and their children, by pid.
 
@@ -132,6 +135,9 @@ def cluster():
         while len([n for n in ray.nodes() if n["Alive"]]) < 2:
             assert time.monotonic() < deadline, "the second node did not join"
             time.sleep(0.5)
+        if os.environ.get("PATHGUIDE_LOOPBACK_ONLY") == "1":
+            addresses = {n["NodeManagerAddress"] for n in ray.nodes() if n["Alive"]}
+            assert addresses == {"127.0.0.1"}, f"the nodes are not on the loopback address: {addresses}"
         yield address
     finally:
         try:

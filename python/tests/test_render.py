@@ -99,6 +99,33 @@ def test_options_reach_the_integrator(cbox):
         pathguide.render(cbox, integrator="path", spp=1, max_depth=[1])
 
 
+def as_value(text):
+    """A default as the registry writes it, as a Python keyword value."""
+    if text in ("true", "false"):
+        return text == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def test_integrators_come_from_the_registry(cbox):
+    entries = pathguide.integrators()
+    assert tuple(e["name"] for e in entries) == pathguide.INTEGRATORS
+    by_name = {e["name"]: e for e in entries}
+    assert not by_name["path"]["learns"] and by_name["product"]["cache"]
+    assert by_name["ppg"]["learns"] and not by_name["ppg"]["cache"]
+    # Every listed option with a value for its default is accepted as a keyword at that value.
+    for name in ("path", "vorba"):
+        options = {o["name"]: as_value(o["default"]) for o in by_name[name]["options"] if " " not in o["default"]}
+        if name == "vorba":  # a small training, the rest at the listed defaults
+            options.update(passes=1, photons=1000, importons=1000)
+        image = pathguide.render(cbox, integrator=name, spp=1, **options).image
+        assert image.shape[2] == 3
+
+
 def test_errors_are_pathguide_errors(tmp_path):
     assert issubclass(pathguide.PathguideError, RuntimeError)
     missing = tmp_path / "missing.xml"
@@ -119,7 +146,7 @@ def test_errors_are_pathguide_errors(tmp_path):
         pathguide.render(scene, integrator="path", spp=1, threads=0)
     with pytest.raises(ValueError, match="exclude each other"):
         pathguide.render(scene, integrator="path", spp=1, time=1.0)
-    with pytest.raises(pathguide.PathguideError, match="need a guided integrator"):
+    with pytest.raises(pathguide.PathguideError, match="need an integrator with a guiding cache"):
         pathguide.render(scene, integrator="path", spp=1, save_guiding=tmp_path / "x.pgc")
     with pytest.raises(ValueError, match="resolution"):
         pathguide.Scene(CBOX, resolution=(0, 8))

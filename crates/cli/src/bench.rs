@@ -8,7 +8,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use clap::Args;
 use render::film::Image;
-use render::integrator::{self, Integrator, RenderSettings, Snapshot, INTEGRATORS};
+use render::integrator::{self, registry, Integrator, RenderSettings, Snapshot};
 use render::metrics::{self, ReferenceNoise};
 use render::scene::Scene;
 use render::Error;
@@ -23,8 +23,9 @@ pub struct BenchArgs {
     /// The Mitsuba 3 scenes (XML).
     #[arg(required = true)]
     scenes: Vec<PathBuf>,
-    /// Integrators, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "path,vorba,product,ppg")]
+    /// Integrators, comma-separated (default: those the registry benches by default; `pathguide
+    /// integrators` lists them).
+    #[arg(long, value_delimiter = ',')]
     integrators: Vec<String>,
     /// Equal time: wall-clock seconds per render, training included.
     #[arg(long, conflicts_with = "spp", required_unless_present = "spp", allow_negative_numbers = true)]
@@ -68,12 +69,7 @@ fn parse_opts(opts: &[String]) -> render::Result<Vec<(Option<String>, String, St
             let (k, v) = parse_kv(o, "--opt")?;
             match k.split_once(':') {
                 Some((integ, key)) => {
-                    if !INTEGRATORS.contains(&integ) {
-                        return Err(Error::msg(format!(
-                            "--opt '{o}': unknown integrator '{integ}' (available: {})",
-                            INTEGRATORS.join(", ")
-                        )));
-                    }
+                    registry::entry(integ).map_err(|e| Error::msg(format!("--opt '{o}': {}", e.message)))?;
                     Ok((Some(integ.to_string()), key.to_string(), v))
                 }
                 None => Ok((None, k, v)),
@@ -170,12 +166,13 @@ impl Reference {
     }
 }
 
-pub fn run(a: BenchArgs) -> render::Result<()> {
+pub fn run(mut a: BenchArgs) -> render::Result<()> {
     check_budget(a.spp, a.time, a.threads)?;
+    if a.integrators.is_empty() {
+        a.integrators = registry::benched_by_default().into_iter().map(String::from).collect();
+    }
     for name in &a.integrators {
-        if !INTEGRATORS.contains(&name.as_str()) {
-            return Err(Error::msg(format!("unknown integrator '{name}' (available: {})", INTEGRATORS.join(", "))));
-        }
+        registry::entry(name)?;
     }
     if !a.reference.is_empty() && a.reference.len() != a.scenes.len() {
         return Err(Error::msg(format!(

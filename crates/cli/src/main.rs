@@ -3,6 +3,7 @@
 mod bench;
 mod compare;
 mod inspect;
+mod integrators_cmd;
 mod render_cmd;
 mod report;
 
@@ -34,6 +35,9 @@ enum Command {
     /// Turn a bench directory's results.json into DIR/index.html (images, relMSE maps, plots,
     /// tables) and, with --markdown, a Markdown report.
     Report(report::ReportArgs),
+    /// List the integrators: what each is, what it learns, and its options (`--opt key=value`)
+    /// with their defaults.
+    Integrators(integrators_cmd::IntegratorsArgs),
 }
 
 /// Output piped into a reader that stops early (`pathguide compare A B | head -1`) ends the
@@ -70,6 +74,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench::run(*a),
         Command::Report(a) => report::run(a),
         Command::Inspect(a) => inspect::run(*a),
+        Command::Integrators(a) => integrators_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -161,11 +161,8 @@ pub fn run(a: RenderArgs) -> render::Result<()> {
         save_guiding: a.save_guiding.clone(),
         first_sample: 0,
     };
-    if integrator.guided().is_none() && (a.load_guiding.is_some() || a.save_guiding.is_some()) {
-        return Err(Error::msg(format!(
-            "--save-guiding and --load-guiding need a guided integrator (vorba, product or guided), not '{}'",
-            integrator.name()
-        )));
+    if a.load_guiding.is_some() || a.save_guiding.is_some() {
+        integrator.entry().require_cache("--save-guiding and --load-guiding need")?;
     }
     let bar = progress_bar(a.quiet, format!("rendering {} with {}", a.scene.display(), integrator.name()));
     let progress = |f: f64| {

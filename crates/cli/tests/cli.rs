@@ -175,6 +175,45 @@ fn bad_input_gives_one_line_errors() {
 }
 
 #[test]
+fn integrators_lists_the_registry() {
+    let text = bin().arg("integrators").output().unwrap();
+    assert!(text.status.success());
+    let text = String::from_utf8(text.stdout).unwrap();
+    for name in ["path", "vorba", "product", "guided", "ppg"] {
+        assert!(text.lines().any(|l| l.starts_with(&format!("{name}: "))), "{name} missing:\n{text}");
+    }
+    let json = bin().args(["integrators", "guided", "--json"]).output().unwrap();
+    assert!(json.status.success());
+    let list: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    let list = list.as_array().unwrap();
+    assert_eq!(list.len(), 1);
+    assert_eq!(list[0]["name"], "guided");
+    assert_eq!(list[0]["cache"], true);
+    let options = list[0]["options"].as_array().unwrap();
+    let option = |name: &str| options.iter().find(|o| o["name"] == name).cloned();
+    assert_eq!(option("knn").unwrap()["default"], "1000");
+    assert_eq!(option("max_depth").unwrap()["default"], "-1");
+    assert!(option("spatial_threshold").is_none(), "a ppg option listed for guided");
+    // Every option `integrators` lists is one `render` accepts, at its listed default.
+    let d = tmpdir("integrators");
+    let scene = write(&d, "small.xml", SMALL_SCENE);
+    let ppg = bin().args(["integrators", "ppg", "--json"]).output().unwrap();
+    let ppg: serde_json::Value = serde_json::from_slice(&ppg.stdout).unwrap();
+    let mut args = vec!["render".to_string(), scene.to_str().unwrap().into(), "--integrator".into(), "ppg".into()];
+    for o in ppg[0]["options"].as_array().unwrap() {
+        args.extend([
+            "--opt".to_string(),
+            format!("{}={}", o["name"].as_str().unwrap(), o["default"].as_str().unwrap()),
+        ]);
+    }
+    args.extend(["--spp", "4", "--quiet", "-o"].map(String::from));
+    args.push(d.join("ppg.exr").to_str().unwrap().into());
+    let out = bin().args(&args).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_one_line_error(&bin().args(["integrators", "magic"]).output().unwrap(), "unknown integrator 'magic'");
+}
+
+#[test]
 fn bad_meshes_are_refused() {
     let d = tmpdir("mesh");
     let mesh = |name: &str, text: &str| {

@@ -248,9 +248,10 @@ fn train(
     options: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyGuiding> {
     let job = prepare(py, scene, integrator, spp, time, seed, threads, load_guiding, None, options)?;
-    let (scene, integrator, settings) = (job.scene.clone(), job.integrator, job.settings);
-    let field = run_interruptible(py, job.pool, move || LearntField::train(&scene, &integrator, &settings, &|_| ()))?;
-    Ok(PyGuiding { field: Arc::new(field), scene: job.scene })
+    let scene = job.scene.clone();
+    let (field, _) =
+        job.run(py, |scene, integrator, settings| LearntField::train(scene, integrator, settings, &|_| ()))?;
+    Ok(PyGuiding { field: Arc::new(field), scene })
 }
 
 /// Add the guiding API to the module.

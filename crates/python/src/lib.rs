@@ -21,7 +21,7 @@ use pyo3::types::{PyBool, PyBytes, PyDict, PyFloat, PyInt, PyList, PyString, PyT
 
 use render::film::Image;
 use render::integrator::stats::{stats_fields, StatValue, StatsContext, STATS_KEYS};
-use render::integrator::{self, check_budget, Cancel, Integrator, RenderSettings};
+use render::integrator::{self, check_budget, Cancel, Integrator, RenderOutput, RenderSettings};
 use render::metrics::ReferenceNoise;
 use render::scene::Scene;
 
@@ -247,6 +247,62 @@ pub(crate) struct Job {
     pub(crate) pool: rayon::ThreadPool,
 }
 
+/// What the statistics of a job need once its pool has run it ([`Job::run`]).
+pub(crate) struct Ran {
+    scene_path: PathBuf,
+    integrator: &'static str,
+    width: u32,
+    height: u32,
+    threads: usize,
+    load_seconds: f64,
+}
+
+impl Job {
+    /// Run `work` on the job's scene, integrator and settings in its thread pool, interruptibly
+    /// ([`run_interruptible`]).
+    pub(crate) fn run<T: Send + 'static>(
+        self,
+        py: Python<'_>,
+        work: impl FnOnce(&Scene, &Integrator, &RenderSettings) -> render::Result<T> + Send + 'static,
+    ) -> PyResult<(T, Ran)> {
+        let ran = Ran {
+            scene_path: self.scene_path,
+            integrator: self.integrator.name(),
+            width: self.scene.film.width,
+            height: self.scene.film.height,
+            threads: self.pool.current_num_threads(),
+            load_seconds: self.load_seconds,
+        };
+        let (scene, integrator, settings) = (self.scene, self.integrator, self.settings);
+        let out = run_interruptible(py, self.pool, move || work(&scene, &integrator, &settings))?;
+        Ok((out, ran))
+    }
+}
+
+impl Ran {
+    /// The render's statistics (``STATS_KEYS``), as the CLI's `--stats` writes them.
+    fn stats<'py>(
+        &self,
+        py: Python<'py>,
+        seed: u64,
+        started: Instant,
+        out: &RenderOutput,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let context = StatsContext {
+            integrator: self.integrator,
+            scene: &self.scene_path,
+            output: None,
+            width: self.width,
+            height: self.height,
+            seed,
+            threads: self.threads,
+            seconds_loading: self.load_seconds,
+            seconds_wall: self.load_seconds + started.elapsed().as_secs_f64(),
+        };
+        stats_dict(py, &stats_fields(&context, out))
+    }
+}
+
 /// Build the integrator and settings of a render, with the CLI's checks and messages.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn prepare(
@@ -277,11 +333,8 @@ pub(crate) fn prepare(
         let e = if e.location.file.is_none() { e.with_file(&scene.path) } else { e };
         error(e)
     })?;
-    if integrator.guided().is_none() && (load_guiding.is_some() || save_guiding.is_some()) {
-        return Err(error(render::Error::msg(format!(
-            "--save-guiding and --load-guiding need a guided integrator (vorba, product or guided), not '{}'",
-            integrator.name()
-        ))));
+    if load_guiding.is_some() || save_guiding.is_some() {
+        integrator.entry().require_cache("--save-guiding and --load-guiding need").map_err(error)?;
     }
     let settings = RenderSettings {
         spp: spp.map_or(scene.scene.spp.max(1), |s| s as u32),
@@ -492,24 +545,9 @@ fn render_py(
     if let Some(c) = chunks {
         job.settings.spp_per_pass = chunk_spp(c, job.settings.spp, time)?;
     }
-    let threads = job.pool.current_num_threads();
-    let (scene, integrator, settings) = (job.scene.clone(), job.integrator.clone(), job.settings.clone());
-    let out = run_interruptible(py, job.pool, move || {
-        integrator::render(&scene, &integrator, &settings, &|_| ()).map(|out| (out, integrator.name()))
-    });
-    let (out, name) = out?;
-    let context = StatsContext {
-        integrator: name,
-        scene: &job.scene_path,
-        output: None,
-        width: job.scene.film.width,
-        height: job.scene.film.height,
-        seed,
-        threads,
-        seconds_loading: job.load_seconds,
-        seconds_wall: job.load_seconds + started.elapsed().as_secs_f64(),
-    };
-    let stats = stats_dict(py, &stats_fields(&context, &out))?;
+    let (out, ran) =
+        job.run(py, |scene, integrator, settings| integrator::render(scene, integrator, settings, &|_| ()))?;
+    let stats = ran.stats(py, seed, started, &out)?;
     Ok(RenderResult {
         image: image_to_array(py, &out.image).unbind(),
         variance: image_to_array(py, &out.variance).unbind(),
@@ -573,24 +611,10 @@ fn render_chunk_py<'py>(
     let mut job = prepare(py, scene, integrator, Some(spp), None, seed, threads, load_guiding, None, options)?;
     job.settings.first_sample = first;
     job.settings.spp_per_pass = job.settings.spp;
-    let threads = job.pool.current_num_threads();
-    let (scene, integrator, settings) = (job.scene.clone(), job.integrator.clone(), job.settings.clone());
-    let (out, film, name) = run_interruptible(py, job.pool, move || {
-        integrator::render_film(&scene, &integrator, &settings, &|_| ())
-            .map(|(o, f)| (o, f.to_bytes(), integrator.name()))
+    let ((out, film), ran) = job.run(py, |scene, integrator, settings| {
+        integrator::render_film(scene, integrator, settings, &|_| ()).map(|(o, f)| (o, f.to_bytes()))
     })?;
-    let context = StatsContext {
-        integrator: name,
-        scene: &job.scene_path,
-        output: None,
-        width: job.scene.film.width,
-        height: job.scene.film.height,
-        seed,
-        threads,
-        seconds_loading: job.load_seconds,
-        seconds_wall: job.load_seconds + started.elapsed().as_secs_f64(),
-    };
-    let stats = stats_dict(py, &stats_fields(&context, &out))?;
+    let stats = ran.stats(py, seed, started, &out)?;
     Ok((PyBytes::new(py, &film), stats))
 }
 
@@ -786,13 +810,47 @@ fn write_exr(py: Python<'_>, path: PathBuf, array: &Bound<'_, PyAny>) -> PyResul
     py.allow_threads(|| image.write_exr(&path)).map_err(error)
 }
 
+/// The integrators, from the renderer's registry: one dict each, in the order of
+/// ``INTEGRATORS``, with ``name``, ``summary``, ``learns`` (bool), ``cache`` (it has a guiding
+/// cache: ``save_guiding``/``load_guiding``, ``pathguide.train``), ``inspectable``,
+/// ``benched_by_default`` and ``options``: a list of dicts with ``name``, ``default`` (a string,
+/// as ``--opt`` takes it, or a rule in words) and ``doc``.
+#[pyfunction]
+fn integrators(py: Python<'_>) -> PyResult<Vec<Bound<'_, pyo3::types::PyDict>>> {
+    use pyo3::types::PyDict;
+    integrator::registry::REGISTRY
+        .iter()
+        .map(|e| {
+            let d = PyDict::new(py);
+            d.set_item("name", e.name)?;
+            d.set_item("summary", e.summary)?;
+            d.set_item("learns", e.learns())?;
+            d.set_item("cache", e.has_cache())?;
+            d.set_item("inspectable", e.inspectable)?;
+            d.set_item("benched_by_default", e.benched_by_default)?;
+            let options = e
+                .options()
+                .map(|o| {
+                    let od = PyDict::new(py);
+                    od.set_item("name", o.name)?;
+                    od.set_item("default", o.default.to_string())?;
+                    od.set_item("doc", o.doc)?;
+                    Ok(od)
+                })
+                .collect::<PyResult<Vec<_>>>()?;
+            d.set_item("options", options)?;
+            Ok(d)
+        })
+        .collect()
+}
+
 /// The pathguide renderer's native module (see the `pathguide` package).
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("PathguideError", py.get_type::<PathguideError>())?;
     m.add("STATS_KEYS", PyTuple::new(py, STATS_KEYS)?)?;
-    m.add("INTEGRATORS", PyTuple::new(py, integrator::INTEGRATORS)?)?;
+    m.add("INTEGRATORS", PyTuple::new(py, integrator::registry::names())?)?;
     m.add("RELMSE_DEFINITION", render::metrics::RELMSE_DEFINITION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<PyScene>()?;
@@ -801,6 +859,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render_chunk_py, m)?)?;
     m.add_function(wrap_pyfunction!(sample_passes_py, m)?)?;
     m.add_class::<FilmSum>()?;
+    m.add_function(wrap_pyfunction!(integrators, m)?)?;
     m.add_function(wrap_pyfunction!(relmse, m)?)?;
     m.add_function(wrap_pyfunction!(compare, m)?)?;
     m.add_function(wrap_pyfunction!(read_exr, m)?)?;

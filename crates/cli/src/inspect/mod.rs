@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use render::film::Image;
 use render::inspect::{self, CacheView, InspectSettings, Inspection, LearntField, RecordKind};
-use render::integrator::{self, Integrator, RenderSettings};
+use render::integrator::{self, registry, Integrator, RenderSettings};
 use render::math::Vec3;
 use render::scene::Scene;
 use render::Error;
@@ -104,17 +104,13 @@ pub fn run(a: InspectArgs) -> render::Result<()> {
         let (w, h) = parse_pair(r, &['x', 'X'], "--resolution")?;
         scene.set_resolution(w, h)?;
     }
-    let name = a.integrator.clone().unwrap_or_else(|| match scene.integrator.plugin.as_str() {
-        p @ ("vorba" | "product" | "guided" | "ppg") => p.to_string(),
-        _ => "product".to_string(),
-    });
-    if !["vorba", "product", "guided", "ppg"].contains(&name.as_str()) {
-        return Err(Error::msg(format!(
-            "inspect shows what a guided integrator learnt: vorba, product, guided or ppg, not '{name}'"
-        )));
-    }
-    if name == "ppg" && a.load_guiding.is_some() {
-        return Err(Error::msg("ppg learns while it renders: --load-guiding does not apply"));
+    // The scene's own integrator when it learns something to show, else `product`.
+    let scenes_own = registry::entry(&scene.integrator.plugin).ok().filter(|e| e.inspectable);
+    let name = a.integrator.clone().unwrap_or_else(|| scenes_own.map_or("product", |e| e.name).to_string());
+    let entry = registry::entry(&name)?;
+    entry.require_inspectable("inspect shows what was learnt: it needs")?;
+    if a.load_guiding.is_some() {
+        entry.require_cache("--load-guiding needs")?;
     }
     let integrator = Integrator::new(&name, Some(&scene.integrator.props), &options).map_err(|e| {
         if e.location.file.is_none() {

@@ -285,7 +285,7 @@ impl Variant {
 }
 
 /// The integrator every ratio is measured against.
-pub const BASELINE: &str = "path";
+pub const BASELINE: &str = render::integrator::registry::BASELINE;
 
 /// `b / m` when both are positive and the result is finite.
 fn ratio(b: Option<f64>, m: Option<f64>) -> Option<f64> {

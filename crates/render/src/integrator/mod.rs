@@ -19,6 +19,7 @@
 pub mod guided;
 pub mod path;
 pub mod ppg;
+pub mod registry;
 pub mod stats;
 pub mod trace;
 
@@ -58,31 +59,25 @@ pub enum Integrator {
     Ppg(PpgSettings),
 }
 
-/// Names of the integrators `Integrator::new` accepts.
-pub const INTEGRATORS: &[&str] = &["path", "vorba", "product", "guided", "ppg"];
-
 impl Integrator {
     /// Build the integrator `name` from the scene's `<integrator>` properties (used only when
     /// the scene names the same plugin) and command-line overrides (`max_depth` etc.).
     pub fn new(name: &str, scene_props: Option<&Properties>, overrides: &Options) -> Result<Integrator> {
+        let entry = registry::entry(name)?;
         let mut props = match scene_props {
             Some(p) if p.plugin == name => p.clone(),
             Some(p) => inherit_path_parameters(p, name)?,
             None => Properties::new(name, Default::default()),
         };
         apply_overrides(&mut props, overrides);
-        let integrator = match name {
-            "path" => Integrator::Path(PathSettings::from_props(&props)?),
-            "vorba" => Integrator::Guided(GuidedSettings::from_props(GuideKind::Vorba, &props)?),
-            "product" => Integrator::Guided(GuidedSettings::from_props(GuideKind::Product, &props)?),
-            "guided" => Integrator::Guided(GuidedSettings::from_props(GuideKind::Guided, &props)?),
-            "ppg" => Integrator::Ppg(PpgSettings::from_props(&props)?),
-            other => {
-                return Err(Error::msg(format!("unknown integrator '{other}' (available: {})", INTEGRATORS.join(", "))))
-            }
-        };
+        let integrator = entry.build(&props)?;
         props.check_unused()?;
         Ok(integrator)
+    }
+
+    /// Its registry entry.
+    pub fn entry(&self) -> &'static registry::IntegratorEntry {
+        registry::entry(self.name()).expect("every integrator is registered")
     }
 
     /// The integrator's name.
@@ -380,10 +375,10 @@ pub fn render_observed(
     }
     let cancel = Cancel::current();
     check_cancel(&cancel)?;
+    if settings.load_guiding.is_some() || settings.save_guiding.is_some() {
+        integrator.entry().require_cache("--save-guiding and --load-guiding need")?;
+    }
     if let Integrator::Ppg(p) = integrator {
-        if settings.load_guiding.is_some() || settings.save_guiding.is_some() {
-            return Err(Error::msg("ppg learns while it renders: --save-guiding and --load-guiding do not apply"));
-        }
         if settings.first_sample != 0 {
             return Err(Error::msg("ppg learns while it renders: it cannot render a range of samples alone"));
         }
@@ -525,7 +520,7 @@ pub fn sample_passes(scene: &Scene, integrator: &Integrator, settings: &RenderSe
             }
             guided::online::pass_spp(scene, settings)
         }
-        _ => pass_spp(settings),
+        Integrator::Path(_) | Integrator::Guided(_) => pass_spp(settings),
     } as u64;
     let spp = settings.spp as u64;
     Ok((0..spp.div_ceil(step)).map(|k| (k * step, ((k + 1) * step).min(spp))).collect())
@@ -543,7 +538,7 @@ pub fn render_film(
     let single_film = match integrator {
         Integrator::Ppg(_) => false,
         Integrator::Guided(GuidedSettings { kind: GuideKind::Guided, .. }) => settings.load_guiding.is_some(),
-        _ => true,
+        Integrator::Path(_) | Integrator::Guided(_) => true,
     };
     if !single_film {
         return Err(Error::msg(format!(

@@ -8,12 +8,32 @@
 use crate::emitter::EmitterSample;
 use crate::error::Result;
 use crate::geometry::{Ray, SurfaceInteraction};
+use crate::integrator::registry::{OptionDefault, OptionSpec};
 use crate::integrator::trace::{trace, BsdfSampling, NoTally};
 use crate::math::{Vec2, Vec3};
 use crate::sampler::Sampler;
 use crate::scene::properties::Properties;
 use crate::scene::Scene;
 use crate::spectrum::Rgb;
+
+/// The parameters every integrator shares with Mitsuba's `path` (see [`super::registry`]).
+pub const OPTIONS: &[OptionSpec] = &[
+    OptionSpec {
+        name: "max_depth",
+        default: OptionDefault::Value("-1"),
+        doc: "longest path in segments; -1: unbounded, 1: directly visible emitters only",
+    },
+    OptionSpec {
+        name: "rr_depth",
+        default: OptionDefault::Value("5"),
+        doc: "Russian roulette starts once a path has this many bounces",
+    },
+    OptionSpec {
+        name: "hide_emitters",
+        default: OptionDefault::Value("false"),
+        doc: "emitters directly visible from the camera are not drawn",
+    },
+];
 
 /// Settings of the `path` integrator.
 #[derive(Clone, Debug, PartialEq)]

@@ -93,6 +93,16 @@ pub struct Properties {
     entries: Vec<Entry>,
 }
 
+/// The names of the parameters asked for on this thread (tests only: the integrator registry
+/// checks that its option tables list every parameter the settings read).
+#[cfg(test)]
+pub(crate) fn asked_names() -> std::cell::RefMut<'static, Vec<String>> {
+    thread_local! {
+        static ASKED: &'static std::cell::RefCell<Vec<String>> = Box::leak(Box::default());
+    }
+    ASKED.with(|a| a.borrow_mut())
+}
+
 impl Properties {
     /// Empty properties for `plugin` declared at `location`.
     pub fn new(plugin: impl Into<String>, location: Location) -> Properties {
@@ -122,6 +132,8 @@ impl Properties {
     }
 
     fn entry(&self, name: &str) -> Option<&Entry> {
+        #[cfg(test)]
+        asked_names().push(name.to_string());
         let e = self.entries.iter().find(|e| e.name == name)?;
         e.used.set(true);
         Some(e)

@@ -14,6 +14,9 @@
 //!
 //! # Parameters (integrator XML properties and `--opt key=value`)
 //!
+//! The option tables below the settings (listed by `pathguide integrators`) give the same
+//! names and defaults, checked against `from_props` by the registry's tests; here is why.
+//!
 //! | name | default | meaning |
 //! |---|---|---|
 //! | `max_depth`, `rr_depth`, `hide_emitters` | -1, 5, false | as `path` (training uses the same depth limit) |
@@ -83,6 +86,7 @@ use crate::scene::Scene;
 use lobes::{LobeConfig, MaterialLobes};
 
 use super::path::PathSettings;
+use super::registry::{OptionDefault, OptionSpec};
 
 /// Which guide the render-time vertices sample.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -122,6 +126,161 @@ pub enum Combine {
     /// The last iteration alone (ppg's rule).
     Last,
 }
+
+/// Parameters `vorba`, `product` and `guided` share, with the same defaults (see
+/// [`super::registry`]; the module doc tells why these values).
+pub const SHARED_OPTIONS: &[OptionSpec] = &[
+    OptionSpec {
+        name: "bsdf_fraction",
+        default: OptionDefault::Value("0.5"),
+        doc: "probability of BSDF sampling at a guided vertex (Vorba's c; `guided`: where the learnt selection starts)",
+    },
+    OptionSpec {
+        name: "components",
+        default: OptionDefault::Value("8"),
+        doc: "Gaussian components per radiance mixture (1..=16)",
+    },
+    OptionSpec {
+        name: "reduced_components",
+        default: OptionDefault::Value("4"),
+        doc: "components of the reduced radiance mixture for products (1..=4)",
+    },
+    OptionSpec {
+        name: "reduction_bound",
+        default: OptionDefault::Value("0.001"),
+        doc: "Runnalls KL bound below which components are merged further",
+    },
+    OptionSpec {
+        name: "bsdf_components",
+        default: OptionDefault::Value("2"),
+        doc: "most components per BSDF lobe mixture (1..=8)",
+    },
+    OptionSpec {
+        name: "near_delta_roughness",
+        default: OptionDefault::Value("0.05"),
+        doc: "purely specular lobes smoother than this use BSDF sampling alone",
+    },
+    OptionSpec {
+        name: "training_seed",
+        default: OptionDefault::Value("0"),
+        doc: "seed of the training (independent of the render seed)",
+    },
+    OptionSpec {
+        name: "max_training_fraction",
+        default: OptionDefault::Value("0.15"),
+        doc: "with --time: the share of the budget after which training stops",
+    },
+    OptionSpec {
+        name: "fit_sweeps",
+        default: OptionDefault::Value("10"),
+        doc: "most sweeps of the batch EM fit of a new record",
+    },
+    OptionSpec {
+        name: "importance_components",
+        default: OptionDefault::Value("4"),
+        doc: "Gaussian components per importance mixture (the field that guides photons)",
+    },
+    OptionSpec {
+        name: "importance_fit_sweeps",
+        default: OptionDefault::Value("3"),
+        doc: "most sweeps of the batch EM fit of a new importance record",
+    },
+    OptionSpec {
+        name: "importance_record_size",
+        default: OptionDefault::Rule("same as record_size"),
+        doc: "unit of the importance field's validity radii",
+    },
+    OptionSpec {
+        name: "parallax",
+        default: OptionDefault::Value("false"),
+        doc: "parallax compensation of the training samples",
+    },
+    OptionSpec {
+        name: "guide_direct",
+        default: OptionDefault::Value("false"),
+        doc: "the radiance field learns direct light too (by default it is left to next-event estimation)",
+    },
+];
+
+/// Parameters of the photon-trained `vorba` and `product`, with their defaults.
+pub const TRAINED_OPTIONS: &[OptionSpec] = &[
+    OptionSpec { name: "passes", default: OptionDefault::Value("10"), doc: "training passes" },
+    OptionSpec { name: "photons", default: OptionDefault::Value("100000"), doc: "photons traced per training pass" },
+    OptionSpec {
+        name: "importons",
+        default: OptionDefault::Value("100000"),
+        doc: "importons traced per training pass",
+    },
+    OptionSpec {
+        name: "record_size",
+        default: OptionDefault::Value("0.02"),
+        doc: "unit of the validity radii, as a fraction of the scene's bounding-box diagonal",
+    },
+    OptionSpec {
+        name: "knn",
+        default: OptionDefault::Value("250"),
+        doc: "training samples whose nearest neighbours give a new record its radius (1..=1000)",
+    },
+    OptionSpec {
+        name: "min_record_radius",
+        default: OptionDefault::Value("0.1"),
+        doc: "smallest validity radius, as a fraction of the unit `record_size`",
+    },
+];
+
+/// Parameters of the camera-path-trained `guided`, with its defaults.
+pub const ONLINE_OPTIONS: &[OptionSpec] = &[
+    OptionSpec {
+        name: "photons",
+        default: OptionDefault::Value("0"),
+        doc: "photons per seeding pass; 0: the field learns from the camera paths alone",
+    },
+    OptionSpec {
+        name: "passes",
+        default: OptionDefault::Rule("3 if photons > 0, else 0"),
+        doc: "photon/importon passes that seed the field before rendering",
+    },
+    OptionSpec {
+        name: "importons",
+        default: OptionDefault::Rule("same as photons"),
+        doc: "importons per seeding pass",
+    },
+    OptionSpec {
+        name: "record_size",
+        default: OptionDefault::Value("0.04"),
+        doc: "unit of the validity radii, as a fraction of the scene's bounding-box diagonal",
+    },
+    OptionSpec {
+        name: "knn",
+        default: OptionDefault::Value("1000"),
+        doc: "camera-path samples whose nearest neighbours give a new record its radius (1..=1000)",
+    },
+    OptionSpec {
+        name: "min_record_radius",
+        default: OptionDefault::Value("0.01"),
+        doc: "smallest validity radius, as a fraction of the unit `record_size`",
+    },
+    OptionSpec {
+        name: "guide_environment",
+        default: OptionDefault::Value("true"),
+        doc: "the camera-path samples include the environment light a vertex's own direction reaches",
+    },
+    OptionSpec {
+        name: "combine",
+        default: OptionDefault::Value("inverse_variance"),
+        doc: "how the iterations' images make the result: inverse_variance, or last",
+    },
+    OptionSpec {
+        name: "selection",
+        default: OptionDefault::Value("learnt"),
+        doc: "learnt: the probability of BSDF sampling is learnt per record (Adam); fixed: `bsdf_fraction`",
+    },
+    OptionSpec {
+        name: "fallback",
+        default: OptionDefault::Value("false"),
+        doc: "with --time: render unguided where guiding measures less efficient",
+    },
+];
 
 /// Settings of the guided integrators.
 #[derive(Clone, Debug, PartialEq)]

@@ -25,6 +25,9 @@
 //!
 //! # Parameters (integrator XML properties and `--opt key=value`)
 //!
+//! The option tables below the settings (listed by `pathguide integrators`) give the same
+//! names and defaults, checked against `from_props` by the registry's tests; here is why.
+//!
 //! | name | default | meaning (authors' name) |
 //! |---|---|---|
 //! | `max_depth`, `rr_depth`, `hide_emitters` | -1, 5, false | as `path` |
@@ -59,6 +62,7 @@ use crate::error::Result;
 use crate::scene::properties::Properties;
 
 use super::path::PathSettings;
+use super::registry::{OptionDefault, OptionSpec};
 
 /// How a vertex's splat is spread over the spatial tree.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -70,6 +74,56 @@ pub enum SpatialFilter {
     /// Every leaf overlapping a leaf-sized box, weighted by the overlap.
     Box,
 }
+
+/// `ppg`'s own parameters (the authors' names and defaults; see the module doc and
+/// [`super::registry`]).
+pub const OPTIONS: &[OptionSpec] = &[
+    OptionSpec {
+        name: "spatial_threshold",
+        default: OptionDefault::Value("12000"),
+        doc: "c of the spatial split threshold c·√(2^k·spp_per_pass/4) (sTreeThreshold)",
+    },
+    OptionSpec {
+        name: "directional_threshold",
+        default: OptionDefault::Value("0.01"),
+        doc: "a quadtree cell holding more than this fraction of the energy is split (dTreeThreshold)",
+    },
+    OptionSpec {
+        name: "max_directional_depth",
+        default: OptionDefault::Value("20"),
+        doc: "deepest quadtree level (1..=20)",
+    },
+    OptionSpec {
+        name: "bsdf_fraction",
+        default: OptionDefault::Value("0.5"),
+        doc: "probability of BSDF sampling at a guided vertex (bsdfSamplingFraction)",
+    },
+    OptionSpec {
+        name: "bsdf_fraction_loss",
+        default: OptionDefault::Value("none"),
+        doc: "none, kl or var: learn the fraction per leaf with Adam on that loss",
+    },
+    OptionSpec {
+        name: "spp_per_pass",
+        default: OptionDefault::Value("4"),
+        doc: "samples per pixel of one pass; iteration k renders 2^k passes",
+    },
+    OptionSpec {
+        name: "sample_combination",
+        default: OptionDefault::Value("automatic"),
+        doc: "automatic: extend the last iteration to the end of a time budget; discard: never",
+    },
+    OptionSpec {
+        name: "spatial_filter",
+        default: OptionDefault::Value("nearest"),
+        doc: "splat into the vertex's leaf (nearest), a jittered leaf (stochastic) or a leaf-sized box (box)",
+    },
+    OptionSpec {
+        name: "directional_filter",
+        default: OptionDefault::Value("nearest"),
+        doc: "nearest, or box (splat over a cell-sized square)",
+    },
+];
 
 /// Settings of the `ppg` integrator.
 #[derive(Clone, Debug, PartialEq)]
