@@ -57,6 +57,11 @@ struct Renderer<'a> {
 impl<'a> Renderer<'a> {
     /// `integrator` on `scene`; `tag` names the cache file (unique per test).
     fn new(scene: &'a Scene, integrator: &str, tag: &str) -> Renderer<'a> {
+        Renderer::with_options(scene, integrator, tag, &[])
+    }
+
+    /// As [`Renderer::new`], with `extra` options last.
+    fn with_options(scene: &'a Scene, integrator: &str, tag: &str, extra: &[(&str, &str)]) -> Renderer<'a> {
         let props = &scene.integrator.props;
         // The scene's <integrator> is `path`; the guided integrators get its depth limits as
         // options, so every integrator estimates the same (depth-limited) image as the reference.
@@ -72,6 +77,7 @@ impl<'a> Renderer<'a> {
             }
             std::env::temp_dir().join(format!("pathguide-reference-{}-{tag}-{integrator}.cache", std::process::id()))
         });
+        opts.extend(extra.iter().map(|(k, v)| (k.to_string(), v.to_string())));
         let integrator = Integrator::new(integrator, Some(props), &opts).unwrap_or_else(|e| panic!("{e}"));
         Renderer { scene, integrator, cache }
     }
@@ -282,10 +288,19 @@ fn check_convergence(name: &str, integrator: &str, label: &str, lo: &RenderOutpu
 /// `spp_mean` is 4 × `spp_convergence`: its seed differs from the first's, so the two are
 /// independent).
 fn full_check(name: &str, integrator: &str, spp_mean: u32, spp_convergence: u32) {
+    full_check_with(name, integrator, &[], spp_mean, spp_convergence);
+}
+
+/// [`full_check`] with `options` for the integrator.
+fn full_check_with(name: &str, integrator: &str, options: &[(&str, &str)], spp_mean: u32, spp_convergence: u32) {
     let scene = load(name);
-    let renderer = Renderer::new(&scene, integrator, name);
+    let tag: String = std::iter::once(name.to_string())
+        .chain(options.iter().map(|(k, v)| format!("{k}={v}")))
+        .collect::<Vec<_>>()
+        .join("-");
+    let renderer = Renderer::with_options(&scene, integrator, &tag, options);
     let out = renderer.train_and_render(spp_mean, 7);
-    let label = format!("{name} [{integrator}]");
+    let label = format!("{name} [{integrator} {options:?}]");
     assert_eq!(out.nonfinite_samples, 0, "{label}: non-finite samples");
     check_mean(name, &label, &out);
     check_blocks(name, &label, &out, 8);
@@ -372,6 +387,29 @@ fn guided_plain_relmse_falls_like_path_on_a_glass_caustic() {
         eprintln!("{name} [{integrator}]: plain relMSE 16 spp {lo:.4e}, 64 spp {hi:.4e}, ratio {ratio:.3}");
         assert!((0.15..=0.45).contains(&ratio), "{name} [{integrator}]: plain relMSE ratio {ratio:.3} for 4x spp");
     }
+}
+
+// ADRRS and EARS (`rrs`): each render learns its cache over its own passes (the first pass
+// uses throughput roulette), so the convergence ratio also covers a cache that learns.
+
+#[test]
+fn path_ears_cbox_matches_mitsuba() {
+    full_check_with("cbox", "path", &[("rrs", "ears")], 256, 16);
+}
+
+#[test]
+fn path_adrrs_cbox_glossy_matches_mitsuba() {
+    full_check_with("cbox-glossy", "path", &[("rrs", "adrrs")], 256, 16);
+}
+
+#[test]
+fn product_ears_cbox_glossy_matches_mitsuba() {
+    full_check_with("cbox-glossy", "product", &[("rrs", "ears")], GUIDED_SPP, 16);
+}
+
+#[test]
+fn vorba_adrrs_living_room_matches_mitsuba() {
+    full_check_with("living-room", "vorba", &[("rrs", "adrrs")], GUIDED_SPP, 8);
 }
 
 #[test]

@@ -20,6 +20,7 @@ pub mod guided;
 pub mod path;
 pub mod ppg;
 pub mod registry;
+pub mod rrs;
 pub mod stats;
 pub mod trace;
 
@@ -114,6 +115,44 @@ impl Integrator {
         match self {
             Integrator::Guided(g) => Some(g),
             Integrator::Path(_) | Integrator::Ppg(_) => None,
+        }
+    }
+
+    /// The roulette and splitting settings of its camera paths (`path`, `vorba`, `product`).
+    pub fn rrs(&self) -> Option<&rrs::RrsSettings> {
+        match self {
+            Integrator::Path(p) => Some(&p.rrs),
+            Integrator::Guided(g) => (g.kind != GuideKind::Guided).then_some(&g.path.rrs),
+            Integrator::Ppg(_) => None,
+        }
+    }
+
+    /// Radiance of one camera sample with ADRRS or EARS (`learnt`), gathering what the sample
+    /// teaches into `tile`.
+    #[allow(clippy::too_many_arguments)] // each is a distinct role
+    fn sample_rrs(
+        &self,
+        scene: &Scene,
+        state: Option<&GuidingState>,
+        learnt: &rrs::RrsState,
+        film_pos: Vec2,
+        sampler: &mut Sampler,
+        scratch: &mut guiding::ProductTerms,
+        tile: &mut rrs::RrsTile,
+    ) -> Rgb {
+        let w = scene.film.width as f32;
+        let h = scene.film.height as f32;
+        let ray = scene.camera.generate_ray(Vec2::new(film_pos.x / w, film_pos.y / h));
+        match self {
+            Integrator::Path(s) => learnt.sample(scene, s, &trace::BsdfSampling, &mut (), ray, film_pos, sampler, tile),
+            Integrator::Guided(g) => match state {
+                Some(state) => {
+                    let strategy = guided::path::FrozenGuide { settings: g, state };
+                    learnt.sample(scene, &g.path, &strategy, scratch, ray, film_pos, sampler, tile)
+                }
+                None => Rgb::ZERO,
+            },
+            Integrator::Ppg(_) => Rgb::ZERO,
         }
     }
 
@@ -321,6 +360,8 @@ pub struct RenderOutput {
     pub training_passes: u32,
     /// After each pass of the kept image: (seconds since the start, samples per pixel so far).
     pub passes: Vec<(f64, u32)>,
+    /// ADRRS and EARS: paths and rays per camera sample, and the cache's size.
+    pub splitting: Option<rrs::RrsStats>,
 }
 
 /// The image as it stood after a pass, for convergence plots.
@@ -378,6 +419,9 @@ pub fn render_observed(
     if settings.load_guiding.is_some() || settings.save_guiding.is_some() {
         integrator.entry().require_cache("--save-guiding and --load-guiding need")?;
     }
+    if settings.first_sample != 0 {
+        refuse_learnt_rrs(integrator)?;
+    }
     if let Integrator::Ppg(p) = integrator {
         if settings.first_sample != 0 {
             return Err(Error::msg("ppg learns while it renders: it cannot render a range of samples alone"));
@@ -433,23 +477,44 @@ pub fn render_observed(
     let target_spp = settings.spp;
     let mut pass_spp =
         if settings.time_budget.is_some() && settings.spp_per_pass == 0 { 1 } else { pass_spp(settings) };
+    // ADRRS and EARS: a cache learnt over the passes (see `rrs`).
+    let mut rrs_state = integrator.rrs().filter(|r| r.learns()).map(|r| rrs::RrsState::new(scene, *r));
     loop {
         let this_pass = match settings.time_budget {
             None => pass_spp.min(target_spp - done_spp),
             Some(_) => pass_spp,
         };
         let pass_start = clock.seconds();
-        let buffers = render_pass(
-            scene,
-            &tiles,
-            settings.seed,
-            settings.first_sample + done_spp as u64..settings.first_sample + (done_spp + this_pass) as u64,
-            &nonfinite,
-            Box::<guiding::ProductTerms>::default,
-            |pos, sampler, scratch| integrator.sample(scene, state.as_ref(), pos, sampler, scratch),
-        );
-        check_cancel(&cancel)?;
-        merge_pass(&mut film, &buffers);
+        let samples = settings.first_sample + done_spp as u64..settings.first_sample + (done_spp + this_pass) as u64;
+        if let Some(rrs) = rrs_state.as_mut() {
+            let learnt = &*rrs;
+            let buffers = render_pass(
+                scene,
+                &tiles,
+                settings.seed,
+                samples,
+                &nonfinite,
+                || (Box::<guiding::ProductTerms>::default(), rrs::RrsTile::default()),
+                |pos, sampler, (scratch, tile)| {
+                    integrator.sample_rrs(scene, state.as_ref(), learnt, pos, sampler, scratch, tile)
+                },
+            );
+            check_cancel(&cancel)?;
+            merge_pass(&mut film, &buffers);
+            rrs.learn(buffers.iter().map(|(_, (_, tile))| tile), film.develop());
+        } else {
+            let buffers = render_pass(
+                scene,
+                &tiles,
+                settings.seed,
+                samples,
+                &nonfinite,
+                Box::<guiding::ProductTerms>::default,
+                |pos, sampler, scratch| integrator.sample(scene, state.as_ref(), pos, sampler, scratch),
+            );
+            check_cancel(&cancel)?;
+            merge_pass(&mut film, &buffers);
+        }
         done_spp += this_pass;
         let elapsed = clock.seconds();
         passes.push((elapsed, done_spp));
@@ -484,7 +549,18 @@ pub fn render_observed(
         cache_records: state.as_ref().map_or(0, |s| s.records()),
         training_passes,
         passes,
+        splitting: rrs_state.as_ref().map(rrs::RrsState::stats),
     })
+}
+
+/// ADRRS and EARS learn over the passes of one render: its samples cannot be rendered apart.
+fn refuse_learnt_rrs(integrator: &Integrator) -> Result<()> {
+    match integrator.rrs() {
+        Some(r) if r.learns() => Err(Error::msg(
+            "rrs=adrrs and rrs=ears learn over the passes of one render: its samples cannot be rendered apart",
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// Samples per pixel of a pass of the main driver in sample-count mode: `spp_per_pass`, or about
@@ -508,6 +584,7 @@ pub fn sample_passes(scene: &Scene, integrator: &Integrator, settings: &RenderSe
     if settings.spp == 0 {
         return Err(Error::msg("spp must be at least 1"));
     }
+    refuse_learnt_rrs(integrator)?;
     let step = match integrator {
         Integrator::Ppg(_) => {
             return Err(Error::msg("ppg learns while it renders: its samples cannot be rendered apart"));

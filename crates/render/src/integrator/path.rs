@@ -9,6 +9,7 @@ use crate::emitter::EmitterSample;
 use crate::error::Result;
 use crate::geometry::{Ray, SurfaceInteraction};
 use crate::integrator::registry::{OptionDefault, OptionSpec};
+use crate::integrator::rrs::RrsSettings;
 use crate::integrator::trace::{trace, BsdfSampling, NoTally};
 use crate::math::{Vec2, Vec3};
 use crate::sampler::Sampler;
@@ -44,11 +45,14 @@ pub struct PathSettings {
     pub rr_depth: i32,
     /// Do not draw directly visible emitters.
     pub hide_emitters: bool,
+    /// Russian roulette and splitting of camera paths (`path`, `vorba`, `product`; read by
+    /// [`PathSettings::with_rrs`]).
+    pub rrs: RrsSettings,
 }
 
 impl Default for PathSettings {
     fn default() -> Self {
-        PathSettings { max_depth: -1, rr_depth: 5, hide_emitters: false }
+        PathSettings { max_depth: -1, rr_depth: 5, hide_emitters: false, rrs: RrsSettings::default() }
     }
 }
 
@@ -67,7 +71,15 @@ impl PathSettings {
             max_depth: max_depth as i32,
             rr_depth: rr_depth as i32,
             hide_emitters: props.bool("hide_emitters", false)?,
+            rrs: RrsSettings::default(),
         })
+    }
+
+    /// These settings with the roulette and splitting options read too (`rrs`, ...; see
+    /// [`crate::integrator::rrs`]), for the integrators that support them.
+    pub fn with_rrs(mut self, props: &Properties) -> Result<PathSettings> {
+        self.rrs = RrsSettings::from_props(props)?;
+        Ok(self)
     }
 }
 

@@ -20,6 +20,7 @@ use crate::scene::properties::Properties;
 use super::guided::{self, GuideKind, GuidedSettings};
 use super::path::{self, PathSettings};
 use super::ppg::{self, PpgSettings};
+use super::rrs;
 use super::Integrator;
 
 /// One integrator parameter (an `<integrator>` property or `--opt key=value`).
@@ -90,8 +91,8 @@ pub const REGISTRY: &[IntegratorEntry] = &[
         learning: Learning::Nothing,
         inspectable: false,
         benched_by_default: true,
-        option_groups: &[path::OPTIONS],
-        build: |p| Ok(Integrator::Path(PathSettings::from_props(p)?)),
+        option_groups: &[path::OPTIONS, rrs::OPTIONS],
+        build: |p| Ok(Integrator::Path(PathSettings::from_props(p)?.with_rrs(p)?)),
     },
     IntegratorEntry {
         name: "vorba",
@@ -99,7 +100,7 @@ pub const REGISTRY: &[IntegratorEntry] = &[
         learning: Learning::Cache,
         inspectable: true,
         benched_by_default: true,
-        option_groups: &[path::OPTIONS, guided::SHARED_OPTIONS, guided::TRAINED_OPTIONS],
+        option_groups: &[path::OPTIONS, rrs::OPTIONS, guided::SHARED_OPTIONS, guided::TRAINED_OPTIONS],
         build: |p| Ok(Integrator::Guided(GuidedSettings::from_props(GuideKind::Vorba, p)?)),
     },
     IntegratorEntry {
@@ -108,7 +109,7 @@ pub const REGISTRY: &[IntegratorEntry] = &[
         learning: Learning::Cache,
         inspectable: true,
         benched_by_default: true,
-        option_groups: &[path::OPTIONS, guided::SHARED_OPTIONS, guided::TRAINED_OPTIONS],
+        option_groups: &[path::OPTIONS, rrs::OPTIONS, guided::SHARED_OPTIONS, guided::TRAINED_OPTIONS],
         build: |p| Ok(Integrator::Guided(GuidedSettings::from_props(GuideKind::Product, p)?)),
     },
     IntegratorEntry {
@@ -258,6 +259,7 @@ mod tests {
         match name {
             "passes" | "photons" | "importons" => "1000",
             "importance_record_size" => "0.05",
+            "rrs_depth" => "3",
             other => panic!("{}: give the test a value for '{other}'", e.name),
         }
     }

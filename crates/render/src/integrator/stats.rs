@@ -68,12 +68,15 @@ pub const STATS_KEYS: &[&str] = &[
     "image_mean",
     "nonfinite_samples",
     "passes",
+    "paths_per_sample",
+    "rays_per_sample",
     "version",
 ];
 
 /// The statistics of render `out` (keys [`STATS_KEYS`]): `seconds_total` is training plus
 /// rendering, `paths_per_second` camera paths (pixels × spp) per second of rendering, `passes`
-/// the kept image's passes, `version` the renderer's.
+/// the kept image's passes, `paths_per_sample` and `rays_per_sample` what a camera sample cost
+/// with `rrs=adrrs|ears` (null otherwise), `version` the renderer's.
 pub fn stats_fields(ctx: &StatsContext, out: &RenderOutput) -> Vec<(&'static str, StatValue)> {
     use StatValue::*;
     let pixels = ctx.width as f64 * ctx.height as f64;
@@ -100,6 +103,8 @@ pub fn stats_fields(ctx: &StatsContext, out: &RenderOutput) -> Vec<(&'static str
         ("image_mean", Floats(out.image.mean().to_vec())),
         ("nonfinite_samples", UInt(out.nonfinite_samples)),
         ("passes", Passes(out.passes.clone())),
+        ("paths_per_sample", out.splitting.map_or(Null, |s| Float(s.paths_per_sample))),
+        ("rays_per_sample", out.splitting.map_or(Null, |s| Float(s.rays_per_sample))),
         ("version", Str(env!("CARGO_PKG_VERSION").to_string())),
     ]
 }
@@ -122,6 +127,7 @@ mod tests {
             cache_records: 0,
             training_passes: 0,
             passes: vec![(2.0, 8)],
+            splitting: None,
         };
         let ctx = StatsContext {
             integrator: "path",

@@ -979,6 +979,7 @@ pub fn render(
         cache_records,
         training_passes: field_passes,
         passes,
+        splitting: None,
     };
     let iterations = iterations
         .iter()

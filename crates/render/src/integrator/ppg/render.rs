@@ -167,6 +167,7 @@ pub fn render_keeping_tree(
                 cache_records: tree.leaf_count() as u64,
                 training_passes: iteration,
                 passes,
+                splitting: None,
             };
             return Ok((out, tree));
         }

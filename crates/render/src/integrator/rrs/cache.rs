@@ -1,0 +1,338 @@
+//! The cache ADRRS and EARS read: an octree over the scene's bounding box whose children hold,
+//! per bin of the incoming direction, statistics of the reflected-radiance estimates of the
+//! branches that left a vertex there (see the module docs of [`super`]).
+//!
+//! The layout follows the EARS authors' octree: a node has eight children; a child is a leaf or
+//! points to a node; it holds training statistics (sums, gathered while a pass renders) and
+//! sampling statistics (means, read while a pass renders) for each of 4×4 direction bins.
+//! [`RrsCache::build`] turns the sums into means, splits leaves that received more than
+//! [`SPLIT_WEIGHT`] samples and keeps the sums (training goes on over all passes). A lookup
+//! reads the deepest node on its way whose bin holds at least [`READ_WEIGHT`] samples (the root's
+//! children always answer).
+
+use std::collections::HashMap;
+
+use crate::math::{Aabb, Vec3};
+use crate::spectrum::Rgb;
+
+/// Bins of the incoming direction per axis (cos θ and φ of the world direction).
+pub const BINS_PER_AXIS: usize = 4;
+/// Direction bins per child.
+pub const BINS: usize = BINS_PER_AXIS * BINS_PER_AXIS;
+/// A leaf splits once a bin holds more samples than this (the authors' 20000).
+pub const SPLIT_WEIGHT: f64 = 20_000.0;
+/// A node's bin is read once it holds this many samples (the authors' 40000).
+pub const READ_WEIGHT: f64 = 40_000.0;
+/// Most nodes (each ≈ 13 KB; the authors cap the tree at 24 MiB).
+pub const MAX_NODES: usize = 2000;
+
+/// Sums of the estimates of one bin.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Sums {
+    /// Number of estimates.
+    pub weight: f64,
+    /// Σ Lr per channel.
+    pub first: [f64; 3],
+    /// Σ Lr² per channel.
+    pub second: [f64; 3],
+    /// Σ cost (rays).
+    pub cost: f64,
+}
+
+impl Sums {
+    /// Add one estimate of reflected radiance `lr` that cost `cost` rays.
+    #[inline]
+    pub fn add(&mut self, lr: Rgb, cost: f64) {
+        let v = [lr.x as f64, lr.y as f64, lr.z as f64];
+        self.weight += 1.0;
+        for (c, x) in v.into_iter().enumerate() {
+            self.first[c] += x;
+            self.second[c] += x * x;
+        }
+        self.cost += cost;
+    }
+
+    /// Add another bin's sums.
+    pub fn merge(&mut self, o: &Sums) {
+        self.weight += o.weight;
+        for c in 0..3 {
+            self.first[c] += o.first[c];
+            self.second[c] += o.second[c];
+        }
+        self.cost += o.cost;
+    }
+}
+
+/// What a lookup reads: the means of one bin.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Estimate {
+    /// Mean reflected radiance L̂r.
+    pub lr: Rgb,
+    /// Second moment of Lr over the mean cost.
+    pub second_per_cost: Rgb,
+    /// Variance of Lr over the mean cost.
+    pub variance_per_cost: Rgb,
+    /// Samples behind it (0: nothing known).
+    pub weight: f32,
+}
+
+impl Estimate {
+    fn of(s: &Sums) -> Estimate {
+        if s.weight <= 0.0 {
+            return Estimate::default();
+        }
+        let n = s.weight;
+        let cost = s.cost / n;
+        let mean = s.first.map(|f| f / n);
+        let second = s.second.map(|q| q / n);
+        let rgb = |v: [f64; 3]| Rgb::new(v[0] as f32, v[1] as f32, v[2] as f32);
+        let (m, v) = if cost > 0.0 {
+            (second.map(|q| q / cost), [0, 1, 2].map(|c| (second[c] - mean[c] * mean[c]).max(0.0) / cost))
+        } else {
+            ([0.0; 3], [0.0; 3])
+        };
+        Estimate { lr: rgb(mean), second_per_cost: rgb(m), variance_per_cost: rgb(v), weight: n as f32 }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Child {
+    /// 0: a leaf; else the node it points to.
+    node: u32,
+    training: [Sums; BINS],
+    sampling: [Estimate; BINS],
+}
+
+impl Default for Child {
+    fn default() -> Self {
+        Child { node: 0, training: [Sums::default(); BINS], sampling: [Estimate::default(); BINS] }
+    }
+}
+
+#[derive(Clone, Debug, Default)]
+struct Node {
+    children: [Child; 8],
+}
+
+/// Where a vertex's estimate is trained: a leaf child and a direction bin.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Slot(u64);
+
+impl Slot {
+    fn new(node: u32, child: usize, bin: usize) -> Slot {
+        Slot(((node as u64) << 8) | ((child as u64) << 4) | bin as u64)
+    }
+    fn parts(self) -> (usize, usize, usize) {
+        ((self.0 >> 8) as usize, ((self.0 >> 4) & 7) as usize, (self.0 & 15) as usize)
+    }
+}
+
+/// The learnt cache of ADRRS and EARS.
+#[derive(Clone, Debug)]
+pub struct RrsCache {
+    nodes: Vec<Node>,
+    bounds: Aabb,
+    /// Builds so far.
+    builds: u32,
+}
+
+/// The estimates a pass gathers in one tile: sums per slot, merged in tile order.
+#[derive(Clone, Debug, Default)]
+pub struct TileSums {
+    sums: HashMap<Slot, Sums>,
+}
+
+impl TileSums {
+    /// Add an estimate to `slot`.
+    #[inline]
+    pub fn add(&mut self, slot: Slot, lr: Rgb, cost: f64) {
+        self.sums.entry(slot).or_default().add(lr, cost);
+    }
+}
+
+impl RrsCache {
+    /// An empty cache over `bounds` (cubified, so that cells are cubes).
+    pub fn new(bounds: Aabb) -> RrsCache {
+        let (lo, hi) = (bounds.min, bounds.max);
+        let size = (hi - lo).max_element().max(1e-6);
+        let centre = (lo + hi) * 0.5;
+        let half = Vec3::splat(size * 0.5 * 1.001);
+        RrsCache { nodes: vec![Node::default()], bounds: Aabb { min: centre - half, max: centre + half }, builds: 0 }
+    }
+
+    /// Whether anything has been learnt (at least one build with samples).
+    pub fn is_trained(&self) -> bool {
+        self.builds > 0
+    }
+
+    /// Number of nodes.
+    pub fn nodes(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Memory of the tree in bytes.
+    pub fn memory_bytes(&self) -> usize {
+        self.nodes.len() * std::mem::size_of::<Node>()
+    }
+
+    /// The direction bin of a ray arriving along `d` (world).
+    #[inline]
+    pub fn bin(d: Vec3) -> usize {
+        if !d.is_finite() {
+            return 0;
+        }
+        let cos = d.z.clamp(-1.0, 1.0);
+        let mut phi = d.y.atan2(d.x);
+        if phi < 0.0 {
+            phi += 2.0 * std::f32::consts::PI;
+        }
+        let u = ((cos + 1.0) * 0.5 * BINS_PER_AXIS as f32) as usize;
+        let v = (phi / (2.0 * std::f32::consts::PI) * BINS_PER_AXIS as f32) as usize;
+        u.min(BINS_PER_AXIS - 1) + v.min(BINS_PER_AXIS - 1) * BINS_PER_AXIS
+    }
+
+    /// The estimate at `p` for rays arriving along `d`, and the slot that trains there.
+    #[inline]
+    pub fn lookup(&self, p: Vec3, d: Vec3) -> (Estimate, Slot) {
+        let bin = Self::bin(d);
+        let size = self.bounds.max - self.bounds.min;
+        let mut q = ((p - self.bounds.min) / size).clamp(Vec3::ZERO, Vec3::splat(0.999_999));
+        let mut node = 0usize;
+        let mut best = Estimate::default();
+        loop {
+            let mut child = 0usize;
+            for axis in 0..3 {
+                let bit = (q[axis] >= 0.5) as usize;
+                child |= bit << axis;
+                q[axis] = q[axis] * 2.0 - bit as f32;
+            }
+            let c = &self.nodes[node].children[child];
+            let e = c.sampling[bin];
+            if node == 0 || e.weight as f64 >= READ_WEIGHT {
+                best = e;
+            }
+            if c.node == 0 {
+                return (best, Slot::new(node as u32, child, bin));
+            }
+            node = c.node as usize;
+        }
+    }
+
+    /// Add the sums of a pass's tiles (in tile order), then rebuild: means from all the sums so
+    /// far, and leaves that grew past [`SPLIT_WEIGHT`] split.
+    pub fn learn<'a>(&mut self, tiles: impl IntoIterator<Item = &'a TileSums>) {
+        let mut any = false;
+        for tile in tiles {
+            let mut slots: Vec<(&Slot, &Sums)> = tile.sums.iter().collect();
+            slots.sort_unstable_by_key(|(s, _)| **s);
+            for (slot, sums) in slots {
+                let (node, child, bin) = slot.parts();
+                if let Some(c) = self.nodes.get_mut(node).map(|n| &mut n.children[child]) {
+                    c.training[bin].merge(sums);
+                    any = true;
+                }
+            }
+        }
+        if any {
+            self.build(0);
+            self.builds += 1;
+        }
+    }
+
+    /// Means of the subtree of `node` (children's sums added into interior children), and
+    /// splits; returns the subtree's sums per bin.
+    fn build(&mut self, node: usize) -> [Sums; BINS] {
+        let mut total = [Sums::default(); BINS];
+        for child in 0..8 {
+            let inner = self.nodes[node].children[child].node;
+            if inner != 0 {
+                let sums = self.build(inner as usize);
+                self.nodes[node].children[child].training = sums;
+            } else {
+                let heaviest = self.nodes[node].children[child].training.iter().map(|s| s.weight).fold(0.0, f64::max);
+                if heaviest > SPLIT_WEIGHT && self.nodes.len() < MAX_NODES {
+                    // The new leaves start empty; this child keeps its sums until they
+                    // replace them at the next build.
+                    self.nodes.push(Node::default());
+                    self.nodes[node].children[child].node = (self.nodes.len() - 1) as u32;
+                }
+            }
+            let c = &mut self.nodes[node].children[child];
+            for ((sampling, training), sum) in c.sampling.iter_mut().zip(&c.training).zip(total.iter_mut()) {
+                *sampling = Estimate::of(training);
+                sum.merge(training);
+            }
+        }
+        total
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cube() -> RrsCache {
+        RrsCache::new(Aabb { min: Vec3::ZERO, max: Vec3::ONE })
+    }
+
+    #[test]
+    fn bins_cover_the_sphere() {
+        let mut seen = [false; BINS];
+        for i in 0..64 {
+            for j in 0..64 {
+                let cos = -1.0 + 2.0 * (i as f32 + 0.5) / 64.0;
+                let phi = 2.0 * std::f32::consts::PI * (j as f32 + 0.5) / 64.0;
+                let s = (1.0 - cos * cos).sqrt();
+                seen[RrsCache::bin(Vec3::new(s * phi.cos(), s * phi.sin(), cos))] = true;
+            }
+        }
+        assert!(seen.iter().all(|&b| b));
+        assert_eq!(RrsCache::bin(Vec3::new(f32::NAN, 0.0, 0.0)), 0);
+    }
+
+    #[test]
+    fn means_moments_and_costs_are_learnt_per_bin() {
+        let mut cache = cube();
+        let (p, d) = (Vec3::splat(0.25), Vec3::Z);
+        let (_, slot) = cache.lookup(p, d);
+        let mut tile = TileSums::default();
+        // Estimates 1 and 3 at cost 2 and 4: mean 2, second moment 5, variance 1, cost 3.
+        tile.add(slot, Rgb::splat(1.0), 2.0);
+        tile.add(slot, Rgb::splat(3.0), 4.0);
+        cache.learn([&tile]);
+        let (e, again) = cache.lookup(p, d);
+        assert_eq!(again, slot);
+        assert_eq!(e.weight, 2.0);
+        assert!((e.lr.x - 2.0).abs() < 1e-6);
+        assert!((e.second_per_cost.y - 5.0 / 3.0).abs() < 1e-6);
+        assert!((e.variance_per_cost.z - 1.0 / 3.0).abs() < 1e-6);
+        // Another bin and another child know nothing.
+        assert_eq!(cache.lookup(p, -d).0.weight, 0.0);
+        assert_eq!(cache.lookup(Vec3::splat(0.75), d).0.weight, 0.0);
+    }
+
+    #[test]
+    fn heavy_leaves_split_and_children_answer_once_they_know_enough() {
+        let mut cache = cube();
+        let (p, d) = (Vec3::new(0.1, 0.1, 0.1), Vec3::Z);
+        let mut tile = TileSums::default();
+        let (_, slot) = cache.lookup(p, d);
+        for _ in 0..(SPLIT_WEIGHT as usize + 1) {
+            tile.add(slot, Rgb::splat(1.0), 1.0);
+        }
+        cache.learn([&tile]);
+        assert_eq!(cache.nodes(), 2);
+        // The new leaf is empty: the root's child still answers.
+        let (e, deeper) = cache.lookup(p, d);
+        assert_ne!(deeper, slot);
+        assert!((e.lr.x - 1.0).abs() < 1e-6);
+        // Once the new leaf holds enough samples of another value, it answers.
+        let mut tile = TileSums::default();
+        for _ in 0..(READ_WEIGHT as usize) {
+            tile.add(deeper, Rgb::splat(4.0), 1.0);
+        }
+        cache.learn([&tile]);
+        let (e, _) = cache.lookup(p, d);
+        assert!((e.lr.x - 4.0).abs() < 1e-6, "{e:?}");
+    }
+}

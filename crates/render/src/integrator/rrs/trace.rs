@@ -1,0 +1,256 @@
+//! The camera path of ADRRS and EARS: the vertex of [`crate::integrator::trace`] (emission with
+//! MIS, next-event estimation, the strategy's scattering routine) made recursive, so that a
+//! vertex can continue in several branches (see the module docs of [`super`]).
+
+use crate::bsdf::flags;
+use crate::geometry::Ray;
+use crate::integrator::path::{emission, light_contribution, sample_light, unoccluded, PathSettings};
+use crate::integrator::trace::{Scatter, ScatterSample, Strategy};
+use crate::math::Vec3;
+use crate::sampler::{mix64, Sampler};
+use crate::scene::Scene;
+use crate::spectrum::Rgb;
+
+use super::cache::{RrsCache, TileSums};
+use super::{branches, Rrs, RrsSettings, ROULETTE_ALWAYS_DEPTH};
+
+/// What every vertex of a pass reads.
+#[derive(Clone, Copy)]
+pub struct Context<'c> {
+    /// The scene.
+    pub scene: &'c Scene,
+    /// Depth limits, throughput roulette and emitter visibility.
+    pub path: &'c PathSettings,
+    /// The method and its bounds.
+    pub rrs: &'c RrsSettings,
+    /// The cache, frozen for the pass.
+    pub cache: &'c RrsCache,
+    /// EARS's image factor √(C_img / V_img) of the last pass (0 before there is one).
+    pub image_factor: f32,
+}
+
+/// What one camera sample gathers and how much it cost.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SampleCost {
+    /// Rays traced (camera, continuation and shadow rays).
+    pub rays: u64,
+    /// Paths the sample's tree ended in (1 without splitting).
+    pub paths: u32,
+}
+
+/// Radiance along camera ray `ray` for the pixel whose estimate is `pixel` (`None`: nothing
+/// learnt yet, throughput roulette everywhere); its vertices' estimates are added to `sums`.
+#[allow(clippy::too_many_arguments)] // each is a distinct role
+pub fn radiance<S: Strategy>(
+    ctx: &Context,
+    strategy: &S,
+    scratch: &mut S::Scratch,
+    sums: &mut TileSums,
+    pixel: Option<Rgb>,
+    ray: Ray,
+    sampler: &mut Sampler,
+) -> (Rgb, SampleCost) {
+    let mut walk = Walk { sums, pixel, paths: 1 };
+    let start = Previous { p: ray.o, pdf: 1.0, delta: true };
+    let (l, rays) = if ctx.path.max_depth == 0 {
+        (Rgb::ZERO, 0)
+    } else {
+        vertex(ctx, strategy, scratch, &mut walk, ray, Rgb::ONE, 0, 1.0, start, sampler)
+    };
+    (l, SampleCost { rays: rays + 1, paths: walk.paths })
+}
+
+struct Walk<'w> {
+    sums: &'w mut TileSums,
+    /// The pixel estimate I + 0.01, per channel (None: no learnt factor).
+    pixel: Option<Rgb>,
+    paths: u32,
+}
+
+/// The vertex a ray left: for the MIS weight of an emitter it hits.
+#[derive(Clone, Copy)]
+struct Previous {
+    p: Vec3,
+    /// Density of the direction, times the expected number of branches drawn with it.
+    pdf: f32,
+    delta: bool,
+}
+
+/// Radiance arriving at `ray`'s origin along it, and the rays traced for it after `ray`
+/// itself. `throughput` (camera to here) only steers the factors.
+#[allow(clippy::too_many_arguments)]
+fn vertex<S: Strategy>(
+    ctx: &Context,
+    strategy: &S,
+    scratch: &mut S::Scratch,
+    walk: &mut Walk,
+    ray: Ray,
+    throughput: Rgb,
+    depth: i32,
+    eta: f32,
+    prev: Previous,
+    sampler: &mut Sampler,
+) -> (Rgb, u64) {
+    let (scene, settings) = (ctx.scene, ctx.path);
+    let si = scene.intersect(&ray);
+    let mut result = Rgb::ZERO;
+    if !(settings.hide_emitters && depth == 0) {
+        result += emission(scene, &ray, si.as_ref(), Rgb::ONE, prev.p, prev.pdf, prev.delta);
+    }
+    let Some(si) = si else { return (result, 0) };
+    if settings.max_depth >= 0 && depth + 1 >= settings.max_depth {
+        return (result, 0);
+    }
+    let bsdf_index = scene.shapes[si.shape as usize].bsdf;
+    let bsdf = &scene.bsdfs[bsdf_index as usize];
+    let smooth = bsdf.flags() & flags::SMOOTH != 0;
+
+    // The factor, from the cache (smooth vertices, once something is learnt).
+    let (estimate, slot) = if smooth { ctx.cache.lookup(si.p, ray.d) } else { Default::default() };
+    let learnt = match walk.pixel {
+        Some(pixel) if smooth && depth + 1 >= ctx.rrs.depth && estimate.weight > 0.0 => {
+            factor(ctx, estimate, throughput, pixel).map(|q| {
+                if walk.paths >= ctx.rrs.max_branches {
+                    q.min(1.0)
+                } else {
+                    q
+                }
+            })
+        }
+        _ => None,
+    };
+    let mis_count = learnt.unwrap_or(1.0);
+
+    // Next-event estimation, once per vertex; the branches count q times in its MIS weight.
+    let mut rays = 0u64;
+    let light = {
+        let u_sel = sampler.next_1d();
+        let u_em = sampler.next_2d();
+        if smooth {
+            sample_light(scene, &si, u_sel, u_em)
+        } else {
+            None
+        }
+    };
+    let located = strategy.locate(&si, bsdf);
+    if light.is_some() {
+        rays += 1;
+    }
+    let light = light.filter(|es| unoccluded(scene, &si, es));
+    let routine = strategy.vertex(&si, bsdf, bsdf_index, located, scratch);
+    let nee = match light {
+        Some(es) => light_contribution(&es, Rgb::ONE, |d, need_pdf| {
+            let (f, pdf) = routine.eval_pdf(&si, d, need_pdf);
+            (f, pdf * mis_count)
+        }),
+        None => Rgb::ZERO,
+    };
+    result += nee;
+    let shadow_rays = rays;
+
+    // The branches: their number, their directions (each from a stream of its own), then
+    // their radiance.
+    let n = match learnt {
+        Some(q) => branches(q, sampler.next_1d()),
+        None => 1,
+    };
+    let q = learnt.unwrap_or(1.0);
+    if n == 0 {
+        drop(routine);
+        return (result, rays);
+    }
+    walk.paths += n - 1;
+    let mut directions: Vec<(Option<ScatterSample>, Option<Sampler>)> = Vec::with_capacity(n as usize);
+    if n == 1 {
+        directions.push((routine.sample(&si, sampler).map(|(s, _)| s), None));
+    } else {
+        let base = ((sampler.next_u32() as u64) << 32) | sampler.next_u32() as u64;
+        for i in 0..n as u64 {
+            let mut branch = Sampler::from_seed(mix64(base ^ mix64(i + 1)), mix64(base.wrapping_add(i)));
+            directions.push((routine.sample(&si, &mut branch).map(|(s, _)| s), Some(branch)));
+        }
+    }
+    drop(routine);
+
+    for (s, branch) in directions {
+        let mut own;
+        let sampler: &mut Sampler = match branch {
+            Some(b) => {
+                own = b;
+                &mut own
+            }
+            None => &mut *sampler,
+        };
+        let Some(s) = s else {
+            if smooth {
+                walk.sums.add(slot, nee, shadow_rays as f64);
+            }
+            continue;
+        };
+        // The branch's estimator weight: f·cos/p, the roulette's 1/q_rr where throughput roulette
+        // decides, and (for the image) 1/q.
+        let mut weight = s.weight;
+        let eta = eta * s.eta;
+        let depth = depth + 1;
+        // Mitsuba's throughput roulette where nothing learnt decides, and deep down always.
+        let beta_max = (throughput * weight / q).max_element();
+        let mut alive = beta_max > 0.0 && beta_max.is_finite();
+        if alive && (learnt.is_none() || depth >= ROULETTE_ALWAYS_DEPTH) && depth >= settings.rr_depth {
+            let survive = (beta_max * eta * eta).min(0.95);
+            alive = sampler.next_1d() < survive;
+            weight /= survive;
+        }
+        let mut branch_l = Rgb::ZERO;
+        let mut branch_rays = 0u64;
+        if alive {
+            let next = si.spawn_ray(s.d);
+            let prev = Previous { p: si.p, pdf: if s.delta { s.pdf } else { s.pdf * q }, delta: s.delta };
+            let (l, r) =
+                vertex(ctx, strategy, &mut *scratch, walk, next, throughput * weight / q, depth, eta, prev, sampler);
+            branch_l = weight * l;
+            branch_rays = r + 1;
+        }
+        rays += branch_rays;
+        result += branch_l / q;
+        if smooth {
+            walk.sums.add(slot, nee + branch_l, (shadow_rays + branch_rays) as f64);
+        }
+    }
+    (result, rays)
+}
+
+/// The learnt splitting factor at a vertex with cache estimate `e`, throughput `throughput`
+/// and pixel estimate `pixel` (+0.01), or `None` where the method has no answer.
+#[inline]
+fn factor(ctx: &Context, e: super::cache::Estimate, throughput: Rgb, pixel: Rgb) -> Option<f32> {
+    let relative = throughput / pixel;
+    let q = match ctx.rrs.method {
+        Rrs::Throughput => return None,
+        Rrs::Adrrs => {
+            if e.lr.max_element() <= 0.0 {
+                return None;
+            }
+            super::weight_window((relative * e.lr).element_sum() / 3.0)
+        }
+        Rrs::Ears => {
+            if ctx.image_factor <= 0.0 {
+                return None;
+            }
+            let r2 = relative * relative;
+            let by_second = ((r2 * e.second_per_cost).element_sum() / 3.0).sqrt() * ctx.image_factor;
+            let by_variance = ((r2 * e.variance_per_cost).element_sum() / 3.0).sqrt() * ctx.image_factor;
+            // The authors' rule: split by the variance only when both advise splitting; roulette
+            // by the second moment.
+            if by_second > 1.0 {
+                if by_variance < 1.0 {
+                    1.0
+                } else {
+                    by_variance
+                }
+            } else {
+                by_second
+            }
+        }
+    };
+    q.is_finite().then(|| ctx.rrs.clamp(q))
+}
