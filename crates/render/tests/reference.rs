@@ -392,9 +392,11 @@ fn guided_plain_relmse_falls_like_path_on_a_glass_caustic() {
 // ADRRS and EARS (`rrs`): each render learns its cache over its own passes (the first pass
 // uses throughput roulette), so the convergence ratio also covers a cache that learns.
 
+/// From 32 spp: while the cache learns, the error falls faster than 1/spp (16 → 64 spp gave a
+/// trimmed relMSE ratio of 0.146), which is no bias floor but leaves the [0.15, 0.40] band.
 #[test]
 fn path_ears_cbox_matches_mitsuba() {
-    full_check_with("cbox", "path", &[("rrs", "ears")], 256, 16);
+    full_check_with("cbox", "path", &[("rrs", "ears")], 256, 32);
 }
 
 #[test]

@@ -501,7 +501,7 @@ pub fn render_observed(
             );
             check_cancel(&cancel)?;
             merge_pass(&mut film, &buffers);
-            rrs.learn(buffers.iter().map(|(_, (_, tile))| tile), film.develop());
+            rrs.learn(buffers.iter().map(|(_, (_, tile))| tile), film.develop(), done_spp + this_pass);
         } else {
             let buffers = render_pass(
                 scene,

@@ -241,6 +241,36 @@ fn keep_largest(list: &mut Vec<(f64, f64)>, item: (f64, f64)) {
     list.truncate(OUTLIERS);
 }
 
+/// The radius of the box filter that smooths a pixel estimate of `spp` samples per pixel:
+/// 3 pixels at 1–2 spp, 2 at 3–8, 1 from 9 on (the authors denoise the estimate instead; a box
+/// filter is cheap, deterministic, and its bias only moves the factors).
+fn blur_radius(spp: u32) -> usize {
+    (3.0 / (spp.max(1) as f32).sqrt()).ceil().clamp(1.0, 3.0) as usize
+}
+
+/// `image` filtered by a (2r+1)² box, separably, with the window clipped at the borders.
+fn box_blur(image: &Image, r: usize) -> Image {
+    let (w, h) = (image.width as usize, image.height as usize);
+    let clean = |p: Rgb| if crate::spectrum::is_finite(p) { p.max(Rgb::ZERO) } else { Rgb::ZERO };
+    let mut rows = vec![Rgb::ZERO; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
+            let sum: Rgb = (a..=b).map(|i| clean(image.data[y * w + i])).sum();
+            rows[y * w + x] = sum / (b - a + 1) as f32;
+        }
+    }
+    let mut out = Image::new(image.width, image.height);
+    for y in 0..h {
+        let (a, b) = (y.saturating_sub(r), (y + r).min(h - 1));
+        for x in 0..w {
+            let sum: Rgb = (a..=b).map(|j| rows[j * w + x]).sum();
+            out.data[y * w + x] = sum / (b - a + 1) as f32;
+        }
+    }
+    out
+}
+
 /// Statistics of the splitting over a render.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RrsStats {
@@ -301,9 +331,9 @@ impl RrsState {
         l
     }
 
-    /// After a pass: learn from its tiles (in tile order), and take the image so far as the
-    /// next pass's pixel estimate.
-    pub fn learn<'a>(&mut self, tiles: impl IntoIterator<Item = &'a RrsTile> + Clone, image: Image) {
+    /// After a pass: learn from its tiles (in tile order), and take the image so far (`spp`
+    /// samples per pixel), smoothed, as the next pass's pixel estimate.
+    pub fn learn<'a>(&mut self, tiles: impl IntoIterator<Item = &'a RrsTile> + Clone, image: Image, spp: u32) {
         self.cache.learn(tiles.clone().into_iter().map(|t| &t.sums));
         let mut all = ImageSums::default();
         for t in tiles {
@@ -328,7 +358,7 @@ impl RrsState {
                 self.image_factor = ((cost / n) / (error / n)).sqrt() as f32;
             }
         }
-        let mut image = image;
+        let mut image = box_blur(&image, blur_radius(spp));
         for p in &mut image.data {
             *p = if crate::spectrum::is_finite(*p) { p.max(Rgb::ZERO) + Rgb::splat(0.01) } else { Rgb::splat(0.01) };
         }
@@ -350,6 +380,19 @@ impl RrsState {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_pixel_estimate_is_a_box_mean() {
+        let mut img = Image::new(5, 1);
+        img.data[2] = Rgb::splat(3.0);
+        let b = box_blur(&img, 1);
+        assert_eq!(b.data[1], Rgb::splat(1.0));
+        assert_eq!(b.data[0], Rgb::ZERO);
+        // Clipped at the border: the mean of the two pixels there.
+        img.data[0] = Rgb::splat(2.0);
+        assert_eq!(box_blur(&img, 1).data[0], Rgb::splat(1.0));
+        assert_eq!((blur_radius(1), blur_radius(2), blur_radius(4), blur_radius(64)), (3, 3, 2, 1));
+    }
 
     #[test]
     fn the_window_roulettes_below_splits_above_and_keeps_between() {
