@@ -360,6 +360,8 @@ pub fn run(mut a: BenchArgs) -> render::Result<()> {
                 cache_records: out.cache_records,
                 training_passes: out.training_passes,
                 nonfinite_samples: out.nonfinite_samples,
+                paths_per_sample: out.splitting.map(|s| s.paths_per_sample),
+                rays_per_sample: out.splitting.map(|s| s.rays_per_sample),
                 convergence,
                 // The ratios against path: fill_derived below.
                 ..RunResult::default()

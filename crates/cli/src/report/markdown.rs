@@ -196,8 +196,13 @@ fn render_run(results: &BenchResults, titled: bool, out: &mut Vec<String>) {
         out.push(String::new());
         table_head(&RUN_COLUMNS, 1, out);
         for r in &s.runs {
+            // Roulette and splitting by the cache: what a camera sample became.
+            let name = match (r.paths_per_sample, r.rays_per_sample) {
+                (Some(p), Some(rays)) => format!("{}, {p:.2} paths and {rays:.1} rays per sample", integrator_cell(r)),
+                _ => integrator_cell(r),
+            };
             let cells = [
-                integrator_cell(r),
+                name,
                 r.spp.to_string(),
                 fmt::fixed(r.seconds_training, 2),
                 fmt::fixed(r.seconds_total, 2),

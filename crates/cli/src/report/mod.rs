@@ -166,6 +166,12 @@ pub struct RunResult {
     pub training_passes: u32,
     /// Samples that were NaN or infinite (and were dropped).
     pub nonfinite_samples: u64,
+    /// With `rrs=adrrs|ears`: paths per camera sample (above 1 where paths split).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paths_per_sample: Option<f64>,
+    /// With `rrs=adrrs|ears`: rays per camera sample (camera, continuation and shadow rays).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rays_per_sample: Option<f64>,
     /// Error against the reference over time (empty without a reference).
     pub convergence: Vec<ConvergencePoint>,
 }

@@ -6,11 +6,13 @@
 //! points to a node; it holds training statistics (sums, gathered while a pass renders) and
 //! sampling statistics (means, read while a pass renders) for each of 4×4 direction bins.
 //! [`RrsCache::build`] turns the sums into means, splits leaves that received more than
-//! [`SPLIT_WEIGHT`] samples and keeps the sums (training goes on over all passes). A lookup
+//! [`SPLIT_WEIGHT`] samples and keeps the sums (training goes on over all passes).
+//! (The authors' nodes hold 24 MiB at most; [`MAX_NODES`] here.) A lookup
 //! reads the deepest node on its way whose bin holds at least [`READ_WEIGHT`] samples (the root's
 //! children always answer).
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use crate::math::{Aabb, Vec3};
 use crate::spectrum::Rgb;
@@ -19,35 +21,42 @@ use crate::spectrum::Rgb;
 pub const BINS_PER_AXIS: usize = 4;
 /// Direction bins per child.
 pub const BINS: usize = BINS_PER_AXIS * BINS_PER_AXIS;
-/// A leaf splits once a bin holds more samples than this (the authors' 20000).
-pub const SPLIT_WEIGHT: f64 = 20_000.0;
-/// A node's bin is read once it holds this many samples (the authors' 40000).
-pub const READ_WEIGHT: f64 = 40_000.0;
+/// A leaf splits once a bin holds more samples than this (the authors' code: 20000; see the
+/// module docs of [`super`] for why less).
+pub const SPLIT_WEIGHT: f64 = 2_000.0;
+/// A node's bin is read once it holds this many samples (the authors' code: 40000).
+pub const READ_WEIGHT: f64 = 4_000.0;
 /// Most nodes (each ≈ 13 KB; the authors cap the tree at 24 MiB).
 pub const MAX_NODES: usize = 2000;
 
-/// Sums of the estimates of one bin.
+/// Sums of the estimates of one bin. An estimate is a branch's reflected radiance Lr = NEE +
+/// B, where B is what the branch brought back; splitting divides the variance of B only (NEE
+/// runs once per vertex), so the moments EARS reads are those of B and of its cost.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Sums {
     /// Number of estimates.
     pub weight: f64,
     /// Σ Lr per channel.
     pub first: [f64; 3],
-    /// Σ Lr² per channel.
-    pub second: [f64; 3],
-    /// Σ cost (rays).
+    /// Σ B per channel.
+    pub branch_first: [f64; 3],
+    /// Σ B² per channel.
+    pub branch_second: [f64; 3],
+    /// Σ cost of B (rays).
     pub cost: f64,
 }
 
 impl Sums {
-    /// Add one estimate of reflected radiance `lr` that cost `cost` rays.
+    /// Add one estimate: reflected radiance `nee + branch`, the branch part costing `cost` rays.
     #[inline]
-    pub fn add(&mut self, lr: Rgb, cost: f64) {
-        let v = [lr.x as f64, lr.y as f64, lr.z as f64];
+    pub fn add(&mut self, nee: Rgb, branch: Rgb, cost: f64) {
+        let (n, b) = (nee.to_array(), branch.to_array());
         self.weight += 1.0;
-        for (c, x) in v.into_iter().enumerate() {
-            self.first[c] += x;
-            self.second[c] += x * x;
+        for c in 0..3 {
+            let (n, b) = (n[c] as f64, b[c] as f64);
+            self.first[c] += n + b;
+            self.branch_first[c] += b;
+            self.branch_second[c] += b * b;
         }
         self.cost += cost;
     }
@@ -57,7 +66,8 @@ impl Sums {
         self.weight += o.weight;
         for c in 0..3 {
             self.first[c] += o.first[c];
-            self.second[c] += o.second[c];
+            self.branch_first[c] += o.branch_first[c];
+            self.branch_second[c] += o.branch_second[c];
         }
         self.cost += o.cost;
     }
@@ -68,9 +78,9 @@ impl Sums {
 pub struct Estimate {
     /// Mean reflected radiance L̂r.
     pub lr: Rgb,
-    /// Second moment of Lr over the mean cost.
+    /// Second moment of a branch's part B over its mean cost.
     pub second_per_cost: Rgb,
-    /// Variance of Lr over the mean cost.
+    /// Variance of B over its mean cost.
     pub variance_per_cost: Rgb,
     /// Samples behind it (0: nothing known).
     pub weight: f32,
@@ -84,10 +94,11 @@ impl Estimate {
         let n = s.weight;
         let cost = s.cost / n;
         let mean = s.first.map(|f| f / n);
-        let second = s.second.map(|q| q / n);
+        let branch = s.branch_first.map(|f| f / n);
+        let second = s.branch_second.map(|q| q / n);
         let rgb = |v: [f64; 3]| Rgb::new(v[0] as f32, v[1] as f32, v[2] as f32);
         let (m, v) = if cost > 0.0 {
-            (second.map(|q| q / cost), [0, 1, 2].map(|c| (second[c] - mean[c] * mean[c]).max(0.0) / cost))
+            (second.map(|q| q / cost), [0, 1, 2].map(|c| (second[c] - branch[c] * branch[c]).max(0.0) / cost))
         } else {
             ([0.0; 3], [0.0; 3])
         };
@@ -139,14 +150,34 @@ pub struct RrsCache {
 /// The estimates a pass gathers in one tile: sums per slot, merged in tile order.
 #[derive(Clone, Debug, Default)]
 pub struct TileSums {
-    sums: HashMap<Slot, Sums>,
+    sums: HashMap<Slot, Sums, BuildHasherDefault<SlotHasher>>,
+}
+
+/// A hasher for slots (one u64 each, inserted at every vertex): a multiply and a fold instead
+/// of SipHash, which made the insert a visible part of a vertex's cost.
+#[derive(Default)]
+pub struct SlotHasher(u64);
+
+impl Hasher for SlotHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        let m = (self.0 ^ v).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        self.0 = m ^ (m >> 29);
+    }
 }
 
 impl TileSums {
-    /// Add an estimate to `slot`.
+    /// Add an estimate to `slot` (see [`Sums::add`]).
     #[inline]
-    pub fn add(&mut self, slot: Slot, lr: Rgb, cost: f64) {
-        self.sums.entry(slot).or_default().add(lr, cost);
+    pub fn add(&mut self, slot: Slot, nee: Rgb, branch: Rgb, cost: f64) {
+        self.sums.entry(slot).or_default().add(nee, branch, cost);
     }
 }
 
@@ -296,14 +327,15 @@ mod tests {
         let (p, d) = (Vec3::splat(0.25), Vec3::Z);
         let (_, slot) = cache.lookup(p, d);
         let mut tile = TileSums::default();
-        // Estimates 1 and 3 at cost 2 and 4: mean 2, second moment 5, variance 1, cost 3.
-        tile.add(slot, Rgb::splat(1.0), 2.0);
-        tile.add(slot, Rgb::splat(3.0), 4.0);
+        // Branch parts 1 and 3 at cost 2 and 4, with NEE 0.5: mean Lr 2.5; B's second moment 5,
+        // variance 1, cost 3.
+        tile.add(slot, Rgb::splat(0.5), Rgb::splat(1.0), 2.0);
+        tile.add(slot, Rgb::splat(0.5), Rgb::splat(3.0), 4.0);
         cache.learn([&tile]);
         let (e, again) = cache.lookup(p, d);
         assert_eq!(again, slot);
         assert_eq!(e.weight, 2.0);
-        assert!((e.lr.x - 2.0).abs() < 1e-6);
+        assert!((e.lr.x - 2.5).abs() < 1e-6);
         assert!((e.second_per_cost.y - 5.0 / 3.0).abs() < 1e-6);
         assert!((e.variance_per_cost.z - 1.0 / 3.0).abs() < 1e-6);
         // Another bin and another child know nothing.
@@ -318,7 +350,7 @@ mod tests {
         let mut tile = TileSums::default();
         let (_, slot) = cache.lookup(p, d);
         for _ in 0..(SPLIT_WEIGHT as usize + 1) {
-            tile.add(slot, Rgb::splat(1.0), 1.0);
+            tile.add(slot, Rgb::ZERO, Rgb::splat(1.0), 1.0);
         }
         cache.learn([&tile]);
         assert_eq!(cache.nodes(), 2);
@@ -329,7 +361,7 @@ mod tests {
         // Once the new leaf holds enough samples of another value, it answers.
         let mut tile = TileSums::default();
         for _ in 0..(READ_WEIGHT as usize) {
-            tile.add(deeper, Rgb::splat(4.0), 1.0);
+            tile.add(deeper, Rgb::ZERO, Rgb::splat(4.0), 1.0);
         }
         cache.learn([&tile]);
         let (e, _) = cache.lookup(p, d);

@@ -146,7 +146,6 @@ fn vertex<S: Strategy>(
         None => Rgb::ZERO,
     };
     result += nee;
-    let shadow_rays = rays;
 
     // The branches: their number, their directions (each from a stream of its own), then
     // their radiance.
@@ -160,63 +159,95 @@ fn vertex<S: Strategy>(
         return (result, rays);
     }
     walk.paths += n - 1;
-    let mut directions: Vec<(Option<ScatterSample>, Option<Sampler>)> = Vec::with_capacity(n as usize);
+    let here = Here { si: &si, smooth, slot, nee, throughput, depth, eta, q, learnt: learnt.is_some() };
     if n == 1 {
-        directions.push((routine.sample(&si, sampler).map(|(s, _)| s), None));
+        // The common case: one branch, on the vertex's own stream, nothing to allocate.
+        let s = routine.sample(&si, sampler).map(|(s, _)| s);
+        drop(routine);
+        let (l, r) = here.branch(ctx, strategy, scratch, walk, s, sampler);
+        result += l;
+        rays += r;
     } else {
         let base = ((sampler.next_u32() as u64) << 32) | sampler.next_u32() as u64;
-        for i in 0..n as u64 {
-            let mut branch = Sampler::from_seed(mix64(base ^ mix64(i + 1)), mix64(base.wrapping_add(i)));
-            directions.push((routine.sample(&si, &mut branch).map(|(s, _)| s), Some(branch)));
+        let directions: Vec<(Option<ScatterSample>, Sampler)> = (0..n as u64)
+            .map(|i| {
+                let mut branch = Sampler::from_seed(mix64(base ^ mix64(i + 1)), mix64(base.wrapping_add(i)));
+                (routine.sample(&si, &mut branch).map(|(s, _)| s), branch)
+            })
+            .collect();
+        drop(routine);
+        for (s, mut branch) in directions {
+            let (l, r) = here.branch(ctx, strategy, scratch, walk, s, &mut branch);
+            result += l;
+            rays += r;
         }
     }
-    drop(routine);
+    (result, rays)
+}
 
-    for (s, branch) in directions {
-        let mut own;
-        let sampler: &mut Sampler = match branch {
-            Some(b) => {
-                own = b;
-                &mut own
-            }
-            None => &mut *sampler,
-        };
+/// A vertex whose branches are being traced.
+struct Here<'h> {
+    si: &'h crate::geometry::SurfaceInteraction,
+    smooth: bool,
+    slot: super::cache::Slot,
+    nee: Rgb,
+    throughput: Rgb,
+    depth: i32,
+    eta: f32,
+    /// The splitting factor (1 where throughput roulette decides).
+    q: f32,
+    /// Whether `q` is learnt.
+    learnt: bool,
+}
+
+impl Here<'_> {
+    /// Trace the branch that sampled `s` (`None`: the sampling failed) with `sampler`: its
+    /// radiance towards the vertex divided by q, and its rays. Its own estimate of the reflected
+    /// radiance (NEE plus the branch, not divided by q) trains the cache.
+    #[allow(clippy::too_many_arguments)]
+    fn branch<S: Strategy>(
+        &self,
+        ctx: &Context,
+        strategy: &S,
+        scratch: &mut S::Scratch,
+        walk: &mut Walk,
+        s: Option<ScatterSample>,
+        sampler: &mut Sampler,
+    ) -> (Rgb, u64) {
         let Some(s) = s else {
-            if smooth {
-                walk.sums.add(slot, nee, shadow_rays as f64);
+            if self.smooth {
+                walk.sums.add(self.slot, self.nee, Rgb::ZERO, 0.0);
             }
-            continue;
+            return (Rgb::ZERO, 0);
         };
-        // The branch's estimator weight: f·cos/p, the roulette's 1/q_rr where throughput roulette
-        // decides, and (for the image) 1/q.
+        let (q, settings) = (self.q, ctx.path);
+        // The branch's estimator weight: f·cos/p, and the roulette's 1/q_rr where throughput
+        // roulette decides (and deep down always).
         let mut weight = s.weight;
-        let eta = eta * s.eta;
-        let depth = depth + 1;
-        // Mitsuba's throughput roulette where nothing learnt decides, and deep down always.
-        let beta_max = (throughput * weight / q).max_element();
+        let eta = self.eta * s.eta;
+        let depth = self.depth + 1;
+        let beta_max = (self.throughput * weight / q).max_element();
         let mut alive = beta_max > 0.0 && beta_max.is_finite();
-        if alive && (learnt.is_none() || depth >= ROULETTE_ALWAYS_DEPTH) && depth >= settings.rr_depth {
+        if alive && (!self.learnt || depth >= ROULETTE_ALWAYS_DEPTH) && depth >= settings.rr_depth {
             let survive = (beta_max * eta * eta).min(0.95);
             alive = sampler.next_1d() < survive;
             weight /= survive;
         }
-        let mut branch_l = Rgb::ZERO;
-        let mut branch_rays = 0u64;
+        let (mut l, mut rays) = (Rgb::ZERO, 0u64);
         if alive {
-            let next = si.spawn_ray(s.d);
-            let prev = Previous { p: si.p, pdf: if s.delta { s.pdf } else { s.pdf * q }, delta: s.delta };
-            let (l, r) =
-                vertex(ctx, strategy, &mut *scratch, walk, next, throughput * weight / q, depth, eta, prev, sampler);
-            branch_l = weight * l;
-            branch_rays = r + 1;
+            let next = self.si.spawn_ray(s.d);
+            let prev = Previous { p: self.si.p, pdf: if s.delta { s.pdf } else { s.pdf * q }, delta: s.delta };
+            let throughput = self.throughput * weight / q;
+            let (li, r) = vertex(ctx, strategy, scratch, walk, next, throughput, depth, eta, prev, sampler);
+            l = weight * li;
+            rays = r + 1;
         }
-        rays += branch_rays;
-        result += branch_l / q;
-        if smooth {
-            walk.sums.add(slot, nee + branch_l, (shadow_rays + branch_rays) as f64);
+        if self.smooth {
+            walk.sums.add(self.slot, self.nee, l, rays as f64);
         }
+        (l / q, rays)
     }
-    (result, rays)
+
 }
 
 /// The learnt splitting factor at a vertex with cache estimate `e`, throughput `throughput`
