@@ -485,6 +485,17 @@ mod tests {
     }
 
     #[test]
+    fn runs_that_split_show_their_paths_and_rays_per_sample() {
+        let mut r = sample_results();
+        r.scenes[0].runs[1].paths_per_sample = Some(1.25);
+        r.scenes[0].runs[1].rays_per_sample = Some(7.5);
+        let md = render_markdown(&[r], None);
+        assert!(md.contains("| vorba, 1.25 paths and 7.5 rays per sample | 100 |"), "{md}");
+        // Runs without roulette and splitting by the cache keep their plain name.
+        assert!(md.contains("| path | 200 |"), "{md}");
+    }
+
+    #[test]
     fn several_budgets_get_a_section_each() {
         let a = sample_results();
         let mut b = sample_results();

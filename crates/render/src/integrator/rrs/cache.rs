@@ -21,11 +21,10 @@ use crate::spectrum::Rgb;
 pub const BINS_PER_AXIS: usize = 4;
 /// Direction bins per child.
 pub const BINS: usize = BINS_PER_AXIS * BINS_PER_AXIS;
-/// A leaf splits once a bin holds more samples than this (the authors' code: 20000; see the
-/// module docs of [`super`] for why less).
-pub const SPLIT_WEIGHT: f64 = 2_000.0;
-/// A node's bin is read once it holds this many samples (the authors' code: 40000).
-pub const READ_WEIGHT: f64 = 4_000.0;
+/// A leaf splits once a bin holds more samples than this (the authors' 20000).
+pub const SPLIT_WEIGHT: f64 = 20_000.0;
+/// A node's bin is read once it holds this many samples (the authors' 40000).
+pub const READ_WEIGHT: f64 = 40_000.0;
 /// Most nodes (each ≈ 13 KB; the authors cap the tree at 24 MiB).
 pub const MAX_NODES: usize = 2000;
 

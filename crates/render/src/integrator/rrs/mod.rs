@@ -32,13 +32,14 @@
 //! **What the cache learns** ([`cache::RrsCache`]): an octree over the scene's bounding box
 //! with 4×4 bins of the incoming direction; per bin the mean reflected radiance of a branch (NEE
 //! plus B, the branch's f·cos/p × the radiance it brought back), and the second moment and
-//! variance of B with its mean cost in rays. Two departures from the authors' code, measured on
-//! living-room (`path --time 30 --threads 2`, one run each, trimmed noise-corrected relMSE):
-//! the moments are those of B rather than of NEE + B, because NEE runs once per vertex here and
-//! splitting does not reduce its variance (EARS 0.112 → 0.108); and a leaf splits past 2000
-//! samples in a bin and is read from 4000 instead of 20000 and 40000, which were set for
-//! larger images than ours (EARS 0.135 → 0.112, ADRRS 0.0755 → 0.0705). Every pass trains the
-//! cache; it is rebuilt between passes, so a pass reads a cache frozen before it.
+//! variance of B with its mean cost in rays. The moments are those of B rather than of NEE + B
+//! (the authors' code), because NEE runs once per vertex here and splitting does not reduce its
+//! variance (on living-room, `path --time 30 --threads 2`, one run each, trimmed
+//! noise-corrected relMSE: EARS 0.112 → 0.108, within run-to-run noise). A leaf splits past
+//! 20000 samples in a bin and is read from 40000, as in the authors' code: thresholds of 2000
+//! and 4000 did better on one living-room render but worse on 10 of 12 bench runs (docs/RESULTS.md).
+//! Every pass trains the cache; it is rebuilt between passes, so a pass reads a cache frozen
+//! before it.
 //!
 //! **The pixel estimate** is the image of the passes before (not denoised). It depends only on
 //! earlier, independent samples, so it changes the variance of later passes, never their

@@ -247,7 +247,6 @@ impl Here<'_> {
         }
         (l / q, rays)
     }
-
 }
 
 /// The learnt splitting factor at a vertex with cache estimate `e`, throughput `throughput`
