@@ -600,6 +600,9 @@ def render(
         "image_mean": None,
         "nonfinite_samples": sum(s["nonfinite_samples"] for s in chunk_stats.values()),
         "passes": [{"seconds": s, "spp": n} for s, n in passes_log],
+        # Roulette and splitting by the cache are refused (each chunk would learn its own).
+        "paths_per_sample": None,
+        "rays_per_sample": None,
         "version": pathguide.__version__,
     }
     stats["distributed"] = {

@@ -610,8 +610,12 @@
         if (v.length < 2 || Math.min(...v) === Math.max(...v)) return null;
         return dir === "min" ? Math.min(...v) : Math.max(...v);
       });
+      // Roulette and splitting by the cache (rrs=adrrs|ears): what a camera sample became.
+      const splitting = (r) => (finite(r.paths_per_sample) && finite(r.rays_per_sample)
+        ? el("span", { class: "opts", text: fixed(r.paths_per_sample, 2) + " paths, " + fixed(r.rays_per_sample, 1) + " rays per sample" })
+        : null);
       const nameCell = (r) => el("td", {}, el("span", { class: "dot", style: "background:" + colourOf(r.integrator) }), r.integrator,
-        r.opts.length ? el("span", { class: "opts", text: r.opts.join(" ") }) : null);
+        r.opts.length ? el("span", { class: "opts", text: r.opts.join(" ") }) : null, splitting(r));
       const cellsOf = (cols, best, r) => cols.map(([get, , , text, warn], i) => {
         const v = get(r);
         const cls = best[i] !== null && v === best[i] ? "best" : warn && v > 0 ? "warn" : null;

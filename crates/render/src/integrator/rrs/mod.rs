@@ -37,7 +37,7 @@
 //! variance (on living-room, `path --time 30 --threads 2`, one run each, trimmed
 //! noise-corrected relMSE: EARS 0.112 → 0.108, within run-to-run noise). A leaf splits past
 //! 20000 samples in a bin and is read from 40000, as in the authors' code: thresholds of 2000
-//! and 4000 did better on one living-room render but worse on 10 of 12 bench runs (docs/RESULTS.md).
+//! and 4000 did better on one living-room render but worse on 8 of 12 bench runs (docs/RESULTS.md).
 //! Every pass trains the cache; it is rebuilt between passes, so a pass reads a cache frozen
 //! before it.
 //!
