@@ -14,6 +14,9 @@ use render::film::Image;
 use render::integrator::{self, Integrator, Options, RenderOutput, RenderSettings};
 use render::scene::Scene;
 
+mod common;
+use common::mean_se;
+
 /// The two guided integrators.
 const GUIDED: [&str; 2] = ["vorba", "product"];
 
@@ -64,16 +67,6 @@ fn render(scene: &Scene, integrator: &str, options: &[(&str, &str)], spp: u32, s
         assert_eq!(out.training_passes, passes, "{label}");
     }
     out
-}
-
-/// Mean and standard error of the image mean, per channel, from the per-pixel variance image.
-fn mean_se(out: &RenderOutput) -> [(f64, f64); 3] {
-    let n = out.image.data.len() as f64;
-    let m = out.image.mean();
-    std::array::from_fn(|c| {
-        let var: f64 = out.variance.data.iter().map(|v| v[c] as f64).sum::<f64>() / (n * n);
-        (m[c], var.sqrt())
-    })
 }
 
 /// The two renders estimate the same image mean: |z| ≤ [`Z_MAX`] per channel.

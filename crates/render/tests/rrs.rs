@@ -11,6 +11,9 @@ use std::path::Path;
 use render::integrator::{self, Integrator, Options, RenderOutput, RenderSettings};
 use render::scene::Scene;
 
+mod common;
+use common::mean_se;
+
 /// Largest accepted |z|: a few dozen comparisons with fixed seeds; at 4 σ a correct renderer
 /// fails one with probability 6e-5.
 const Z_MAX: f64 = 4.0;
@@ -36,15 +39,6 @@ fn render(
         .unwrap_or_else(|e| panic!("{integrator} {options:?}: {e}"));
     assert_eq!(out.nonfinite_samples, 0, "{integrator} {options:?}: non-finite samples");
     out
-}
-
-fn mean_se(out: &RenderOutput) -> [(f64, f64); 3] {
-    let n = out.image.data.len() as f64;
-    let m = out.image.mean();
-    std::array::from_fn(|c| {
-        let var: f64 = out.variance.data.iter().map(|v| v[c] as f64).sum::<f64>() / (n * n);
-        (m[c], var.sqrt())
-    })
 }
 
 /// A closed white furnace: the camera inside a sphere whose inside is diffuse (reflectance ρ)

@@ -140,9 +140,7 @@ impl Integrator {
         scratch: &mut guiding::ProductTerms,
         tile: &mut rrs::RrsTile,
     ) -> Rgb {
-        let w = scene.film.width as f32;
-        let h = scene.film.height as f32;
-        let ray = scene.camera.generate_ray(Vec2::new(film_pos.x / w, film_pos.y / h));
+        let ray = camera_ray(scene, film_pos);
         match self {
             Integrator::Path(s) => learnt.sample(scene, s, &trace::BsdfSampling, &mut (), ray, film_pos, sampler, tile),
             Integrator::Guided(g) => match state {
@@ -166,9 +164,7 @@ impl Integrator {
         sampler: &mut Sampler,
         scratch: &mut guiding::ProductTerms,
     ) -> Rgb {
-        let w = scene.film.width as f32;
-        let h = scene.film.height as f32;
-        let ray = scene.camera.generate_ray(Vec2::new(film_pos.x / w, film_pos.y / h));
+        let ray = camera_ray(scene, film_pos);
         match self {
             Integrator::Path(s) => path::radiance(scene, s, ray, sampler),
             Integrator::Guided(g) => match state {
@@ -179,6 +175,14 @@ impl Integrator {
             Integrator::Ppg(_) => Rgb::ZERO,
         }
     }
+}
+
+/// The camera ray through film position `film_pos` (in pixels).
+#[inline]
+fn camera_ray(scene: &Scene, film_pos: Vec2) -> crate::geometry::Ray {
+    let w = scene.film.width as f32;
+    let h = scene.film.height as f32;
+    scene.camera.generate_ray(Vec2::new(film_pos.x / w, film_pos.y / h))
 }
 
 /// Properties for integrator `name` when the scene names another one: the parameters every

@@ -151,6 +151,25 @@ pub fn sample_light(scene: &Scene, si: &SurfaceInteraction, u_sel: f32, u_em: Ve
     (es.pdf > 0.0 && es.weight != Rgb::ZERO).then_some(es)
 }
 
+/// The light sample of a camera-path vertex: its two random numbers are drawn at every vertex,
+/// so that the stream stays in step whatever the material, and a sample is made only where the
+/// material is `smooth` (non-delta).
+#[inline(always)]
+pub fn draw_light(
+    scene: &Scene,
+    si: &SurfaceInteraction,
+    smooth: bool,
+    sampler: &mut Sampler,
+) -> Option<EmitterSample> {
+    let u_sel = sampler.next_1d();
+    let u_em = sampler.next_2d();
+    if smooth {
+        sample_light(scene, si, u_sel, u_em)
+    } else {
+        None
+    }
+}
+
 /// Whether the shadow ray from `si` to the light sample `es` is unoccluded.
 #[inline]
 pub fn unoccluded(scene: &Scene, si: &SurfaceInteraction, es: &EmitterSample) -> bool {

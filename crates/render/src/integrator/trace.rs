@@ -23,7 +23,7 @@
 
 use crate::bsdf::{flags, Bsdf};
 use crate::geometry::{Ray, SurfaceInteraction};
-use crate::integrator::path::{emission, light_contribution, russian_roulette, sample_light, unoccluded, PathSettings};
+use crate::integrator::path::{draw_light, emission, light_contribution, russian_roulette, unoccluded, PathSettings};
 use crate::math::Vec3;
 use crate::sampler::Sampler;
 use crate::scene::Scene;
@@ -204,17 +204,7 @@ pub fn trace<S: Strategy, T: Tally<S::Note>>(
         }
         // Next-event estimation, MIS against the vertex's own sampling: the light sample and its
         // shadow ray first, while what the vertex reads is fetched.
-        let light = if camera {
-            let u_sel = sampler.next_1d();
-            let u_em = sampler.next_2d();
-            if smooth {
-                sample_light(scene, &si, u_sel, u_em)
-            } else {
-                None
-            }
-        } else {
-            None
-        };
+        let light = if camera { draw_light(scene, &si, smooth, sampler) } else { None };
         let located = strategy.locate(&si, bsdf);
         let light = light.filter(|es| unoccluded(scene, &si, es));
         let vertex = strategy.vertex(&si, bsdf, bsdf_index, located, scratch);

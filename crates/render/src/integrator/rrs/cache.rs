@@ -142,8 +142,6 @@ impl Slot {
 pub struct RrsCache {
     nodes: Vec<Node>,
     bounds: Aabb,
-    /// Builds so far.
-    builds: u32,
 }
 
 /// The estimates a pass gathers in one tile: sums per slot, merged in tile order.
@@ -187,22 +185,12 @@ impl RrsCache {
         let size = (hi - lo).max_element().max(1e-6);
         let centre = (lo + hi) * 0.5;
         let half = Vec3::splat(size * 0.5 * 1.001);
-        RrsCache { nodes: vec![Node::default()], bounds: Aabb { min: centre - half, max: centre + half }, builds: 0 }
-    }
-
-    /// Whether anything has been learnt (at least one build with samples).
-    pub fn is_trained(&self) -> bool {
-        self.builds > 0
+        RrsCache { nodes: vec![Node::default()], bounds: Aabb { min: centre - half, max: centre + half } }
     }
 
     /// Number of nodes.
     pub fn nodes(&self) -> usize {
         self.nodes.len()
-    }
-
-    /// Memory of the tree in bytes.
-    pub fn memory_bytes(&self) -> usize {
-        self.nodes.len() * std::mem::size_of::<Node>()
     }
 
     /// The direction bin of a ray arriving along `d` (world).
@@ -265,7 +253,6 @@ impl RrsCache {
         }
         if any {
             self.build(0);
-            self.builds += 1;
         }
     }
 

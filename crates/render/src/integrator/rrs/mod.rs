@@ -216,7 +216,7 @@ pub struct RrsTile {
 struct ImageSums {
     count: u64,
     error: f64,
-    cost: f64,
+    /// Rays, the cost of a camera sample.
     rays: u64,
     paths: u64,
     /// The largest errors (with their costs), most OUTLIERS of them, largest first.
@@ -230,10 +230,19 @@ impl ImageSums {
     fn add(&mut self, error: f64, cost: &SampleCost) {
         self.count += 1;
         self.error += error;
-        self.cost += cost.rays as f64;
         self.rays += cost.rays;
         self.paths += cost.paths as u64;
         keep_largest(&mut self.largest, (error, cost.rays as f64));
+    }
+
+    fn merge(&mut self, o: &ImageSums) {
+        self.count += o.count;
+        self.error += o.error;
+        self.rays += o.rays;
+        self.paths += o.paths;
+        for &item in &o.largest {
+            keep_largest(&mut self.largest, item);
+        }
     }
 }
 
@@ -276,7 +285,8 @@ fn box_blur(image: &Image, r: usize) -> Image {
     out
 }
 
-/// Statistics of the splitting over a render.
+/// Statistics of the splitting over a render (the paths and rays of every pass's camera
+/// samples).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RrsStats {
     /// Paths per camera sample (1 without splitting, below 1 never: a camera sample is one path
@@ -284,10 +294,6 @@ pub struct RrsStats {
     pub paths_per_sample: f64,
     /// Rays per camera sample (camera, continuation and shadow rays).
     pub rays_per_sample: f64,
-    /// Nodes of the cache.
-    pub cache_nodes: usize,
-    /// Bytes of the cache.
-    pub cache_bytes: usize,
 }
 
 impl RrsState {
@@ -342,14 +348,7 @@ impl RrsState {
         self.cache.learn(tiles.clone().into_iter().map(|t| &t.sums));
         let mut all = ImageSums::default();
         for t in tiles {
-            all.count += t.image.count;
-            all.error += t.image.error;
-            all.cost += t.image.cost;
-            all.rays += t.image.rays;
-            all.paths += t.image.paths;
-            for &item in &t.image.largest {
-                keep_largest(&mut all.largest, item);
-            }
+            all.merge(&t.image);
         }
         self.samples += all.count;
         self.rays += all.rays;
@@ -358,7 +357,7 @@ impl RrsState {
             // Errors are measured against an estimate from the passes before this one.
             let n = all.count as f64 - all.largest.len() as f64;
             let error = all.error - all.largest.iter().map(|l| l.0).sum::<f64>();
-            let cost = all.cost - all.largest.iter().map(|l| l.1).sum::<f64>();
+            let cost = all.rays as f64 - all.largest.iter().map(|l| l.1).sum::<f64>();
             if n > 0.0 && error > 0.0 && cost > 0.0 {
                 self.image_factor = ((cost / n) / (error / n)).sqrt() as f32;
             }
@@ -373,12 +372,7 @@ impl RrsState {
     /// The statistics so far.
     pub fn stats(&self) -> RrsStats {
         let n = self.samples.max(1) as f64;
-        RrsStats {
-            paths_per_sample: self.paths as f64 / n,
-            rays_per_sample: self.rays as f64 / n,
-            cache_nodes: self.cache.nodes(),
-            cache_bytes: self.cache.memory_bytes(),
-        }
+        RrsStats { paths_per_sample: self.paths as f64 / n, rays_per_sample: self.rays as f64 / n }
     }
 }
 

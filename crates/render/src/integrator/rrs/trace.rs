@@ -4,7 +4,7 @@
 
 use crate::bsdf::flags;
 use crate::geometry::Ray;
-use crate::integrator::path::{emission, light_contribution, sample_light, unoccluded, PathSettings};
+use crate::integrator::path::{draw_light, emission, light_contribution, unoccluded, PathSettings};
 use crate::integrator::trace::{Scatter, ScatterSample, Strategy};
 use crate::math::Vec3;
 use crate::sampler::{mix64, Sampler};
@@ -123,15 +123,7 @@ fn vertex<S: Strategy>(
 
     // Next-event estimation, once per vertex; the branches count q times in its MIS weight.
     let mut rays = 0u64;
-    let light = {
-        let u_sel = sampler.next_1d();
-        let u_em = sampler.next_2d();
-        if smooth {
-            sample_light(scene, &si, u_sel, u_em)
-        } else {
-            None
-        }
-    };
+    let light = draw_light(scene, &si, smooth, sampler);
     let located = strategy.locate(&si, bsdf);
     if light.is_some() {
         rays += 1;
