@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -p pathguide
 scenes=(scenes/cbox/scene.xml scenes/cbox-glossy/scene.xml scenes/living-room/scene.xml scenes/veach-mis/scene.xml
-    scenes/caustic-glass/scene.xml scenes/rings/scene.xml)
+    scenes/caustic-glass/scene.xml scenes/rings/scene.xml scenes/lamp-room/scene.xml)
 # Budgets in seconds: the arguments (e.g. `bench/results.sh 60`), else 60 and 120.
 if [ $# -gt 0 ]; then budgets=("$@"); else budgets=(60 120); fi
 for t in "${budgets[@]}"; do

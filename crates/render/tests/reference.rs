@@ -410,6 +410,21 @@ fn product_ears_cbox_glossy_matches_mitsuba() {
 }
 
 #[test]
+fn guided_ears_cbox_glossy_matches_mitsuba() {
+    full_check_with("cbox-glossy", "guided", &[("rrs", "ears")], GUIDED_SPP, 16);
+}
+
+#[test]
+fn lamp_room_matches_mitsuba() {
+    full_check("lamp-room", "path", 128, 8);
+}
+
+#[test]
+fn guided_ears_lamp_room_matches_mitsuba() {
+    full_check_with("lamp-room", "guided", &[("rrs", "ears")], GUIDED_SPP, 16);
+}
+
+#[test]
 fn vorba_adrrs_living_room_matches_mitsuba() {
     full_check_with("living-room", "vorba", &[("rrs", "adrrs")], GUIDED_SPP, 8);
 }

@@ -131,6 +131,8 @@ fn learnt_roulette_and_splitting_keep_the_expectation_of_throughput_roulette() {
         ("path", vec![("rrs", "ears")]),
         ("product", [training, &[("rrs", "ears")]].concat()),
         ("vorba", [training, &[("rrs", "adrrs")]].concat()),
+        ("guided", vec![("rrs", "ears")]),
+        ("guided", vec![("rrs", "adrrs")]),
     ];
     let mut split = false;
     for (integrator, opts) in &cases {
@@ -154,11 +156,14 @@ fn learnt_roulette_and_splitting_keep_the_expectation_of_throughput_roulette() {
 #[test]
 fn same_seed_gives_the_same_image_at_any_thread_count() {
     let s = scene(LIT_BOX);
-    for rrs in ["adrrs", "ears"] {
-        let one = render(&s, "path", &[("rrs", rrs)], 16, 3, 1);
-        let two = render(&s, "path", &[("rrs", rrs)], 16, 3, 2);
-        assert!(one.image.data == two.image.data && one.variance.data == two.variance.data, "{rrs}: images differ");
-        assert_eq!(one.splitting, two.splitting, "{rrs}");
+    for (integrator, rrs) in [("path", "adrrs"), ("path", "ears"), ("guided", "ears")] {
+        let one = render(&s, integrator, &[("rrs", rrs)], 16, 3, 1);
+        let two = render(&s, integrator, &[("rrs", rrs)], 16, 3, 2);
+        assert!(
+            one.image.data == two.image.data && one.variance.data == two.variance.data,
+            "{integrator} {rrs}: images differ"
+        );
+        assert_eq!(one.splitting, two.splitting, "{integrator} {rrs}");
     }
 }
 
@@ -176,11 +181,9 @@ fn throughput_leaves_the_render_as_it_was_and_bad_options_are_refused() {
         let err = Integrator::new("path", None, &o).unwrap_err().to_string();
         assert!(err.contains(k), "{k}={v}: {err}");
     }
-    // ppg and the online guided have no learnt roulette: the option is refused as unused.
-    for name in ["ppg", "guided"] {
-        let err = Integrator::new(name, None, &vec![("rrs".to_string(), "ears".to_string())]).unwrap_err().to_string();
-        assert!(err.contains("rrs"), "{name}: {err}");
-    }
+    // ppg has no learnt roulette: the option is refused as unused.
+    let err = Integrator::new("ppg", None, &vec![("rrs".to_string(), "ears".to_string())]).unwrap_err().to_string();
+    assert!(err.contains("rrs"), "ppg: {err}");
     // Sample ranges rendered apart would each learn their own cache: refused.
     let integrator = Integrator::new("path", None, &vec![("rrs".to_string(), "ears".to_string())]).unwrap();
     let settings = RenderSettings { spp: 8, ..Default::default() };

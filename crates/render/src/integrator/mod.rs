@@ -118,11 +118,12 @@ impl Integrator {
         }
     }
 
-    /// The roulette and splitting settings of its camera paths (`path`, `vorba`, `product`).
+    /// The roulette and splitting settings of its camera paths (`path`, `vorba`, `product`,
+    /// `guided`).
     pub fn rrs(&self) -> Option<&rrs::RrsSettings> {
         match self {
             Integrator::Path(p) => Some(&p.rrs),
-            Integrator::Guided(g) => (g.kind != GuideKind::Guided).then_some(&g.path.rrs),
+            Integrator::Guided(g) => Some(&g.path.rrs),
             Integrator::Ppg(_) => None,
         }
     }

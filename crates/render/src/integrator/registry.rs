@@ -118,7 +118,7 @@ pub const REGISTRY: &[IntegratorEntry] = &[
         learning: Learning::Cache,
         inspectable: true,
         benched_by_default: false,
-        option_groups: &[path::OPTIONS, guided::SHARED_OPTIONS, guided::ONLINE_OPTIONS],
+        option_groups: &[path::OPTIONS, rrs::OPTIONS, guided::SHARED_OPTIONS, guided::ONLINE_OPTIONS],
         build: |p| Ok(Integrator::Guided(GuidedSettings::from_props(GuideKind::Guided, p)?)),
     },
     IntegratorEntry {

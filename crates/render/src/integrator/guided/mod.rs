@@ -344,10 +344,9 @@ pub struct GuidedSettings {
 impl GuidedSettings {
     /// Read the settings of `kind` from integrator properties.
     pub fn from_props(kind: GuideKind, props: &Properties) -> Result<GuidedSettings> {
-        let path = PathSettings::from_props(props)?;
-        // Roulette and splitting by the cache: the photon-trained integrators (not yet the
-        // online `guided`, whose iterations have a driver of their own).
-        let path = if kind == GuideKind::Guided { path } else { path.with_rrs(props)? };
+        // Roulette and splitting by the cache (`guided`: in the passes that record no training
+        // samples, see `online`).
+        let path = PathSettings::from_props(props)?.with_rrs(props)?;
         let int_in = |name: &str, default: i64, lo: i64, hi: i64| -> Result<i64> {
             let v = props.int(name, default)?;
             if !(lo..=hi).contains(&v) {

@@ -122,6 +122,15 @@
 //! unbounded where the other one misses. Vertices where the BSDF samples the product better
 //! than the guide learn a c near 0.9.
 //!
+//! # Russian roulette and splitting (`rrs=adrrs|ears`)
+//!
+//! The passes that record no training samples (the rest of every training iteration, and the
+//! whole last one) trace their camera paths with the splitting tracer of
+//! [`crate::integrator::rrs`], each vertex guided as above; the training passes keep throughput
+//! roulette, since a training sample is the radiance one linear path brings back. The pixel
+//! estimate is the image of every pass so far, each sample weighted alike; the cache of the
+//! roulette learns from the splitting passes only.
+//!
 //! The training time the render reports is the time of learning alone (the field's pass ends,
 //! freezing, the lobe tables, photon seeding); the samples of the training iterations count as
 //! rendered samples.
@@ -140,6 +149,7 @@ use crate::error::{Error, Result};
 use crate::film::{Film, Image};
 use crate::geometry::{Ray, SurfaceInteraction};
 use crate::integrator::ppg::spp_schedule;
+use crate::integrator::rrs::{RrsState, RrsTile};
 use crate::integrator::trace::{trace, Found, NoTally, Scatter, ScatterSample, Strategy, Tally};
 use crate::integrator::{
     check_cancel, merge_pass, render_pass, tiles, Cancel, Clock, Observer, RenderOutput, RenderSettings, Snapshots,
@@ -775,6 +785,10 @@ pub fn render(
     let mut tried = false;
     let mut field_passes = 0u32;
     let mut previous_gain: Option<f64> = None;
+    // ADRRS and EARS (see `integrator::rrs`): the passes that record no training samples split
+    // and roulette by what the passes before learnt; the pixel estimate is the image of every
+    // pass so far, each sample weighted alike.
+    let mut rrs = settings.path.rrs.learns().then(|| (RrsState::new(scene, settings.path.rrs), Film::new(&scene.film)));
     loop {
         let iteration_start = clock.seconds();
         let (mut planned, mut last) = match (phase, &schedule) {
@@ -813,20 +827,50 @@ pub fn render(
             }
             let pass_start = clock.seconds();
             let live = pass_trains.then_some(&field);
-            let buffers = render_pass(
-                scene,
-                &tiles,
-                rs.seed,
-                sample_index..sample_index + this as u64,
-                &nonfinite,
-                || (Box::<ProductTerms>::default(), TileSamples::default()),
-                |pos, sampler, (scratch, out): &mut (Box<ProductTerms>, TileSamples)| {
-                    let ray = scene.camera.generate_ray(Vec2::new(pos.x / w, pos.y / h));
-                    radiance(scene, settings, guide, live, ray, sampler, scratch, out)
-                },
-            );
-            check_cancel(&cancel)?;
-            merge_pass(&mut film, &buffers);
+            let samples = sample_index..sample_index + this as u64;
+            let buffers = match rrs.as_mut() {
+                Some((learnt, all)) if !pass_trains => {
+                    let state = &*learnt;
+                    let buffers = render_pass(
+                        scene,
+                        &tiles,
+                        rs.seed,
+                        samples,
+                        &nonfinite,
+                        || (Box::<ProductTerms>::default(), RrsTile::default()),
+                        |pos, sampler, (scratch, tile): &mut (Box<ProductTerms>, RrsTile)| {
+                            let ray = scene.camera.generate_ray(Vec2::new(pos.x / w, pos.y / h));
+                            let strategy = OnlineGuide { settings, frozen: guide, field: None };
+                            state.sample(scene, &settings.path, &strategy, scratch, ray, pos, sampler, tile)
+                        },
+                    );
+                    check_cancel(&cancel)?;
+                    merge_pass(&mut film, &buffers);
+                    merge_pass(all, &buffers);
+                    learnt.learn(buffers.iter().map(|(_, (_, t))| t), all.develop(), spp_done + this);
+                    None
+                }
+                _ => {
+                    let buffers = render_pass(
+                        scene,
+                        &tiles,
+                        rs.seed,
+                        samples,
+                        &nonfinite,
+                        || (Box::<ProductTerms>::default(), TileSamples::default()),
+                        |pos, sampler, (scratch, out): &mut (Box<ProductTerms>, TileSamples)| {
+                            let ray = scene.camera.generate_ray(Vec2::new(pos.x / w, pos.y / h));
+                            radiance(scene, settings, guide, live, ray, sampler, scratch, out)
+                        },
+                    );
+                    check_cancel(&cancel)?;
+                    merge_pass(&mut film, &buffers);
+                    if let Some((_, all)) = rrs.as_mut() {
+                        merge_pass(all, &buffers);
+                    }
+                    Some(buffers)
+                }
+            };
             let render_end = clock.seconds();
             if !pass_trains {
                 unrecorded_seconds += render_end - pass_start;
@@ -835,7 +879,7 @@ pub fn render(
             sample_index += this as u64;
             spp += this;
             spp_done += this;
-            if pass_trains {
+            if let Some(buffers) = buffers.filter(|_| pass_trains) {
                 for (_, (_, samples)) in &buffers {
                     field.add_particles(&samples.particles);
                 }
@@ -979,7 +1023,7 @@ pub fn render(
         cache_records,
         training_passes: field_passes,
         passes,
-        splitting: None,
+        splitting: rrs.as_ref().map(|(learnt, _)| learnt.stats()),
     };
     let iterations = iterations
         .iter()

@@ -1,5 +1,7 @@
 //! Russian roulette and splitting driven by what a cache learnt: ADRRS (Vorba & Křivánek 2016)
-//! and EARS (Rath et al. 2022), for `path`, `vorba` and `product` (`--opt rrs=adrrs|ears`).
+//! and EARS (Rath et al. 2022), for `path`, `vorba`, `product` and `guided`
+//! (`--opt rrs=adrrs|ears`; `guided` splits in the passes that record no training samples, see
+//! `guided::online`).
 //!
 //! At every vertex from the `rrs_depth`-th on (1: the camera ray's hit), a *splitting factor* q decides the path's future: it
 //! continues in n = ⌊q + ξ⌋ branches (0 is Russian roulette), each weighted 1/q, each with a
@@ -14,8 +16,24 @@
 //!   β / (I + 0.01), M the cached second moment (when it advises roulette) or variance (when both
 //!   advise splitting) of the reflected radiance, C the cached cost of estimating it, and
 //!   C_img, V_img the mean cost and relative squared error of a camera sample over the last pass
-//!   (its 10 largest errors dropped, as in the authors' code). This is the factor that maximises
-//!   1 / (variance × cost) under the paper's model.
+//!   (its largest errors dropped: one in 100,000 samples, the authors' rate of 10 per pass of a
+//!   1280×720 film; their fixed 10 per pass left out up to 81 % of a pass's error on our
+//!   320×180 living-room). This is the factor that maximises 1 / (variance × cost) under the
+//!   paper's model.
+//!
+//! **A camera ray's hit (EARS)** reads M and C from statistics of its own pixel (the branches of
+//! the camera rays through the pixel and its 8 neighbours, read once they hold
+//! 16 estimates), not from the octree. An octree cell holds the hits of many pixels, bright and
+//! dark: its second moment, divided by a dark pixel's I², splits that pixel's paths far more than
+//! they deserve. Measured (`path`, 30 s, 2 threads, trimmed noise-corrected relMSE, ratio to
+//! throughput roulette; docs/RESULTS.md): with the octree at the camera hit veach-mis 0.37×
+//! (6.2 paths per sample), cbox-glossy 0.70×, living-room 1.19×; with no factor there
+//! (`rrs_depth=2`) veach-mis 0.83×, cbox-glossy 0.98×; with the pixels' statistics veach-mis
+//! 0.79× (1.7 paths per sample), cbox-glossy 0.88×, living-room 1.00× (single runs, ±20 % from
+//! run to run on living-room). EARS with the octree at the camera hit lost on all 12 bench runs
+//! of `path` and `product` on six scenes (0.35–0.99×); with the pixels' statistics (and the
+//! outlier rate above) it wins on 11 of 21 runs of `path`, `product` and `guided` on seven
+//! (0.68–1.39×, docs/RESULTS.md).
 //!
 //! q is clamped to [`rrs_min`, `rrs_max`] (0.05, 20). Where the cache knows nothing (delta
 //! lobes, cells without samples, a first pass), and at depths ≥ 64 as well (so that a factor of 1
@@ -39,7 +57,10 @@
 //! 20000 samples in a bin and is read from 40000, as in the authors' code: thresholds of 2000
 //! and 4000 did better on one living-room render but worse on 8 of 12 bench runs (docs/RESULTS.md).
 //! Every pass trains the cache; it is rebuilt between passes, so a pass reads a cache frozen
-//! before it.
+//! before it. (The authors reset the sums every iteration of about a second. With the outlier
+//! rate above, halving the sums after every pass gave living-room 0.112 against 0.100 and
+//! cbox-glossy 2.65e-3 against 2.72e-3, `path`, 30 s, one run each: no clear difference, so the
+//! sums are kept.)
 //!
 //! **The pixel estimate** is the image of the passes before (not denoised). It depends only on
 //! earlier, independent samples, so it changes the variance of later passes, never their
@@ -64,7 +85,7 @@ use crate::spectrum::Rgb;
 
 use super::path::PathSettings;
 use super::trace::Strategy;
-use cache::{RrsCache, TileSums};
+use cache::{Estimate, RrsCache, Sums, TileSums};
 use trace::{Context, SampleCost};
 
 use super::registry::{OptionDefault, OptionSpec};
@@ -196,6 +217,13 @@ pub fn branches(q: f32, u: f32) -> u32 {
 pub struct RrsState {
     settings: RrsSettings,
     cache: RrsCache,
+    /// EARS: the sums of the camera rays' hits per pixel, and what their factor reads (pooled
+    /// over a 3×3 window; empty before the first pass).
+    primary_sums: Vec<Sums>,
+    primary: Vec<Estimate>,
+    /// The film's size in pixels.
+    width: u32,
+    height: u32,
     /// The image of the passes so far, +0.01 (None before the first pass).
     pixels: Option<Image>,
     image_factor: f32,
@@ -219,12 +247,17 @@ struct ImageSums {
     /// Rays, the cost of a camera sample.
     rays: u64,
     paths: u64,
-    /// The largest errors (with their costs), most OUTLIERS of them, largest first.
+    /// The largest errors (with their costs), most [`MAX_OUTLIERS`] of them, largest first.
     largest: Vec<(f64, f64)>,
 }
 
-/// Camera samples with the largest errors left out of EARS's image factor (the authors' 10).
-const OUTLIERS: usize = 10;
+/// The share of a pass's camera samples whose errors are left out of EARS's image factor, the
+/// largest first. The authors leave out 10 per pass of one sample per pixel (10 in 921,600 at
+/// 1280×720); 10 per pass of this renderer's smaller films and longer passes left out up to 81 %
+/// of a pass's error on living-room (measured in docs/RESULTS.md).
+const OUTLIERS_PER_SAMPLE: f64 = 1e-5;
+/// Most samples left out per pass (a pass of 6.4 million camera samples).
+const MAX_OUTLIERS: usize = 64;
 
 impl ImageSums {
     fn add(&mut self, error: f64, cost: &SampleCost) {
@@ -247,12 +280,12 @@ impl ImageSums {
 }
 
 fn keep_largest(list: &mut Vec<(f64, f64)>, item: (f64, f64)) {
-    if list.len() == OUTLIERS && list.last().is_some_and(|l| l.0 >= item.0) {
+    if list.len() == MAX_OUTLIERS && list.last().is_some_and(|l| l.0 >= item.0) {
         return;
     }
     let at = list.partition_point(|l| l.0 >= item.0);
     list.insert(at, item);
-    list.truncate(OUTLIERS);
+    list.truncate(MAX_OUTLIERS);
 }
 
 /// The radius of the box filter that smooths a pixel estimate of `spp` samples per pixel:
@@ -285,6 +318,38 @@ fn box_blur(image: &Image, r: usize) -> Image {
     out
 }
 
+/// A camera ray's hit reads its factor from the pooled sums of this many estimates at least
+/// (fewer: no learnt factor there yet).
+const PRIMARY_READ_WEIGHT: f64 = 16.0;
+
+/// The estimates of the camera rays' hits per pixel, each from the sums of its 3×3 window
+/// (clipped at the borders).
+fn pool_primary(sums: &[Sums], width: u32) -> Vec<Estimate> {
+    let w = width.max(1) as usize;
+    let h = sums.len() / w;
+    let mut rows = vec![Sums::default(); sums.len()];
+    for y in 0..h {
+        for x in 0..w {
+            for i in x.saturating_sub(1)..=(x + 1).min(w - 1) {
+                rows[y * w + x].merge(&sums[y * w + i]);
+            }
+        }
+    }
+    let mut out = vec![Estimate::default(); sums.len()];
+    for y in 0..h {
+        for x in 0..w {
+            let mut pooled = Sums::default();
+            for j in y.saturating_sub(1)..=(y + 1).min(h - 1) {
+                pooled.merge(&rows[j * w + x]);
+            }
+            if pooled.weight >= PRIMARY_READ_WEIGHT {
+                out[y * w + x] = Estimate::of(&pooled);
+            }
+        }
+    }
+    out
+}
+
 /// Statistics of the splitting over a render (the paths and rays of every pass's camera
 /// samples).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -299,9 +364,14 @@ pub struct RrsStats {
 impl RrsState {
     /// A state that has learnt nothing yet.
     pub fn new(scene: &Scene, settings: RrsSettings) -> RrsState {
+        let pixels = if settings.method == Rrs::Ears { (scene.film.width * scene.film.height) as usize } else { 0 };
         RrsState {
             settings,
             cache: RrsCache::new(scene.bbox),
+            primary_sums: vec![Sums::default(); pixels],
+            primary: Vec::new(),
+            width: scene.film.width,
+            height: scene.film.height,
             pixels: None,
             image_factor: 0.0,
             samples: 0,
@@ -323,13 +393,19 @@ impl RrsState {
         sampler: &mut Sampler,
         tile: &mut RrsTile,
     ) -> Rgb {
-        let ctx = Context { scene, path, rrs: &self.settings, cache: &self.cache, image_factor: self.image_factor };
-        let pixel = self.pixels.as_ref().map(|img| {
-            let x = (pos.x.max(0.0) as u32).min(img.width - 1);
-            let y = (pos.y.max(0.0) as u32).min(img.height - 1);
-            img.data[(y * img.width + x) as usize]
-        });
-        let (l, cost) = trace::radiance(&ctx, strategy, scratch, &mut tile.sums, pixel, ray, sampler);
+        let ctx = Context {
+            scene,
+            path,
+            rrs: &self.settings,
+            cache: &self.cache,
+            primary: &self.primary,
+            image_factor: self.image_factor,
+        };
+        let x = (pos.x.max(0.0) as u32).min(self.width.max(1) - 1);
+        let y = (pos.y.max(0.0) as u32).min(self.height.max(1) - 1);
+        let index = y * self.width + x;
+        let pixel = self.pixels.as_ref().and_then(|img| img.data.get(index as usize).copied());
+        let (l, cost) = trace::radiance(&ctx, strategy, scratch, &mut tile.sums, pixel, index, ray, sampler);
         // EARS's image statistics: the relative squared error against the estimate.
         let error = match pixel {
             Some(i) if crate::spectrum::is_finite(l) => {
@@ -346,6 +422,17 @@ impl RrsState {
     /// samples per pixel), smoothed, as the next pass's pixel estimate.
     pub fn learn<'a>(&mut self, tiles: impl IntoIterator<Item = &'a RrsTile> + Clone, image: Image, spp: u32) {
         self.cache.learn(tiles.clone().into_iter().map(|t| &t.sums));
+        if !self.primary_sums.is_empty() {
+            // Each pixel lies in one tile: the order of these merges cannot change a sum.
+            for t in tiles.clone() {
+                for (&i, sums) in &t.sums.primary {
+                    if let Some(p) = self.primary_sums.get_mut(i as usize) {
+                        p.merge(sums);
+                    }
+                }
+            }
+            self.primary = pool_primary(&self.primary_sums, self.width);
+        }
         let mut all = ImageSums::default();
         for t in tiles {
             all.merge(&t.image);
@@ -355,11 +442,24 @@ impl RrsState {
         self.paths += all.paths;
         if self.pixels.is_some() {
             // Errors are measured against an estimate from the passes before this one.
-            let n = all.count as f64 - all.largest.len() as f64;
-            let error = all.error - all.largest.iter().map(|l| l.0).sum::<f64>();
-            let cost = all.rays as f64 - all.largest.iter().map(|l| l.1).sum::<f64>();
+            let rejected = ((all.count as f64 * OUTLIERS_PER_SAMPLE).round() as usize).min(all.largest.len());
+            let largest = &all.largest[..rejected];
+            let n = all.count as f64 - largest.len() as f64;
+            let error = all.error - largest.iter().map(|l| l.0).sum::<f64>();
+            let cost = all.rays as f64 - largest.iter().map(|l| l.1).sum::<f64>();
             if n > 0.0 && error > 0.0 && cost > 0.0 {
                 self.image_factor = ((cost / n) / (error / n)).sqrt() as f32;
+                if std::env::var_os("PATHGUIDE_DEBUG").is_some() {
+                    eprintln!(
+                        "rrs after {spp} spp: C_img {:.2} rays, V_img {:.3e}, image factor {:.3}, {:.2} paths per sample, {} outliers ({:.0} % of the error) left out",
+                        cost / n,
+                        error / n,
+                        self.image_factor,
+                        all.paths as f64 / all.count as f64,
+                        largest.len(),
+                        100.0 * (all.error - error) / all.error
+                    );
+                }
             }
         }
         let mut image = box_blur(&image, blur_radius(spp));
@@ -379,6 +479,32 @@ impl RrsState {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn camera_hits_read_their_pixels_pooled_statistics() {
+        // A 4×3 film: 2 estimates in pixel (1, 1) with branch parts 1 and 3 at cost 2 and 4,
+        // 20 in pixel (3, 2) with branch part 2 at cost 1.
+        let (w, h) = (4usize, 3usize);
+        let mut sums = vec![Sums::default(); w * h];
+        sums[w + 1].add(Rgb::ZERO, Rgb::splat(1.0), 2.0);
+        sums[w + 1].add(Rgb::ZERO, Rgb::splat(3.0), 4.0);
+        for _ in 0..20 {
+            sums[2 * w + 3].add(Rgb::ZERO, Rgb::splat(2.0), 1.0);
+        }
+        let pooled = pool_primary(&sums, w as u32);
+        // (0, 0)'s window holds only (1, 1)'s 2 estimates: too few to read.
+        assert_eq!(pooled[0].weight, 0.0);
+        // (2, 1)'s window holds both pixels: 22 estimates, second moment (1 + 9 + 20·4) / 22
+        // over the mean cost (2 + 4 + 20) / 22.
+        let e = pooled[w + 2];
+        assert_eq!(e.weight, 22.0);
+        assert!((e.second_per_cost.x - 90.0 / 26.0).abs() < 1e-5, "{e:?}");
+        // (0, 2) sees (1, 1)'s 2 estimates only; (3, 0) sees neither ((1, 1) is two columns
+        // away, (3, 2) two rows); (2, 2) sees both.
+        assert_eq!(pooled[2 * w].weight, 0.0);
+        assert_eq!(pooled[3].weight, 0.0);
+        assert_eq!(pooled[2 * w + 2].weight, 22.0);
+    }
 
     #[test]
     fn the_pixel_estimate_is_a_box_mean() {

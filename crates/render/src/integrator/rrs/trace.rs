@@ -25,6 +25,9 @@ pub struct Context<'c> {
     pub rrs: &'c RrsSettings,
     /// The cache, frozen for the pass.
     pub cache: &'c RrsCache,
+    /// EARS: the estimates of the camera rays' hits per pixel (empty: the cache answers there
+    /// too).
+    pub primary: &'c [super::cache::Estimate],
     /// EARS's image factor √(C_img / V_img) of the last pass (0 before there is one).
     pub image_factor: f32,
 }
@@ -38,8 +41,9 @@ pub struct SampleCost {
     pub paths: u32,
 }
 
-/// Radiance along camera ray `ray` for the pixel whose estimate is `pixel` (`None`: nothing
-/// learnt yet, throughput roulette everywhere); its vertices' estimates are added to `sums`.
+/// Radiance along camera ray `ray` for the pixel of index `index` whose estimate is `pixel`
+/// (`None`: nothing learnt yet, throughput roulette everywhere); its vertices' estimates are
+/// added to `sums`.
 #[allow(clippy::too_many_arguments)] // each is a distinct role
 pub fn radiance<S: Strategy>(
     ctx: &Context,
@@ -47,10 +51,11 @@ pub fn radiance<S: Strategy>(
     scratch: &mut S::Scratch,
     sums: &mut TileSums,
     pixel: Option<Rgb>,
+    index: u32,
     ray: Ray,
     sampler: &mut Sampler,
 ) -> (Rgb, SampleCost) {
-    let mut walk = Walk { sums, pixel, paths: 1 };
+    let mut walk = Walk { sums, pixel, index, paths: 1 };
     let start = Previous { p: ray.o, pdf: 1.0, delta: true };
     let (l, rays) = if ctx.path.max_depth == 0 {
         (Rgb::ZERO, 0)
@@ -64,6 +69,8 @@ struct Walk<'w> {
     sums: &'w mut TileSums,
     /// The pixel estimate I + 0.01, per channel (None: no learnt factor).
     pixel: Option<Rgb>,
+    /// The pixel's index in the film.
+    index: u32,
     paths: u32,
 }
 
@@ -106,7 +113,12 @@ fn vertex<S: Strategy>(
     let smooth = bsdf.flags() & flags::SMOOTH != 0;
 
     // The factor, from the cache (smooth vertices, once something is learnt).
-    let (estimate, slot) = if smooth { ctx.cache.lookup(si.p, ray.d) } else { Default::default() };
+    let (mut estimate, slot) = if smooth { ctx.cache.lookup(si.p, ray.d) } else { Default::default() };
+    let primary = depth == 0 && ctx.rrs.method == Rrs::Ears;
+    if primary {
+        // A camera ray's hit reads the statistics of its own pixel (see the module docs).
+        estimate = ctx.primary.get(walk.index as usize).copied().unwrap_or_default();
+    }
     let learnt = match walk.pixel {
         Some(pixel) if smooth && depth + 1 >= ctx.rrs.depth && estimate.weight > 0.0 => {
             factor(ctx, estimate, throughput, pixel).map(|q| {
@@ -151,7 +163,7 @@ fn vertex<S: Strategy>(
         return (result, rays);
     }
     walk.paths += n - 1;
-    let here = Here { si: &si, smooth, slot, nee, throughput, depth, eta, q, learnt: learnt.is_some() };
+    let here = Here { si: &si, smooth, slot, primary, nee, throughput, depth, eta, q, learnt: learnt.is_some() };
     if n == 1 {
         // The common case: one branch, on the vertex's own stream, nothing to allocate.
         let s = routine.sample(&si, sampler).map(|(s, _)| s);
@@ -182,6 +194,8 @@ struct Here<'h> {
     si: &'h crate::geometry::SurfaceInteraction,
     smooth: bool,
     slot: super::cache::Slot,
+    /// A camera ray's hit under EARS: its estimates train its pixel's statistics too.
+    primary: bool,
     nee: Rgb,
     throughput: Rgb,
     depth: i32,
@@ -209,6 +223,9 @@ impl Here<'_> {
         let Some(s) = s else {
             if self.smooth {
                 walk.sums.add(self.slot, self.nee, Rgb::ZERO, 0.0);
+                if self.primary {
+                    walk.sums.add_primary(walk.index, self.nee, Rgb::ZERO, 0.0);
+                }
             }
             return (Rgb::ZERO, 0);
         };
@@ -236,6 +253,9 @@ impl Here<'_> {
         }
         if self.smooth {
             walk.sums.add(self.slot, self.nee, l, rays as f64);
+            if self.primary {
+                walk.sums.add_primary(walk.index, self.nee, l, rays as f64);
+            }
         }
         (l / q, rays)
     }
