@@ -33,7 +33,8 @@
 //! run to run on living-room). EARS with the octree at the camera hit lost on all 12 bench runs
 //! of `path` and `product` on six scenes (0.35–0.99×); with the pixels' statistics (and the
 //! outlier rate above) it wins on 11 of 21 runs of `path`, `product` and `guided` on seven
-//! (0.68–1.39×, docs/RESULTS.md).
+//! (0.68–1.39×, docs/RESULTS.md). No factor at the camera hit at all (`rrs_depth=2`, as
+//! for ADRRS) did worse on 16 of those 21 runs.
 //!
 //! q is clamped to [`rrs_min`, `rrs_max`] (0.05, 20). Where the cache knows nothing (delta
 //! lobes, cells without samples, a first pass), and at depths ≥ 64 as well (so that a factor of 1
