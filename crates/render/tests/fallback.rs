@@ -8,6 +8,9 @@ use render::integrator::guided::online;
 use render::integrator::{Integrator, RenderSettings};
 use render::scene::Scene;
 
+mod common;
+use common::mean_se;
+
 /// With a time budget on veach-mis, where guiding's per-sample gain is about 1 and a guided
 /// sample costs about twice an unguided one, `guided` falls back to unguided sampling after
 /// comparing its final guide with the unguided probe; the combination of guided and unguided
@@ -38,12 +41,11 @@ fn a_render_that_falls_back_keeps_its_expectation() {
     let read = |f: &str| Image::read_exr(&dir.join(f)).unwrap();
     let (reference, a, b) = (read("reference.exr"), read("reference-a.exr"), read("reference-b.exr"));
     let n = out.image.data.len() as f64;
-    let (mean, ref_mean) = (out.image.mean(), reference.mean());
-    for c in 0..3 {
-        let var: f64 = out.variance.data.iter().map(|v| v[c] as f64).sum::<f64>() / (n * n);
+    let ref_mean = reference.mean();
+    for (c, (mean, se)) in mean_se(&out).into_iter().enumerate() {
         let var_ref: f64 =
             a.data.iter().zip(&b.data).map(|(x, y)| ((x[c] - y[c]) as f64).powi(2) / 4.0).sum::<f64>() / (n * n);
-        let z = (mean[c] - ref_mean[c]) / (var + var_ref).sqrt();
-        assert!(z.abs() < 4.0, "channel {c}: mean {} vs reference {} ({z:.2} standard errors)", mean[c], ref_mean[c]);
+        let z = (mean - ref_mean[c]) / (se * se + var_ref).sqrt();
+        assert!(z.abs() < 4.0, "channel {c}: mean {mean} vs reference {} ({z:.2} standard errors)", ref_mean[c]);
     }
 }

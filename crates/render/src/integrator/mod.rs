@@ -180,7 +180,7 @@ impl Integrator {
 
 /// The camera ray through film position `film_pos` (in pixels).
 #[inline]
-fn camera_ray(scene: &Scene, film_pos: Vec2) -> crate::geometry::Ray {
+pub(crate) fn camera_ray(scene: &Scene, film_pos: Vec2) -> crate::geometry::Ray {
     let w = scene.film.width as f32;
     let h = scene.film.height as f32;
     scene.camera.generate_ray(Vec2::new(film_pos.x / w, film_pos.y / h))
@@ -639,12 +639,21 @@ pub fn render_film(
 /// Add a pass's tiles to `film` (see the module docs): the tiles are summed in order into a
 /// film of the pass, which is then added to `film`.
 pub(crate) fn merge_pass<L>(film: &mut Film, buffers: &[(TileBuffer, L)]) {
+    merge_pass_into(film, None, buffers);
+}
+
+/// [`merge_pass`] into `film` and, when given, into `also` as well (the pass's film is summed
+/// once).
+pub(crate) fn merge_pass_into<L>(film: &mut Film, also: Option<&mut Film>, buffers: &[(TileBuffer, L)]) {
     let mut pass = Film::new(&FilmSpec { width: film.width, height: film.height, filter: film.filter });
     for (b, _) in buffers {
         pass.merge(b);
     }
     // Same size by construction.
     let _ = film.merge_film(&pass);
+    if let Some(also) = also {
+        let _ = also.merge_film(&pass);
+    }
 }
 
 /// Wall-clock time of a render, without the time spent in observers.

@@ -152,9 +152,10 @@ use crate::integrator::ppg::spp_schedule;
 use crate::integrator::rrs::{RrsState, RrsTile};
 use crate::integrator::trace::{trace, Found, NoTally, Scatter, ScatterSample, Strategy, Tally};
 use crate::integrator::{
-    check_cancel, merge_pass, render_pass, tiles, Cancel, Clock, Observer, RenderOutput, RenderSettings, Snapshots,
+    camera_ray, check_cancel, merge_pass_into, render_pass, tiles, Cancel, Clock, Observer, RenderOutput,
+    RenderSettings, Snapshots,
 };
-use crate::math::{Vec2, Vec3};
+use crate::math::Vec3;
 use crate::sampler::Sampler;
 use crate::scene::Scene;
 use crate::spectrum::{luminance, Rgb};
@@ -773,7 +774,6 @@ pub fn render(
     let mut sample_index = rs.first_sample;
     let mut spp_done = 0u32;
     let mut passes = Vec::new();
-    let (w, h) = (scene.film.width as f32, scene.film.height as f32);
     let mut k = 0usize;
     let train_spp_max = (PATHS_PER_FIELD_PASS / pixels).max(1) as u32;
     let mut next_is_last = false;
@@ -839,14 +839,13 @@ pub fn render(
                         &nonfinite,
                         || (Box::<ProductTerms>::default(), RrsTile::default()),
                         |pos, sampler, (scratch, tile): &mut (Box<ProductTerms>, RrsTile)| {
-                            let ray = scene.camera.generate_ray(Vec2::new(pos.x / w, pos.y / h));
                             let strategy = OnlineGuide { settings, frozen: guide, field: None };
+                            let ray = camera_ray(scene, pos);
                             state.sample(scene, &settings.path, &strategy, scratch, ray, pos, sampler, tile)
                         },
                     );
                     check_cancel(&cancel)?;
-                    merge_pass(&mut film, &buffers);
-                    merge_pass(all, &buffers);
+                    merge_pass_into(&mut film, Some(all), &buffers);
                     learnt.learn(buffers.iter().map(|(_, (_, t))| t), all.develop(), spp_done + this);
                     None
                 }
@@ -859,15 +858,11 @@ pub fn render(
                         &nonfinite,
                         || (Box::<ProductTerms>::default(), TileSamples::default()),
                         |pos, sampler, (scratch, out): &mut (Box<ProductTerms>, TileSamples)| {
-                            let ray = scene.camera.generate_ray(Vec2::new(pos.x / w, pos.y / h));
-                            radiance(scene, settings, guide, live, ray, sampler, scratch, out)
+                            radiance(scene, settings, guide, live, camera_ray(scene, pos), sampler, scratch, out)
                         },
                     );
                     check_cancel(&cancel)?;
-                    merge_pass(&mut film, &buffers);
-                    if let Some((_, all)) = rrs.as_mut() {
-                        merge_pass(all, &buffers);
-                    }
+                    merge_pass_into(&mut film, rrs.as_mut().map(|(_, all)| all), &buffers);
                     Some(buffers)
                 }
             };
