@@ -17,6 +17,8 @@
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
+use rayon::prelude::*;
+
 use crate::math::{Aabb, Vec3};
 use crate::spectrum::Rgb;
 
@@ -159,8 +161,10 @@ pub struct RrsCache {
 #[derive(Clone, Debug, Default)]
 pub struct TileSums {
     sums: HashMap<Slot, Sums, BuildHasherDefault<SlotHasher>>,
-    /// EARS: the estimates of the camera rays' hits, per pixel index.
-    pub(super) primary: HashMap<u32, Sums, BuildHasherDefault<SlotHasher>>,
+    /// EARS: the estimates of the camera rays' hits, per pixel index, in the order the pixels
+    /// were rendered (a pixel's samples follow one another, so a list whose last entry is
+    /// extended replaces a hash map).
+    pub(super) primary: Vec<(u32, Sums)>,
 }
 
 /// A hasher for slots (one u64 each, inserted at every vertex): a multiply and a fold instead
@@ -196,7 +200,14 @@ impl TileSums {
     /// Add an estimate of a camera ray's hit in pixel `pixel` (see [`Sums::add`]).
     #[inline]
     pub fn add_primary(&mut self, pixel: u32, nee: Rgb, branch: Rgb, cost: f64) {
-        self.primary.entry(pixel).or_default().add(nee, branch, cost);
+        match self.primary.last_mut() {
+            Some((last, sums)) if *last == pixel => sums.add(nee, branch, cost),
+            _ => {
+                let mut sums = Sums::default();
+                sums.add(nee, branch, cost);
+                self.primary.push((pixel, sums));
+            }
+        }
     }
 }
 
@@ -262,9 +273,18 @@ impl RrsCache {
     /// far, and leaves that grew past [`SPLIT_WEIGHT`] split.
     pub fn learn<'a>(&mut self, tiles: impl IntoIterator<Item = &'a TileSums>) {
         let mut any = false;
-        for tile in tiles {
-            let mut slots: Vec<(&Slot, &Sums)> = tile.sums.iter().collect();
-            slots.sort_unstable_by_key(|(s, _)| **s);
+        // Each tile's slots sorted in parallel, then added in tile order (the same sums at any
+        // thread count).
+        let tiles: Vec<&TileSums> = tiles.into_iter().collect();
+        let sorted: Vec<Vec<(&Slot, &Sums)>> = tiles
+            .par_iter()
+            .map(|tile| {
+                let mut slots: Vec<(&Slot, &Sums)> = tile.sums.iter().collect();
+                slots.sort_unstable_by_key(|(s, _)| **s);
+                slots
+            })
+            .collect();
+        for slots in sorted {
             for (slot, sums) in slots {
                 let (node, child, bin) = slot.parts();
                 if let Some(c) = self.nodes.get_mut(node).map(|n| &mut n.children[child]) {
@@ -370,6 +390,18 @@ mod tests {
         // Another bin and another child know nothing.
         assert_eq!(cache.lookup(p, -d).0.weight, 0.0);
         assert_eq!(cache.lookup(Vec3::splat(0.75), d).0.weight, 0.0);
+    }
+
+    #[test]
+    fn a_pixels_camera_hits_add_up_in_one_entry() {
+        let mut tile = TileSums::default();
+        tile.add_primary(7, Rgb::ZERO, Rgb::splat(1.0), 2.0);
+        tile.add_primary(7, Rgb::ZERO, Rgb::splat(3.0), 4.0);
+        tile.add_primary(8, Rgb::ZERO, Rgb::splat(5.0), 1.0);
+        assert_eq!(tile.primary.len(), 2);
+        assert_eq!((tile.primary[0].0, tile.primary[0].1.weight, tile.primary[0].1.cost), (7, 2.0, 6.0));
+        assert_eq!(tile.primary[0].1.branch_second[1], 10.0);
+        assert_eq!((tile.primary[1].0, tile.primary[1].1.weight), (8, 1.0));
     }
 
     #[test]

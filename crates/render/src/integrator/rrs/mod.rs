@@ -57,6 +57,10 @@
 //! noise-corrected relMSE: EARS 0.112 → 0.108, within run-to-run noise). A leaf splits past
 //! 20000 samples in a bin and is read from 40000, as in the authors' code: thresholds of 2000
 //! and 4000 did better on one living-room render but worse on 8 of 12 bench runs (docs/RESULTS.md).
+//! Measured again once the camera hit read its pixel's statistics (`path`, `product`, `guided`
+//! on living-room, lamp-room, cbox-glossy and cbox, 30 s, one run each): thresholds of 1/16, 1/4
+//! and 4 times the authors' gave 0.89, 0.94 and 0.92 of the default's speed-up (geometric mean of
+//! 12 runs), so they stay.
 //! Every pass trains the cache; it is rebuilt between passes, so a pass reads a cache frozen
 //! before it. (The authors reset the sums every iteration of about a second. With the outlier
 //! rate above, halving the sums after every pass gave living-room 0.112 against 0.100 and
@@ -66,7 +70,11 @@
 //! **The pixel estimate** is the image of the passes before (not denoised). It depends only on
 //! earlier, independent samples, so it changes the variance of later passes, never their
 //! expectation: no bias reaches the final image, which sums every pass with equal weight.
-//! The first pass uses throughput roulette (no cache, no estimate yet).
+//! The first pass uses throughput roulette (no cache, no estimate yet). Passes that double from
+//! one sample per pixel (the authors' iterations double), instead of a tenth of the time left
+//! from the second pass on, gave 0.94 of the default's speed-up over 8 runs (as above; lamp-room
+//! `product` 1.69× against 1.39×, living-room 0.67× against 1.26×), so the schedule stays
+//! that of every other integrator.
 //!
 //! Determinism: branch streams are derived from the parent's stream; statistics are gathered per
 //! tile and merged in tile order between passes: the same seed gives the same image at any
@@ -74,6 +82,8 @@
 
 pub mod cache;
 pub mod trace;
+
+use rayon::prelude::*;
 
 use crate::error::Result;
 use crate::film::Image;
@@ -320,7 +330,8 @@ fn box_blur(image: &Image, r: usize) -> Image {
 }
 
 /// A camera ray's hit reads its factor from the pooled sums of this many estimates at least
-/// (fewer: no learnt factor there yet).
+/// (fewer: no learnt factor there yet). 256 gave 0.89 of 16's speed-up over 12 runs (see the
+/// thresholds in the module docs).
 const PRIMARY_READ_WEIGHT: f64 = 16.0;
 
 /// The estimates of the camera rays' hits per pixel, each from the sums of its 3×3 window
@@ -328,26 +339,27 @@ const PRIMARY_READ_WEIGHT: f64 = 16.0;
 fn pool_primary(sums: &[Sums], width: u32) -> Vec<Estimate> {
     let w = width.max(1) as usize;
     let h = sums.len() / w;
+    // Rows in parallel: every output value is its own sum, so the thread count changes nothing.
     let mut rows = vec![Sums::default(); sums.len()];
-    for y in 0..h {
-        for x in 0..w {
+    rows.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, out) in row.iter_mut().enumerate() {
             for i in x.saturating_sub(1)..=(x + 1).min(w - 1) {
-                rows[y * w + x].merge(&sums[y * w + i]);
+                out.merge(&sums[y * w + i]);
             }
         }
-    }
+    });
     let mut out = vec![Estimate::default(); sums.len()];
-    for y in 0..h {
-        for x in 0..w {
+    out.par_chunks_mut(w).enumerate().for_each(|(y, line)| {
+        for (x, e) in line.iter_mut().enumerate() {
             let mut pooled = Sums::default();
             for j in y.saturating_sub(1)..=(y + 1).min(h - 1) {
                 pooled.merge(&rows[j * w + x]);
             }
             if pooled.weight >= PRIMARY_READ_WEIGHT {
-                out[y * w + x] = Estimate::of(&pooled);
+                *e = Estimate::of(&pooled);
             }
         }
-    }
+    });
     out
 }
 
@@ -426,7 +438,7 @@ impl RrsState {
         if !self.primary_sums.is_empty() {
             // Each pixel lies in one tile: the order of these merges cannot change a sum.
             for t in tiles.clone() {
-                for (&i, sums) in &t.sums.primary {
+                for &(i, ref sums) in &t.sums.primary {
                     if let Some(p) = self.primary_sums.get_mut(i as usize) {
                         p.merge(sums);
                     }
