@@ -603,6 +603,7 @@ def render(
         # Roulette and splitting by the cache are refused (each chunk would learn its own).
         "paths_per_sample": None,
         "rays_per_sample": None,
+        "rrs_learnt_share": None,
         "version": pathguide.__version__,
     }
     stats["distributed"] = {

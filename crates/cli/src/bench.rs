@@ -362,6 +362,7 @@ pub fn run(mut a: BenchArgs) -> render::Result<()> {
                 nonfinite_samples: out.nonfinite_samples,
                 paths_per_sample: out.splitting.map(|s| s.paths_per_sample),
                 rays_per_sample: out.splitting.map(|s| s.rays_per_sample),
+                rrs_learnt_share: out.splitting.map(|s| s.learnt_share),
                 convergence,
                 // The ratios against path: fill_derived below.
                 ..RunResult::default()

@@ -154,6 +154,35 @@ fn learnt_roulette_and_splitting_keep_the_expectation_of_throughput_roulette() {
 }
 
 #[test]
+fn the_choice_against_throughput_roulette_keeps_the_expectation() {
+    // With a time budget the render probes throughput roulette once and goes on with the more
+    // efficient side: both sides are unbiased, and the choice depends only on earlier passes.
+    let s = scene(LIT_BOX);
+    let plain = render(&s, "path", &[], 128, 1, 2);
+    let pm = mean_se(&plain);
+    for (integrator, opts) in [("path", vec![("rrs", "ears")]), ("path", vec![("rrs", "adrrs")])] {
+        let o: Options = opts.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let integrator_obj = Integrator::new(integrator, None, &o).unwrap_or_else(|e| panic!("{e}"));
+        let settings = RenderSettings { time_budget: Some(3.0), seed: 7, ..Default::default() };
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        let out = pool
+            .install(|| integrator::render(&s, &integrator_obj, &settings, &|_| {}))
+            .unwrap_or_else(|e| panic!("{integrator} {opts:?}: {e}"));
+        assert_eq!(out.nonfinite_samples, 0);
+        let m = mean_se(&out);
+        for c in 0..3 {
+            let ((x, sx), (y, sy)) = (m[c], pm[c]);
+            let z = (x - y) / (sx * sx + sy * sy).sqrt().max(1e-12);
+            assert!(z.abs() <= Z_MAX, "{integrator} {opts:?}: channel {c} mean {x} vs path's {y} is {z:.2} SE off");
+        }
+        let stats = out.splitting.expect("splitting statistics");
+        eprintln!("{integrator} {opts:?}: {} spp, learnt share {:.3}", out.spp, stats.learnt_share);
+        // The probe ran: some samples came from the plain loop.
+        assert!(stats.learnt_share < 1.0 && stats.learnt_share > 0.0, "{opts:?}: {stats:?}");
+    }
+}
+
+#[test]
 fn same_seed_gives_the_same_image_at_any_thread_count() {
     let s = scene(LIT_BOX);
     for (integrator, rrs) in [("path", "adrrs"), ("path", "ears"), ("guided", "ears")] {
@@ -174,9 +203,14 @@ fn throughput_leaves_the_render_as_it_was_and_bad_options_are_refused() {
     let explicit = render(&s, "path", &[("rrs", "throughput")], 8, 2, 2);
     assert!(default.image.data == explicit.image.data);
     assert!(default.splitting.is_none());
-    for (k, v) in
-        [("rrs", "magic"), ("rrs_min", "0"), ("rrs_max", "0.5"), ("rrs_depth", "0"), ("rrs_max_branches", "0")]
-    {
+    for (k, v) in [
+        ("rrs", "magic"),
+        ("rrs_min", "0"),
+        ("rrs_max", "0.5"),
+        ("rrs_depth", "0"),
+        ("rrs_max_branches", "0"),
+        ("rrs_fallback", "maybe"),
+    ] {
         let o: Options = vec![(k.to_string(), v.to_string())];
         let err = Integrator::new("path", None, &o).unwrap_err().to_string();
         assert!(err.contains(k), "{k}={v}: {err}");

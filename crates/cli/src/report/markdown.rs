@@ -198,7 +198,13 @@ fn render_run(results: &BenchResults, titled: bool, out: &mut Vec<String>) {
         for r in &s.runs {
             // Roulette and splitting by the cache: what a camera sample became.
             let name = match (r.paths_per_sample, r.rays_per_sample) {
-                (Some(p), Some(rays)) => format!("{}, {p:.2} paths and {rays:.1} rays per sample", integrator_cell(r)),
+                (Some(p), Some(rays)) => {
+                    let share = match r.rrs_learnt_share {
+                        Some(s) if s < 1.0 => format!(" (learnt in {:.0} % of samples)", 100.0 * s),
+                        _ => String::new(),
+                    };
+                    format!("{}, {p:.2} paths and {rays:.1} rays per sample{share}", integrator_cell(r))
+                }
                 _ => integrator_cell(r),
             };
             let cells = [
@@ -489,8 +495,12 @@ mod tests {
         let mut r = sample_results();
         r.scenes[0].runs[1].paths_per_sample = Some(1.25);
         r.scenes[0].runs[1].rays_per_sample = Some(7.5);
-        let md = render_markdown(&[r], None);
+        let md = render_markdown(&[r.clone()], None);
         assert!(md.contains("| vorba, 1.25 paths and 7.5 rays per sample | 100 |"), "{md}");
+        // A run that fell back to throughput roulette says how much it rendered learnt.
+        r.scenes[0].runs[1].rrs_learnt_share = Some(0.3);
+        let md = render_markdown(&[r], None);
+        assert!(md.contains("| vorba, 1.25 paths and 7.5 rays per sample (learnt in 30 % of samples) | 100 |"), "{md}");
         // Runs without roulette and splitting by the cache keep their plain name.
         assert!(md.contains("| path | 200 |"), "{md}");
     }

@@ -172,6 +172,10 @@ pub struct RunResult {
     /// With `rrs=adrrs|ears`: rays per camera sample (camera, continuation and shadow rays).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rays_per_sample: Option<f64>,
+    /// With `rrs=adrrs|ears`: the share of camera samples rendered with the learnt method (the
+    /// rest: throughput roulette, after a time budget's probe found it more efficient).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rrs_learnt_share: Option<f64>,
     /// Error against the reference over time (empty without a reference).
     pub convergence: Vec<ConvergencePoint>,
 }

@@ -7,7 +7,7 @@
 //! # Summation order (the merge rule)
 //!
 //! A pass sums its tiles, in tile order, into a film of its own that starts at zero, and the
-//! image is the sum of the pass films in pass order ([`merge_pass`]). A pass therefore depends
+//! image is the sum of the pass films in pass order ([`merge_pass_film`]). A pass therefore depends
 //! only on its sample range: rendered on its own ([`render_film`] with
 //! [`RenderSettings::first_sample`]) it gives the same film bit for bit, and merging such films
 //! in pass order from a zero film gives the image of one local render. This is what
@@ -482,43 +482,91 @@ pub fn render_observed(
     let target_spp = settings.spp;
     let mut pass_spp =
         if settings.time_budget.is_some() && settings.spp_per_pass == 0 { 1 } else { pass_spp(settings) };
-    // ADRRS and EARS: a cache learnt over the passes (see `rrs`).
+    // ADRRS and EARS: a cache learnt over the passes (see `rrs`), and with a time budget the
+    // choice between them and throughput roulette (see `rrs::choice`).
     let mut rrs_state = integrator.rrs().filter(|r| r.learns()).map(|r| rrs::RrsState::new(scene, *r));
+    let mut choice = rrs::choice::Choice::new(
+        settings.time_budget.is_some() && integrator.rrs().is_some_and(|r| r.learns() && r.fallback),
+    );
+    let pixels = scene.film.width as u64 * scene.film.height as u64;
     loop {
+        let kind = if rrs_state.is_some() { choice.next() } else { rrs::choice::PassKind::Plain };
         let this_pass = match settings.time_budget {
             None => pass_spp.min(target_spp - done_spp),
+            // The probe runs half as long as the schedule's pass.
+            Some(_) if kind == rrs::choice::PassKind::Probe => (pass_spp / 2).max(1),
             Some(_) => pass_spp,
         };
         let pass_start = clock.seconds();
         let samples = settings.first_sample + done_spp as u64..settings.first_sample + (done_spp + this_pass) as u64;
-        if let Some(rrs) = rrs_state.as_mut() {
-            let learnt = &*rrs;
-            let buffers = render_pass(
-                scene,
-                &tiles,
-                settings.seed,
-                samples,
-                &nonfinite,
-                || (Box::<guiding::ProductTerms>::default(), rrs::RrsTile::default()),
-                |pos, sampler, (scratch, tile)| {
-                    integrator.sample_rrs(scene, state.as_ref(), learnt, pos, sampler, scratch, tile)
-                },
-            );
-            check_cancel(&cancel)?;
-            merge_pass(&mut film, &buffers);
-            rrs.learn(buffers.iter().map(|(_, (_, tile))| tile), film.develop(), done_spp + this_pass);
-        } else {
-            let buffers = render_pass(
-                scene,
-                &tiles,
-                settings.seed,
-                samples,
-                &nonfinite,
-                Box::<guiding::ProductTerms>::default,
-                |pos, sampler, scratch| integrator.sample(scene, state.as_ref(), pos, sampler, scratch),
-            );
-            check_cancel(&cancel)?;
-            merge_pass(&mut film, &buffers);
+        let per_spp = |clock: &Clock| (clock.seconds() - pass_start) / this_pass as f64;
+        match (rrs_state.as_mut(), kind) {
+            (Some(rrs), rrs::choice::PassKind::Learnt) => {
+                let learnt = &*rrs;
+                let buffers = render_pass(
+                    scene,
+                    &tiles,
+                    settings.seed,
+                    samples,
+                    &nonfinite,
+                    || (Box::<guiding::ProductTerms>::default(), rrs::RrsTile::default()),
+                    |pos, sampler, (scratch, tile)| {
+                        integrator.sample_rrs(scene, state.as_ref(), learnt, pos, sampler, scratch, tile)
+                    },
+                );
+                check_cancel(&cancel)?;
+                merge_pass_film(&mut film, None, &buffers);
+                let error = rrs.learn(buffers.iter().map(|(_, (_, tile))| tile), film.develop(), done_spp + this_pass);
+                let seconds_per_spp = per_spp(&clock);
+                choice.learnt_pass(error.map(|error| rrs::choice::PassMeasure { error, seconds_per_spp }));
+            }
+            (Some(rrs), rrs::choice::PassKind::Probe) => {
+                let learnt = &*rrs;
+                let buffers = render_pass(
+                    scene,
+                    &tiles,
+                    settings.seed,
+                    samples,
+                    &nonfinite,
+                    || (Box::<guiding::ProductTerms>::default(), rrs::RrsTile::default()),
+                    |pos, sampler, (scratch, tile)| {
+                        let l = integrator.sample(scene, state.as_ref(), pos, sampler, scratch);
+                        learnt.observe(l, pos, tile);
+                        l
+                    },
+                );
+                check_cancel(&cancel)?;
+                merge_pass_film(&mut film, None, &buffers);
+                let error =
+                    rrs.learn_probe(buffers.iter().map(|(_, (_, tile))| tile), film.develop(), done_spp + this_pass);
+                let probe = error.map(|error| rrs::choice::PassMeasure { error, seconds_per_spp: per_spp(&clock) });
+                let side = choice.probing();
+                let keep = choice.probe_pass(probe);
+                if let (Some(l), Some(p), Some(_)) = (side, probe, std::env::var_os("PATHGUIDE_DEBUG")) {
+                    eprintln!(
+                        "rrs after {} spp: {}; {}",
+                        done_spp + this_pass,
+                        rrs::choice::Choice::describe(&l, &p),
+                        if keep { "the learnt method goes on" } else { "throughput roulette from here on" }
+                    );
+                }
+            }
+            (rrs, _) => {
+                let buffers = render_pass(
+                    scene,
+                    &tiles,
+                    settings.seed,
+                    samples,
+                    &nonfinite,
+                    Box::<guiding::ProductTerms>::default,
+                    |pos, sampler, scratch| integrator.sample(scene, state.as_ref(), pos, sampler, scratch),
+                );
+                check_cancel(&cancel)?;
+                merge_pass_film(&mut film, None, &buffers);
+                if let Some(rrs) = rrs {
+                    rrs.rendered_plain(this_pass as u64 * pixels);
+                }
+            }
         }
         done_spp += this_pass;
         let elapsed = clock.seconds();
@@ -533,8 +581,10 @@ pub fn render_observed(
                 progress((elapsed / budget).min(1.0));
                 let per_spp = (elapsed - pass_start) / this_pass as f64;
                 let left = budget - elapsed;
-                // Next pass: about a tenth of what is left, never past the budget.
-                pass_spp = ((left * 0.1 / per_spp) as u32).clamp(1, (left / per_spp).max(1.0) as u32);
+                // Next pass: about a tenth of what is left (a twentieth while the learnt roulette
+                // is measured against throughput roulette), never past the budget.
+                let share = if choice.deciding() { 0.05 } else { 0.1 };
+                pass_spp = ((left * share / per_spp) as u32).clamp(1, (left / per_spp).max(1.0) as u32);
                 left < per_spp
             }
         };
@@ -636,15 +686,10 @@ pub fn render_film(
     Ok((out, film))
 }
 
-/// Add a pass's tiles to `film` (see the module docs): the tiles are summed in order into a
-/// film of the pass, which is then added to `film`.
-pub(crate) fn merge_pass<L>(film: &mut Film, buffers: &[(TileBuffer, L)]) {
-    merge_pass_into(film, None, buffers);
-}
-
-/// [`merge_pass`] into `film` and, when given, into `also` as well (the pass's film is summed
-/// once).
-pub(crate) fn merge_pass_into<L>(film: &mut Film, also: Option<&mut Film>, buffers: &[(TileBuffer, L)]) {
+/// Add a pass's tiles to `film` (see the module docs) and, when given, to `also` as well: the
+/// tiles are summed in order into a film of the pass (summed once), which is added to both and
+/// returned.
+pub(crate) fn merge_pass_film<L>(film: &mut Film, also: Option<&mut Film>, buffers: &[(TileBuffer, L)]) -> Film {
     let mut pass = Film::new(&FilmSpec { width: film.width, height: film.height, filter: film.filter });
     for (b, _) in buffers {
         pass.merge(b);
@@ -654,6 +699,7 @@ pub(crate) fn merge_pass_into<L>(film: &mut Film, also: Option<&mut Film>, buffe
     if let Some(also) = also {
         let _ = also.merge_film(&pass);
     }
+    pass
 }
 
 /// Wall-clock time of a render, without the time spent in observers.

@@ -70,13 +70,17 @@ pub const STATS_KEYS: &[&str] = &[
     "passes",
     "paths_per_sample",
     "rays_per_sample",
+    "rrs_learnt_share",
     "version",
 ];
 
 /// The statistics of render `out` (keys [`STATS_KEYS`]): `seconds_total` is training plus
 /// rendering, `paths_per_second` camera paths (pixels × spp) per second of rendering, `passes`
 /// the kept image's passes, `paths_per_sample` and `rays_per_sample` what a camera sample cost
-/// with `rrs=adrrs|ears` (null otherwise), `version` the renderer's.
+/// with `rrs=adrrs|ears` (null otherwise) in its passes with the learnt method, and
+/// `rrs_learnt_share` the share of camera samples those passes rendered (below 1 where a time
+/// budget's probe and fallback rendered the rest with throughput roulette), `version` the
+/// renderer's.
 pub fn stats_fields(ctx: &StatsContext, out: &RenderOutput) -> Vec<(&'static str, StatValue)> {
     use StatValue::*;
     let pixels = ctx.width as f64 * ctx.height as f64;
@@ -105,6 +109,7 @@ pub fn stats_fields(ctx: &StatsContext, out: &RenderOutput) -> Vec<(&'static str
         ("passes", Passes(out.passes.clone())),
         ("paths_per_sample", out.splitting.map_or(Null, |s| Float(s.paths_per_sample))),
         ("rays_per_sample", out.splitting.map_or(Null, |s| Float(s.rays_per_sample))),
+        ("rrs_learnt_share", out.splitting.map_or(Null, |s| Float(s.learnt_share))),
         ("version", Str(env!("CARGO_PKG_VERSION").to_string())),
     ]
 }

@@ -129,7 +129,10 @@
 //! [`crate::integrator::rrs`], each vertex guided as above; the training passes keep throughput
 //! roulette, since a training sample is the radiance one linear path brings back. The pixel
 //! estimate is the image of every pass so far, each sample weighted alike; the cache of the
-//! roulette learns from the splitting passes only.
+//! roulette learns from the splitting passes only. With a time budget (and `rrs_fallback`, on
+//! by default) one pass that records no training samples, after two learnt ones, is a probe
+//! with throughput roulette, and the rest of the render keeps the more efficient of the two
+//! (see [`crate::integrator::rrs::choice`]).
 //!
 //! The training time the render reports is the time of learning alone (the field's pass ends,
 //! freezing, the lobe tables, photon seeding); the samples of the training iterations count as
@@ -149,10 +152,11 @@ use crate::error::{Error, Result};
 use crate::film::{Film, Image};
 use crate::geometry::{Ray, SurfaceInteraction};
 use crate::integrator::ppg::spp_schedule;
+use crate::integrator::rrs::choice::{Choice, PassKind, PassMeasure};
 use crate::integrator::rrs::{RrsState, RrsTile};
 use crate::integrator::trace::{trace, Found, NoTally, Scatter, ScatterSample, Strategy, Tally};
 use crate::integrator::{
-    camera_ray, check_cancel, merge_pass_into, render_pass, tiles, Cancel, Clock, Observer, RenderOutput,
+    camera_ray, check_cancel, merge_pass_film, render_pass, tiles, Cancel, Clock, Observer, RenderOutput,
     RenderSettings, Snapshots,
 };
 use crate::math::Vec3;
@@ -789,6 +793,9 @@ pub fn render(
     // and roulette by what the passes before learnt; the pixel estimate is the image of every
     // pass so far, each sample weighted alike.
     let mut rrs = settings.path.rrs.learns().then(|| (RrsState::new(scene, settings.path.rrs), Film::new(&scene.film)));
+    // With a time budget: the learnt roulette measured once against throughput roulette (see
+    // `rrs::choice`); its probe is one pass that records no training samples.
+    let mut choice = Choice::new(rs.time_budget.is_some() && settings.path.rrs.learns() && settings.path.rrs.fallback);
     loop {
         let iteration_start = clock.seconds();
         let (mut planned, mut last) = match (phase, &schedule) {
@@ -827,9 +834,10 @@ pub fn render(
             }
             let pass_start = clock.seconds();
             let live = pass_trains.then_some(&field);
+            let kind = if rrs.is_some() && !pass_trains { choice.next() } else { PassKind::Plain };
             let samples = sample_index..sample_index + this as u64;
-            let buffers = match rrs.as_mut() {
-                Some((learnt, all)) if !pass_trains => {
+            let buffers = match (rrs.as_mut(), kind) {
+                (Some((learnt, all)), PassKind::Learnt) => {
                     let state = &*learnt;
                     let buffers = render_pass(
                         scene,
@@ -845,24 +853,55 @@ pub fn render(
                         },
                     );
                     check_cancel(&cancel)?;
-                    merge_pass_into(&mut film, Some(all), &buffers);
-                    learnt.learn(buffers.iter().map(|(_, (_, t))| t), all.develop(), spp_done + this);
+                    merge_pass_film(&mut film, Some(all), &buffers);
+                    let error = learnt.learn(buffers.iter().map(|(_, (_, t))| t), all.develop(), spp_done + this);
+                    let seconds_per_spp = (clock.seconds() - pass_start) / this as f64;
+                    choice.learnt_pass(error.map(|error| PassMeasure { error, seconds_per_spp }));
                     None
                 }
                 _ => {
+                    // The probe measures each sample's error against the pixel estimate.
+                    let probe = rrs.as_ref().filter(|_| kind == PassKind::Probe).map(|(learnt, _)| learnt);
                     let buffers = render_pass(
                         scene,
                         &tiles,
                         rs.seed,
                         samples,
                         &nonfinite,
-                        || (Box::<ProductTerms>::default(), TileSamples::default()),
-                        |pos, sampler, (scratch, out): &mut (Box<ProductTerms>, TileSamples)| {
-                            radiance(scene, settings, guide, live, camera_ray(scene, pos), sampler, scratch, out)
+                        || (Box::<ProductTerms>::default(), TileSamples::default(), RrsTile::default()),
+                        |pos, sampler, (scratch, out, tile): &mut (Box<ProductTerms>, TileSamples, RrsTile)| {
+                            let l =
+                                radiance(scene, settings, guide, live, camera_ray(scene, pos), sampler, scratch, out);
+                            if let Some(learnt) = probe {
+                                learnt.observe(l, pos, tile);
+                            }
+                            l
                         },
                     );
                     check_cancel(&cancel)?;
-                    merge_pass_into(&mut film, rrs.as_mut().map(|(_, all)| all), &buffers);
+                    merge_pass_film(&mut film, rrs.as_mut().map(|(_, all)| all), &buffers);
+                    match (rrs.as_mut(), kind) {
+                        (Some((learnt, all)), PassKind::Probe) => {
+                            let tiles = buffers.iter().map(|(_, (_, _, t))| t);
+                            let error = learnt.learn_probe(tiles, all.develop(), spp_done + this);
+                            let seconds_per_spp = (clock.seconds() - pass_start) / this as f64;
+                            let measure = error.map(|error| PassMeasure { error, seconds_per_spp });
+                            let side = choice.probing();
+                            let keep = choice.probe_pass(measure);
+                            if let (Some(l), Some(p), Some(_)) = (side, measure, std::env::var_os("PATHGUIDE_DEBUG")) {
+                                eprintln!(
+                                    "rrs after {} spp: {}; {}",
+                                    spp_done + this,
+                                    Choice::describe(&l, &p),
+                                    if keep { "the learnt method goes on" } else { "throughput roulette from here on" }
+                                );
+                            }
+                        }
+                        (Some((learnt, _)), PassKind::Plain) if !pass_trains => {
+                            learnt.rendered_plain(this as u64 * pixels);
+                        }
+                        _ => {}
+                    }
                     Some(buffers)
                 }
             };
@@ -875,11 +914,11 @@ pub fn render(
             spp += this;
             spp_done += this;
             if let Some(buffers) = buffers.filter(|_| pass_trains) {
-                for (_, (_, samples)) in &buffers {
+                for (_, (_, samples, _)) in &buffers {
                     field.add_particles(&samples.particles);
                 }
                 // Selection samples in tile order: the same steps at any thread count.
-                for (_, (_, samples)) in &buffers {
+                for (_, (_, samples, _)) in &buffers {
                     for s in &samples.selection {
                         // The KL divergence's gradient (ppg's, k = 1), skipped when not finite.
                         if let Some(a) = adam.get_mut(s.record as usize) {

@@ -13,13 +13,19 @@
 //!   estimate. A weight window of width s = 5 around 1 (the authors' code): q = 3x below 1/3,
 //!   q = 3x/5 above 5/3, 1 between.
 //! * **`ears`**: q = √(mean over channels of β_rel²·M/C) · √(C_img / V_img), with β_rel =
-//!   β / (I + 0.01), M the cached second moment (when it advises roulette) or variance (when both
-//!   advise splitting) of the reflected radiance, C the cached cost of estimating it, and
-//!   C_img, V_img the mean cost and relative squared error of a camera sample over the last pass
-//!   (its largest errors dropped: one in 100,000 samples, the authors' rate of 10 per pass of a
-//!   1280×720 film; their fixed 10 per pass left out up to 81 % of a pass's error on our
-//!   320×180 living-room). This is the factor that maximises 1 / (variance × cost) under the
-//!   paper's model.
+//!   β / √(I² + 0.01), M the cached second moment (when it advises roulette) or variance (when
+//!   both advise splitting) of the reflected radiance, C the cached cost of estimating it, and
+//!   C_img, V_img the mean cost and squared error of a camera sample relative to √(I² + 0.01)
+//!   over the last pass (its largest errors dropped: one in 100,000 samples, the authors' rate
+//!   of 10 per pass of a 1280×720 film; their fixed 10 per pass left out up to 81 % of a pass's
+//!   error on our 320×180 living-room). This is the factor that maximises 1 / (variance × cost)
+//!   under the paper's model, the variance being relMSE's, (I − R)² / (R² + 0.01). The authors
+//!   normalise by I + 0.01 instead, which weighs a black pixel's error 100 times as much as
+//!   relMSE does and a pixel of 0.05 3.5 times; here EARS minimises what the bench measures
+//!   (2 threads, trimmed noise-corrected relMSE, one run each, against the authors' norm:
+//!   `path` 20 s on cbox 3.21e-4 against 3.25e-4, on cbox-glossy 3.46e-3 against 3.55e-3;
+//!   `product` 30 s on living-room 7.96e-2 against 9.44e-2, on lamp-room 2.63e-3 against
+//!   2.57e-3; all without the choice below).
 //!
 //! **A camera ray's hit (EARS)** reads M and C from statistics of its own pixel (the branches of
 //! the camera rays through the pixel and its 8 neighbours, read once they hold
@@ -76,11 +82,21 @@
 //! `product` 1.69× against 1.39×, living-room 0.67× against 1.26×), so the schedule stays
 //! that of every other integrator.
 //!
+//! **Against throughput roulette** (`rrs_fallback`, on by default): with a time budget, one
+//! short pass of the plain loop with throughput roulette is measured against the learnt
+//! method's last pass at equal time, and the rest of the render keeps the more efficient (see
+//! [`choice`]: its rule, why it stays unbiased, and what it costs). EARS loses where its
+//! model misjudges what a split buys or what the tracer costs; measured over seven scenes at
+//! 30 s with `path`, `product` and `guided` (docs/RESULTS.md, one run each), the choice took
+//! the worst ratio to throughput roulette from 0.81× (cbox) to 0.91×, and left EARS's
+//! geometric-mean speed-up at 1.11 (it falls back on caustic-glass, where EARS wins).
+//!
 //! Determinism: branch streams are derived from the parent's stream; statistics are gathered per
 //! tile and merged in tile order between passes: the same seed gives the same image at any
 //! thread count.
 
 pub mod cache;
+pub mod choice;
 pub mod trace;
 
 use rayon::prelude::*;
@@ -125,11 +141,14 @@ pub struct RrsSettings {
     pub depth: i32,
     /// Most branches one camera sample makes.
     pub max_branches: u32,
+    /// With a time budget: measure throughput roulette once against the learnt method and
+    /// render on with the more efficient (see [`choice`]).
+    pub fallback: bool,
 }
 
 impl Default for RrsSettings {
     fn default() -> Self {
-        RrsSettings { method: Rrs::Throughput, min: 0.05, max: 20.0, depth: 1, max_branches: 1000 }
+        RrsSettings { method: Rrs::Throughput, min: 0.05, max: 20.0, depth: 1, max_branches: 1000, fallback: true }
     }
 }
 
@@ -159,10 +178,15 @@ pub const OPTIONS: &[OptionSpec] = &[
         default: OptionDefault::Value("1000"),
         doc: "adrrs, ears: most branches per camera sample (Vorba & Křivánek's cap)",
     },
+    OptionSpec {
+        name: "rrs_fallback",
+        default: OptionDefault::Value("true"),
+        doc: "adrrs, ears, with a time budget: measure throughput roulette once against the learnt method and render on with the more efficient",
+    },
 ];
 
 impl RrsSettings {
-    /// Read `rrs`, `rrs_min`, `rrs_max`, `rrs_depth` and `rrs_max_branches`.
+    /// Read `rrs`, `rrs_min`, `rrs_max`, `rrs_depth`, `rrs_max_branches` and `rrs_fallback`.
     pub fn from_props(props: &Properties) -> Result<RrsSettings> {
         let method = match props.string("rrs", "throughput")?.as_str() {
             "throughput" => Rrs::Throughput,
@@ -186,7 +210,8 @@ impl RrsSettings {
         if !(1..=1 << 24).contains(&max_branches) {
             return Err(props.error("rrs_max_branches", "must be between 1 and 16777216"));
         }
-        Ok(RrsSettings { method, min, max, depth: depth as i32, max_branches: max_branches as u32 })
+        let fallback = props.bool("rrs_fallback", true)?;
+        Ok(RrsSettings { method, min, max, depth: depth as i32, max_branches: max_branches as u32, fallback })
     }
 
     /// Whether a learnt method is on (else the plain render loop runs).
@@ -235,12 +260,14 @@ pub struct RrsState {
     /// The film's size in pixels.
     width: u32,
     height: u32,
-    /// The image of the passes so far, +0.01 (None before the first pass).
+    /// The image of the passes so far, smoothed (None before the first pass).
     pixels: Option<Image>,
     image_factor: f32,
     samples: u64,
     rays: u64,
     paths: u64,
+    /// Camera samples rendered by the plain loop (the probe and the passes after a fallback).
+    plain_samples: u64,
 }
 
 /// What a tile of a pass gathers: the cache's sums and the image statistics.
@@ -372,6 +399,9 @@ pub struct RrsStats {
     pub paths_per_sample: f64,
     /// Rays per camera sample (camera, continuation and shadow rays).
     pub rays_per_sample: f64,
+    /// The share of camera samples rendered with the learnt method (the rest: the plain loop,
+    /// see [`choice`]); the two figures above are those of these samples.
+    pub learnt_share: f64,
 }
 
 impl RrsState {
@@ -390,6 +420,7 @@ impl RrsState {
             samples: 0,
             rays: 0,
             paths: 0,
+            plain_samples: 0,
         }
     }
 
@@ -417,23 +448,77 @@ impl RrsState {
         let x = (pos.x.max(0.0) as u32).min(self.width.max(1) - 1);
         let y = (pos.y.max(0.0) as u32).min(self.height.max(1) - 1);
         let index = y * self.width + x;
-        let pixel = self.pixels.as_ref().and_then(|img| img.data.get(index as usize).copied());
-        let (l, cost) = trace::radiance(&ctx, strategy, scratch, &mut tile.sums, pixel, index, ray, sampler);
-        // EARS's image statistics: the relative squared error against the estimate.
-        let error = match pixel {
-            Some(i) if crate::spectrum::is_finite(l) => {
-                let d = (l - (i - Rgb::splat(0.01))) / i;
-                (d * d).element_sum() as f64 / 3.0
-            }
-            _ => 0.0,
-        };
-        tile.image.add(error, &cost);
+        let estimate = self.pixels.as_ref().and_then(|img| img.data.get(index as usize).copied());
+        let steer = estimate.map(|i| match self.settings.method {
+            Rrs::Ears => metric_norm(i),
+            _ => i + Rgb::splat(0.01),
+        });
+        let (l, cost) = trace::radiance(&ctx, strategy, scratch, &mut tile.sums, steer, index, ray, sampler);
+        tile.image.add(self.relative_error(l, estimate), &cost);
         l
     }
 
+    /// The squared error of a sample of radiance `l` against pixel estimate `estimate`,
+    /// relative to the estimate's [`metric_norm`], mean over channels (0 without an estimate).
+    fn relative_error(&self, l: Rgb, estimate: Option<Rgb>) -> f64 {
+        match estimate {
+            Some(i) if crate::spectrum::is_finite(l) => {
+                let d = (l - i) / metric_norm(i);
+                (d * d).element_sum() as f64 / 3.0
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// A probe's camera sample of radiance `l` at film position `pos`, rendered by the plain
+    /// loop: only its error is measured (see [`choice`]).
+    pub fn observe(&self, l: Rgb, pos: Vec2, tile: &mut RrsTile) {
+        let x = (pos.x.max(0.0) as u32).min(self.width.max(1) - 1);
+        let y = (pos.y.max(0.0) as u32).min(self.height.max(1) - 1);
+        let estimate = self.pixels.as_ref().and_then(|img| img.data.get((y * self.width + x) as usize).copied());
+        tile.image.add(self.relative_error(l, estimate), &SampleCost { rays: 0, paths: 1 });
+    }
+
+    /// Whether the learnt factors are on (a pixel estimate, and for EARS an image factor).
+    fn factors_on(&self) -> bool {
+        self.pixels.is_some() && (self.settings.method != Rrs::Ears || self.image_factor > 0.0)
+    }
+
+    /// After a probe pass (see [`choice`]): its error per camera sample as [`RrsState::learn`]
+    /// measures it (`None`: nothing measured), and the image so far (`spp` samples per pixel)
+    /// as the next pixel estimate. Nothing is learnt.
+    pub fn learn_probe<'a>(
+        &mut self,
+        tiles: impl IntoIterator<Item = &'a RrsTile>,
+        image: Image,
+        spp: u32,
+    ) -> Option<f64> {
+        let mut all = ImageSums::default();
+        for t in tiles {
+            all.merge(&t.image);
+        }
+        self.plain_samples += all.count;
+        let measured = if self.pixels.is_some() { trimmed(&all).map(|(error, _)| error) } else { None };
+        self.set_estimate(image, spp);
+        measured
+    }
+
+    /// Camera samples rendered by the plain loop after a fallback.
+    pub fn rendered_plain(&mut self, samples: u64) {
+        self.plain_samples += samples;
+    }
+
     /// After a pass: learn from its tiles (in tile order), and take the image so far (`spp`
-    /// samples per pixel), smoothed, as the next pass's pixel estimate.
-    pub fn learn<'a>(&mut self, tiles: impl IntoIterator<Item = &'a RrsTile> + Clone, image: Image, spp: u32) {
+    /// samples per pixel), smoothed, as the next pass's pixel estimate. Returns the pass's mean
+    /// squared error of a camera sample relative to the pixel estimate (its largest errors left
+    /// out) when its learnt factors were on.
+    pub fn learn<'a>(
+        &mut self,
+        tiles: impl IntoIterator<Item = &'a RrsTile> + Clone,
+        image: Image,
+        spp: u32,
+    ) -> Option<f64> {
+        let factors_were_on = self.factors_on();
         self.cache.learn(tiles.clone().into_iter().map(|t| &t.sums));
         if !self.primary_sums.is_empty() {
             // Each pixel lies in one tile: the order of these merges cannot change a sum.
@@ -453,40 +538,60 @@ impl RrsState {
         self.samples += all.count;
         self.rays += all.rays;
         self.paths += all.paths;
+        let mut measured = None;
         if self.pixels.is_some() {
             // Errors are measured against an estimate from the passes before this one.
-            let rejected = ((all.count as f64 * OUTLIERS_PER_SAMPLE).round() as usize).min(all.largest.len());
-            let largest = &all.largest[..rejected];
-            let n = all.count as f64 - largest.len() as f64;
-            let error = all.error - largest.iter().map(|l| l.0).sum::<f64>();
-            let cost = all.rays as f64 - largest.iter().map(|l| l.1).sum::<f64>();
-            if n > 0.0 && error > 0.0 && cost > 0.0 {
-                self.image_factor = ((cost / n) / (error / n)).sqrt() as f32;
+            if let Some((error, cost)) = trimmed(&all).filter(|&(_, cost)| cost > 0.0) {
+                self.image_factor = (cost / error).sqrt() as f32;
+                measured = factors_were_on.then_some(error);
                 if std::env::var_os("PATHGUIDE_DEBUG").is_some() {
                     eprintln!(
-                        "rrs after {spp} spp: C_img {:.2} rays, V_img {:.3e}, image factor {:.3}, {:.2} paths per sample, {} outliers ({:.0} % of the error) left out",
-                        cost / n,
-                        error / n,
+                        "rrs after {spp} spp: C_img {cost:.2} rays, V_img {error:.3e}, image factor {:.3}, {:.2} paths per sample",
                         self.image_factor,
                         all.paths as f64 / all.count as f64,
-                        largest.len(),
-                        100.0 * (all.error - error) / all.error
                     );
                 }
             }
         }
-        let mut image = box_blur(&image, blur_radius(spp));
-        for p in &mut image.data {
-            *p = if crate::spectrum::is_finite(*p) { p.max(Rgb::ZERO) + Rgb::splat(0.01) } else { Rgb::splat(0.01) };
-        }
-        self.pixels = Some(image);
+        self.set_estimate(image, spp);
+        measured
+    }
+
+    /// The image so far (`spp` samples per pixel), smoothed: the pixel estimate (box_blur
+    /// drops negative and non-finite values).
+    fn set_estimate(&mut self, image: Image, spp: u32) {
+        self.pixels = Some(box_blur(&image, blur_radius(spp)));
     }
 
     /// The statistics so far.
     pub fn stats(&self) -> RrsStats {
         let n = self.samples.max(1) as f64;
-        RrsStats { paths_per_sample: self.paths as f64 / n, rays_per_sample: self.rays as f64 / n }
+        let all = (self.samples + self.plain_samples).max(1) as f64;
+        RrsStats {
+            paths_per_sample: self.paths as f64 / n,
+            rays_per_sample: self.rays as f64 / n,
+            learnt_share: self.samples as f64 / all,
+        }
     }
+}
+
+/// The norm EARS's errors are relative to at a pixel of estimate `i`: √(I² + 0.01) per
+/// channel, so that EARS minimises relMSE as the bench measures it, (I − R)² / (R² + 0.01).
+#[inline]
+fn metric_norm(i: Rgb) -> Rgb {
+    let [r, g, b] = i.to_array().map(|c| (c * c + 0.01).sqrt());
+    Rgb::new(r, g, b)
+}
+
+/// A pass's mean relative squared error and mean cost in rays per camera sample, its largest
+/// errors left out ([`OUTLIERS_PER_SAMPLE`]); `None` when there is no error to measure.
+fn trimmed(all: &ImageSums) -> Option<(f64, f64)> {
+    let rejected = ((all.count as f64 * OUTLIERS_PER_SAMPLE).round() as usize).min(all.largest.len());
+    let largest = &all.largest[..rejected];
+    let n = all.count as f64 - largest.len() as f64;
+    let error = all.error - largest.iter().map(|l| l.0).sum::<f64>();
+    let cost = all.rays as f64 - largest.iter().map(|l| l.1).sum::<f64>();
+    (n > 0.0 && error > 0.0).then(|| (error / n, cost / n))
 }
 
 #[cfg(test)]
@@ -530,6 +635,13 @@ mod tests {
         img.data[0] = Rgb::splat(2.0);
         assert_eq!(box_blur(&img, 1).data[0], Rgb::splat(1.0));
         assert_eq!((blur_radius(1), blur_radius(2), blur_radius(4), blur_radius(64)), (3, 3, 2, 1));
+    }
+
+    #[test]
+    fn errors_are_relative_to_relmses_norm() {
+        // √(I² + 0.01): 0.1 for black, √1.01 for 1, √4.01 for 2.
+        let n = metric_norm(Rgb::new(0.0, 1.0, 2.0));
+        assert!((n.x - 0.1).abs() < 1e-7 && (n.y - 1.01f32.sqrt()).abs() < 1e-7 && (n.z - 4.01f32.sqrt()).abs() < 1e-6);
     }
 
     #[test]
