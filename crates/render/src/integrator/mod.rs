@@ -540,16 +540,7 @@ pub fn render_observed(
                 let error =
                     rrs.learn_probe(buffers.iter().map(|(_, (_, tile))| tile), film.develop(), done_spp + this_pass);
                 let probe = error.map(|error| rrs::choice::PassMeasure { error, seconds_per_spp: per_spp(&clock) });
-                let side = choice.probing();
-                let keep = choice.probe_pass(probe);
-                if let (Some(l), Some(p), Some(_)) = (side, probe, std::env::var_os("PATHGUIDE_DEBUG")) {
-                    eprintln!(
-                        "rrs after {} spp: {}; {}",
-                        done_spp + this_pass,
-                        rrs::choice::Choice::describe(&l, &p),
-                        if keep { "the learnt method goes on" } else { "throughput roulette from here on" }
-                    );
-                }
+                choice.decide(probe, done_spp + this_pass);
             }
             (rrs, _) => {
                 let buffers = render_pass(

@@ -885,17 +885,7 @@ pub fn render(
                             let tiles = buffers.iter().map(|(_, (_, _, t))| t);
                             let error = learnt.learn_probe(tiles, all.develop(), spp_done + this);
                             let seconds_per_spp = (clock.seconds() - pass_start) / this as f64;
-                            let measure = error.map(|error| PassMeasure { error, seconds_per_spp });
-                            let side = choice.probing();
-                            let keep = choice.probe_pass(measure);
-                            if let (Some(l), Some(p), Some(_)) = (side, measure, std::env::var_os("PATHGUIDE_DEBUG")) {
-                                eprintln!(
-                                    "rrs after {} spp: {}; {}",
-                                    spp_done + this,
-                                    Choice::describe(&l, &p),
-                                    if keep { "the learnt method goes on" } else { "throughput roulette from here on" }
-                                );
-                            }
+                            choice.decide(error.map(|error| PassMeasure { error, seconds_per_spp }), spp_done + this);
                         }
                         (Some((learnt, _)), PassKind::Plain) if !pass_trains => {
                             learnt.rendered_plain(this as u64 * pixels);

@@ -128,16 +128,23 @@ impl Choice {
         learnt
     }
 
-    /// The learnt side's and the probe's measures, for a debug line.
-    pub fn describe(learnt: &PassMeasure, probe: &PassMeasure) -> String {
-        format!(
-            "learnt: V {:.3e} × {:.3e} s/spp; throughput probe: V {:.3e} × {:.3e} s/spp; efficiency ratio {:.3}",
-            learnt.error,
-            learnt.seconds_per_spp,
-            probe.error,
-            probe.seconds_per_spp,
-            probe.error_time() / learnt.error_time()
-        )
+    /// [`Choice::probe_pass`] for a render at `spp` samples per pixel after the probe; with
+    /// `PATHGUIDE_DEBUG` set, one line says what was measured and decided.
+    pub fn decide(&mut self, probe: Option<PassMeasure>, spp: u32) -> bool {
+        let learnt = self.probing();
+        let keep = self.probe_pass(probe);
+        if let (Some(l), Some(p), Some(_)) = (learnt, probe, std::env::var_os("PATHGUIDE_DEBUG")) {
+            eprintln!(
+                "rrs after {spp} spp: learnt: V {:.3e} × {:.3e} s/spp; throughput probe: V {:.3e} × {:.3e} s/spp; efficiency ratio {:.3}; {}",
+                l.error,
+                l.seconds_per_spp,
+                p.error,
+                p.seconds_per_spp,
+                p.error_time() / l.error_time(),
+                if keep { "the learnt method goes on" } else { "throughput roulette from here on" }
+            );
+        }
+        keep
     }
 
     /// Whether the choice is still open (its passes are shorter, see the module docs).
@@ -146,7 +153,7 @@ impl Choice {
     }
 
     /// The learnt side's measure while the probe runs.
-    pub fn probing(&self) -> Option<PassMeasure> {
+    fn probing(&self) -> Option<PassMeasure> {
         match self.stage {
             Stage::Probing(m) => Some(m),
             _ => None,

@@ -445,9 +445,7 @@ impl RrsState {
             primary: &self.primary,
             image_factor: self.image_factor,
         };
-        let x = (pos.x.max(0.0) as u32).min(self.width.max(1) - 1);
-        let y = (pos.y.max(0.0) as u32).min(self.height.max(1) - 1);
-        let index = y * self.width + x;
+        let index = self.pixel_index(pos);
         let estimate = self.pixels.as_ref().and_then(|img| img.data.get(index as usize).copied());
         let steer = estimate.map(|i| match self.settings.method {
             Rrs::Ears => metric_norm(i),
@@ -456,6 +454,13 @@ impl RrsState {
         let (l, cost) = trace::radiance(&ctx, strategy, scratch, &mut tile.sums, steer, index, ray, sampler);
         tile.image.add(self.relative_error(l, estimate), &cost);
         l
+    }
+
+    /// The index of the pixel that holds film position `pos`.
+    fn pixel_index(&self, pos: Vec2) -> u32 {
+        let x = (pos.x.max(0.0) as u32).min(self.width.max(1) - 1);
+        let y = (pos.y.max(0.0) as u32).min(self.height.max(1) - 1);
+        y * self.width + x
     }
 
     /// The squared error of a sample of radiance `l` against pixel estimate `estimate`,
@@ -473,9 +478,8 @@ impl RrsState {
     /// A probe's camera sample of radiance `l` at film position `pos`, rendered by the plain
     /// loop: only its error is measured (see [`choice`]).
     pub fn observe(&self, l: Rgb, pos: Vec2, tile: &mut RrsTile) {
-        let x = (pos.x.max(0.0) as u32).min(self.width.max(1) - 1);
-        let y = (pos.y.max(0.0) as u32).min(self.height.max(1) - 1);
-        let estimate = self.pixels.as_ref().and_then(|img| img.data.get((y * self.width + x) as usize).copied());
+        let index = self.pixel_index(pos);
+        let estimate = self.pixels.as_ref().and_then(|img| img.data.get(index as usize).copied());
         tile.image.add(self.relative_error(l, estimate), &SampleCost { rays: 0, paths: 1 });
     }
 
