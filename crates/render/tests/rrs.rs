@@ -30,15 +30,33 @@ fn render(
     seed: u64,
     threads: usize,
 ) -> RenderOutput {
+    render_with(scene, integrator, options, &RenderSettings { spp, seed, ..Default::default() }, threads)
+}
+
+fn render_with(
+    scene: &Scene,
+    integrator: &str,
+    options: &[(&str, &str)],
+    settings: &RenderSettings,
+    threads: usize,
+) -> RenderOutput {
     let o: Options = options.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
     let integrator_obj = Integrator::new(integrator, None, &o).unwrap_or_else(|e| panic!("{e}"));
-    let settings = RenderSettings { spp, seed, ..Default::default() };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     let out = pool
-        .install(|| integrator::render(scene, &integrator_obj, &settings, &|_| {}))
+        .install(|| integrator::render(scene, &integrator_obj, settings, &|_| {}))
         .unwrap_or_else(|e| panic!("{integrator} {options:?}: {e}"));
     assert_eq!(out.nonfinite_samples, 0, "{integrator} {options:?}: non-finite samples");
     out
+}
+
+/// Assert that `out`'s mean matches `reference`'s (means and standard errors per channel)
+/// within [`Z_MAX`] combined standard errors.
+fn assert_mean_matches(label: &str, out: &RenderOutput, reference: &[(f64, f64)]) {
+    for (c, ((x, sx), &(y, sy))) in mean_se(out).into_iter().zip(reference).enumerate() {
+        let z = (x - y) / (sx * sx + sy * sy).sqrt().max(1e-12);
+        assert!(z.abs() <= Z_MAX, "{label}: channel {c} mean {x} vs path's {y} is {z:.2} SE off");
+    }
 }
 
 /// A closed white furnace: the camera inside a sphere whose inside is diffuse (reflectance ρ)
@@ -137,12 +155,7 @@ fn learnt_roulette_and_splitting_keep_the_expectation_of_throughput_roulette() {
     let mut split = false;
     for (integrator, opts) in &cases {
         let out = render(&s, integrator, opts, 128, 5, 2);
-        let m = mean_se(&out);
-        for c in 0..3 {
-            let ((x, sx), (y, sy)) = (m[c], pm[c]);
-            let z = (x - y) / (sx * sx + sy * sy).sqrt().max(1e-12);
-            assert!(z.abs() <= Z_MAX, "{integrator} {opts:?}: channel {c} mean {x} vs path's {y} is {z:.2} SE off");
-        }
+        assert_mean_matches(&format!("{integrator} {opts:?}"), &out, &pm);
         let stats = out.splitting.expect("splitting statistics");
         eprintln!(
             "{integrator} {opts:?}: paths/sample {:.2}, rays/sample {:.2}",
@@ -161,20 +174,9 @@ fn the_choice_against_throughput_roulette_keeps_the_expectation() {
     let plain = render(&s, "path", &[], 128, 1, 2);
     let pm = mean_se(&plain);
     for (integrator, opts) in [("path", vec![("rrs", "ears")]), ("path", vec![("rrs", "adrrs")])] {
-        let o: Options = opts.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
-        let integrator_obj = Integrator::new(integrator, None, &o).unwrap_or_else(|e| panic!("{e}"));
         let settings = RenderSettings { time_budget: Some(3.0), seed: 7, ..Default::default() };
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        let out = pool
-            .install(|| integrator::render(&s, &integrator_obj, &settings, &|_| {}))
-            .unwrap_or_else(|e| panic!("{integrator} {opts:?}: {e}"));
-        assert_eq!(out.nonfinite_samples, 0);
-        let m = mean_se(&out);
-        for c in 0..3 {
-            let ((x, sx), (y, sy)) = (m[c], pm[c]);
-            let z = (x - y) / (sx * sx + sy * sy).sqrt().max(1e-12);
-            assert!(z.abs() <= Z_MAX, "{integrator} {opts:?}: channel {c} mean {x} vs path's {y} is {z:.2} SE off");
-        }
+        let out = render_with(&s, integrator, &opts, &settings, 2);
+        assert_mean_matches(&format!("{integrator} {opts:?}"), &out, &pm);
         let stats = out.splitting.expect("splitting statistics");
         eprintln!("{integrator} {opts:?}: {} spp, learnt share {:.3}", out.spp, stats.learnt_share);
         // The probe ran: some samples came from the plain loop.

@@ -501,7 +501,9 @@ pub fn render_observed(
         let samples = settings.first_sample + done_spp as u64..settings.first_sample + (done_spp + this_pass) as u64;
         let per_spp = |clock: &Clock| (clock.seconds() - pass_start) / this_pass as f64;
         match (rrs_state.as_mut(), kind) {
-            (Some(rrs), rrs::choice::PassKind::Learnt) => {
+            (Some(rrs), rrs::choice::PassKind::Learnt | rrs::choice::PassKind::Probe) => {
+                // The probe renders with the plain loop and only measures its samples' errors.
+                let probe = kind == rrs::choice::PassKind::Probe;
                 let learnt = &*rrs;
                 let buffers = render_pass(
                     scene,
@@ -511,36 +513,28 @@ pub fn render_observed(
                     &nonfinite,
                     || (Box::<guiding::ProductTerms>::default(), rrs::RrsTile::default()),
                     |pos, sampler, (scratch, tile)| {
-                        integrator.sample_rrs(scene, state.as_ref(), learnt, pos, sampler, scratch, tile)
+                        if probe {
+                            let l = integrator.sample(scene, state.as_ref(), pos, sampler, scratch);
+                            learnt.observe(l, pos, tile);
+                            l
+                        } else {
+                            integrator.sample_rrs(scene, state.as_ref(), learnt, pos, sampler, scratch, tile)
+                        }
                     },
                 );
                 check_cancel(&cancel)?;
                 merge_pass_film(&mut film, None, &buffers);
-                let error = rrs.learn(buffers.iter().map(|(_, (_, tile))| tile), film.develop(), done_spp + this_pass);
-                let seconds_per_spp = per_spp(&clock);
-                choice.learnt_pass(error.map(|error| rrs::choice::PassMeasure { error, seconds_per_spp }));
-            }
-            (Some(rrs), rrs::choice::PassKind::Probe) => {
-                let learnt = &*rrs;
-                let buffers = render_pass(
-                    scene,
-                    &tiles,
-                    settings.seed,
-                    samples,
-                    &nonfinite,
-                    || (Box::<guiding::ProductTerms>::default(), rrs::RrsTile::default()),
-                    |pos, sampler, (scratch, tile)| {
-                        let l = integrator.sample(scene, state.as_ref(), pos, sampler, scratch);
-                        learnt.observe(l, pos, tile);
-                        l
-                    },
-                );
-                check_cancel(&cancel)?;
-                merge_pass_film(&mut film, None, &buffers);
-                let error =
-                    rrs.learn_probe(buffers.iter().map(|(_, (_, tile))| tile), film.develop(), done_spp + this_pass);
-                let probe = error.map(|error| rrs::choice::PassMeasure { error, seconds_per_spp: per_spp(&clock) });
-                choice.decide(probe, done_spp + this_pass);
+                let pass_tiles = buffers.iter().map(|(_, (_, tile))| tile);
+                let spp = done_spp + this_pass;
+                if probe {
+                    let error = rrs.learn_probe(pass_tiles, film.develop(), spp);
+                    let probe = error.map(|error| rrs::choice::PassMeasure { error, seconds_per_spp: per_spp(&clock) });
+                    choice.decide(probe, spp);
+                } else {
+                    let error = rrs.learn(pass_tiles, film.develop(), spp);
+                    let seconds_per_spp = per_spp(&clock);
+                    choice.learnt_pass(error.map(|error| rrs::choice::PassMeasure { error, seconds_per_spp }));
+                }
             }
             (rrs, _) => {
                 let buffers = render_pass(

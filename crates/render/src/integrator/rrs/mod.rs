@@ -306,6 +306,15 @@ impl ImageSums {
         keep_largest(&mut self.largest, (error, cost.rays as f64));
     }
 
+    /// The sums of a pass's tiles.
+    fn of<'a>(tiles: impl IntoIterator<Item = &'a RrsTile>) -> ImageSums {
+        let mut all = ImageSums::default();
+        for t in tiles {
+            all.merge(&t.image);
+        }
+        all
+    }
+
     fn merge(&mut self, o: &ImageSums) {
         self.count += o.count;
         self.error += o.error;
@@ -446,13 +455,13 @@ impl RrsState {
             image_factor: self.image_factor,
         };
         let index = self.pixel_index(pos);
-        let estimate = self.pixels.as_ref().and_then(|img| img.data.get(index as usize).copied());
+        let estimate = self.estimate(index);
         let steer = estimate.map(|i| match self.settings.method {
             Rrs::Ears => metric_norm(i),
             _ => i + Rgb::splat(0.01),
         });
         let (l, cost) = trace::radiance(&ctx, strategy, scratch, &mut tile.sums, steer, index, ray, sampler);
-        tile.image.add(self.relative_error(l, estimate), &cost);
+        tile.image.add(Self::relative_error(l, estimate), &cost);
         l
     }
 
@@ -463,9 +472,14 @@ impl RrsState {
         y * self.width + x
     }
 
+    /// The pixel estimate of the pixel of index `index` (None before the first pass).
+    fn estimate(&self, index: u32) -> Option<Rgb> {
+        self.pixels.as_ref().and_then(|img| img.data.get(index as usize).copied())
+    }
+
     /// The squared error of a sample of radiance `l` against pixel estimate `estimate`,
     /// relative to the estimate's [`metric_norm`], mean over channels (0 without an estimate).
-    fn relative_error(&self, l: Rgb, estimate: Option<Rgb>) -> f64 {
+    fn relative_error(l: Rgb, estimate: Option<Rgb>) -> f64 {
         match estimate {
             Some(i) if crate::spectrum::is_finite(l) => {
                 let d = (l - i) / metric_norm(i);
@@ -479,8 +493,8 @@ impl RrsState {
     /// loop: only its error is measured (see [`choice`]).
     pub fn observe(&self, l: Rgb, pos: Vec2, tile: &mut RrsTile) {
         let index = self.pixel_index(pos);
-        let estimate = self.pixels.as_ref().and_then(|img| img.data.get(index as usize).copied());
-        tile.image.add(self.relative_error(l, estimate), &SampleCost { rays: 0, paths: 1 });
+        let estimate = self.estimate(index);
+        tile.image.add(Self::relative_error(l, estimate), &SampleCost { rays: 0, paths: 1 });
     }
 
     /// Whether the learnt factors are on (a pixel estimate, and for EARS an image factor).
@@ -497,10 +511,7 @@ impl RrsState {
         image: Image,
         spp: u32,
     ) -> Option<f64> {
-        let mut all = ImageSums::default();
-        for t in tiles {
-            all.merge(&t.image);
-        }
+        let all = ImageSums::of(tiles);
         self.plain_samples += all.count;
         let measured = if self.pixels.is_some() { trimmed(&all).map(|(error, _)| error) } else { None };
         self.set_estimate(image, spp);
@@ -535,10 +546,7 @@ impl RrsState {
             }
             self.primary = pool_primary(&self.primary_sums, self.width);
         }
-        let mut all = ImageSums::default();
-        for t in tiles {
-            all.merge(&t.image);
-        }
+        let all = ImageSums::of(tiles);
         self.samples += all.count;
         self.rays += all.rays;
         self.paths += all.paths;
