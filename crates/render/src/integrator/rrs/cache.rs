@@ -26,6 +26,8 @@ use crate::spectrum::Rgb;
 pub const BINS_PER_AXIS: usize = 4;
 /// Direction bins per child.
 pub const BINS: usize = BINS_PER_AXIS * BINS_PER_AXIS;
+// [`RrsCache::bin`] finds the φ bin as a quadrant.
+const _: () = assert!(BINS_PER_AXIS == 4);
 /// A leaf splits once a bin holds more samples than this (the authors' 20000).
 pub const SPLIT_WEIGHT: f64 = 20_000.0;
 /// A node's bin is read once it holds this many samples (the authors' 40000).
@@ -231,6 +233,15 @@ impl RrsCache {
         self.nodes.len()
     }
 
+    /// Memory held in bytes: the training nodes, the lookup links and the leaves' answers.
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of;
+        size_of::<Self>()
+            + self.nodes.capacity() * size_of::<Node>()
+            + self.links.capacity() * size_of::<[u32; 8]>()
+            + self.answers.capacity() * size_of::<[Estimate; BINS]>()
+    }
+
     /// The direction bin of a ray arriving along `d` (world).
     #[inline]
     pub fn bin(d: Vec3) -> usize {
@@ -238,13 +249,16 @@ impl RrsCache {
             return 0;
         }
         let cos = d.z.clamp(-1.0, 1.0);
-        let mut phi = d.y.atan2(d.x);
-        if phi < 0.0 {
-            phi += 2.0 * std::f32::consts::PI;
-        }
         let u = ((cos + 1.0) * 0.5 * BINS_PER_AXIS as f32) as usize;
-        let v = (phi / (2.0 * std::f32::consts::PI) * BINS_PER_AXIS as f32) as usize;
-        u.min(BINS_PER_AXIS - 1) + v.min(BINS_PER_AXIS - 1) * BINS_PER_AXIS
+        // Four φ bins are the quadrants of (x, y), counted anticlockwise from +x: two sign
+        // tests instead of an atan2, which took 2 % of an EARS render.
+        let v = match (d.y >= 0.0, d.x > 0.0, d.x < 0.0) {
+            (true, true, _) => 0,
+            (true, false, _) => 1,
+            (false, _, true) => 2,
+            (false, _, false) => 3,
+        };
+        u.min(BINS_PER_AXIS - 1) + v * BINS_PER_AXIS
     }
 
     /// The estimate at `p` for rays arriving along `d`, and the slot that trains there.
@@ -371,6 +385,26 @@ mod tests {
     }
 
     #[test]
+    fn the_phi_bins_are_quarters_of_the_angle_from_plus_x() {
+        // Against φ = atan2(y, x) in [0, 2π), away from the bins' edges.
+        let mut rng = guiding::SplitMix64::new(3);
+        for _ in 0..100_000 {
+            let cos: f64 = 2.0 * rng.next_f64() - 1.0;
+            let phi = 2.0 * std::f64::consts::PI * rng.next_f64();
+            let quarter = phi / (0.5 * std::f64::consts::PI);
+            let band = (cos + 1.0) * 0.5 * BINS_PER_AXIS as f64;
+            if (quarter - quarter.round()).abs() < 1e-4 || (band - band.round()).abs() < 1e-4 {
+                continue;
+            }
+            let s = (1.0 - cos * cos).sqrt();
+            let d = Vec3::new((s * phi.cos()) as f32, (s * phi.sin()) as f32, cos as f32);
+            let u = (band as usize).min(BINS_PER_AXIS - 1);
+            assert_eq!(RrsCache::bin(d) % BINS_PER_AXIS, u, "{d:?}");
+            assert_eq!(RrsCache::bin(d) / BINS_PER_AXIS, quarter as usize, "{d:?}");
+        }
+    }
+
+    #[test]
     fn means_moments_and_costs_are_learnt_per_bin() {
         let mut cache = cube();
         let (p, d) = (Vec3::splat(0.25), Vec3::Z);
@@ -413,8 +447,11 @@ mod tests {
         for _ in 0..(SPLIT_WEIGHT as usize + 1) {
             tile.add(slot, Rgb::ZERO, Rgb::splat(1.0), 1.0);
         }
+        let one_node = cache.memory_bytes();
         cache.learn([&tile]);
         assert_eq!(cache.nodes(), 2);
+        // A node's training sums, links and answers: at least 8 × 16 bins of sums more.
+        assert!(cache.memory_bytes() >= one_node + 8 * BINS * std::mem::size_of::<Sums>(), "{}", cache.memory_bytes());
         // The new leaf is empty: the root's child still answers.
         let (e, deeper) = cache.lookup(p, d);
         assert_ne!(deeper, slot);
