@@ -604,6 +604,7 @@ def render(
         "paths_per_sample": None,
         "rays_per_sample": None,
         "rrs_learnt_share": None,
+        "rrs_memory_bytes": None,
         "version": pathguide.__version__,
     }
     stats["distributed"] = {

@@ -363,6 +363,7 @@ pub fn run(mut a: BenchArgs) -> render::Result<()> {
                 paths_per_sample: out.splitting.map(|s| s.paths_per_sample),
                 rays_per_sample: out.splitting.map(|s| s.rays_per_sample),
                 rrs_learnt_share: out.splitting.map(|s| s.learnt_share),
+                rrs_memory_bytes: out.splitting.map(|s| s.memory_bytes),
                 convergence,
                 // The ratios against path: fill_derived below.
                 ..RunResult::default()

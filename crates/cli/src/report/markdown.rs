@@ -203,7 +203,11 @@ fn render_run(results: &BenchResults, titled: bool, out: &mut Vec<String>) {
                         Some(s) if s < 1.0 => format!(" (learnt in {:.0} % of samples)", 100.0 * s),
                         _ => String::new(),
                     };
-                    format!("{}, {p:.2} paths and {rays:.1} rays per sample{share}", integrator_cell(r))
+                    let memory = match r.rrs_memory_bytes {
+                        Some(b) => format!(", roulette cache {} MB", fmt::mb(b)),
+                        None => String::new(),
+                    };
+                    format!("{}, {p:.2} paths and {rays:.1} rays per sample{share}{memory}", integrator_cell(r))
                 }
                 _ => integrator_cell(r),
             };
@@ -499,8 +503,15 @@ mod tests {
         assert!(md.contains("| vorba, 1.25 paths and 7.5 rays per sample | 100 |"), "{md}");
         // A run that fell back to throughput roulette says how much it rendered learnt.
         r.scenes[0].runs[1].rrs_learnt_share = Some(0.3);
-        let md = render_markdown(&[r], None);
+        let md = render_markdown(&[r.clone()], None);
         assert!(md.contains("| vorba, 1.25 paths and 7.5 rays per sample (learnt in 30 % of samples) | 100 |"), "{md}");
+        // And what its cache holds.
+        r.scenes[0].runs[1].rrs_memory_bytes = Some(2_500_000);
+        let md = render_markdown(&[r.clone()], None);
+        assert!(
+            md.contains("| vorba, 1.25 paths and 7.5 rays per sample (learnt in 30 % of samples), roulette cache 2.500 MB | 100 |"),
+            "{md}"
+        );
         // Runs without roulette and splitting by the cache keep their plain name.
         assert!(md.contains("| path | 200 |"), "{md}");
     }

@@ -176,6 +176,10 @@ pub struct RunResult {
     /// rest: throughput roulette, after a time budget's probe found it more efficient).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rrs_learnt_share: Option<f64>,
+    /// With `rrs=adrrs|ears`: bytes the learnt roulette holds at the end (its cache and per-pixel
+    /// estimates), beside `guiding_memory_bytes`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rrs_memory_bytes: Option<u64>,
     /// Error against the reference over time (empty without a reference).
     pub convergence: Vec<ConvergencePoint>,
 }

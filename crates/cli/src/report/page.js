@@ -613,7 +613,8 @@
       // Roulette and splitting by the cache (rrs=adrrs|ears): what a camera sample became.
       const splitting = (r) => (finite(r.paths_per_sample) && finite(r.rays_per_sample)
         ? el("span", { class: "opts", text: fixed(r.paths_per_sample, 2) + " paths, " + fixed(r.rays_per_sample, 1) + " rays per sample"
-            + (finite(r.rrs_learnt_share) && r.rrs_learnt_share < 1 ? ", learnt in " + fixed(100 * r.rrs_learnt_share, 0) + " % of samples" : "") })
+            + (finite(r.rrs_learnt_share) && r.rrs_learnt_share < 1 ? ", learnt in " + fixed(100 * r.rrs_learnt_share, 0) + " % of samples" : "")
+            + (finite(r.rrs_memory_bytes) ? ", roulette cache " + fixed(r.rrs_memory_bytes / 1e6, 3) + " MB" : "") })
         : null);
       const nameCell = (r) => el("td", {}, el("span", { class: "dot", style: "background:" + colourOf(r.integrator) }), r.integrator,
         r.opts.length ? el("span", { class: "opts", text: r.opts.join(" ") }) : null, splitting(r));

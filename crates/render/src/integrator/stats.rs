@@ -71,6 +71,7 @@ pub const STATS_KEYS: &[&str] = &[
     "paths_per_sample",
     "rays_per_sample",
     "rrs_learnt_share",
+    "rrs_memory_bytes",
     "version",
 ];
 
@@ -79,8 +80,9 @@ pub const STATS_KEYS: &[&str] = &[
 /// the kept image's passes, `paths_per_sample` and `rays_per_sample` what a camera sample cost
 /// with `rrs=adrrs|ears` (null otherwise) in its passes with the learnt method, and
 /// `rrs_learnt_share` the share of camera samples those passes rendered (below 1 where a time
-/// budget's probe and fallback rendered the rest with throughput roulette), `version` the
-/// renderer's.
+/// budget's probe and fallback rendered the rest with throughput roulette), `rrs_memory_bytes`
+/// what the learnt roulette holds at the end (its cache and per-pixel estimates; null without
+/// one), `version` the renderer's.
 pub fn stats_fields(ctx: &StatsContext, out: &RenderOutput) -> Vec<(&'static str, StatValue)> {
     use StatValue::*;
     let pixels = ctx.width as f64 * ctx.height as f64;
@@ -110,6 +112,7 @@ pub fn stats_fields(ctx: &StatsContext, out: &RenderOutput) -> Vec<(&'static str
         ("paths_per_sample", out.splitting.map_or(Null, |s| Float(s.paths_per_sample))),
         ("rays_per_sample", out.splitting.map_or(Null, |s| Float(s.rays_per_sample))),
         ("rrs_learnt_share", out.splitting.map_or(Null, |s| Float(s.learnt_share))),
+        ("rrs_memory_bytes", out.splitting.map_or(Null, |s| UInt(s.memory_bytes))),
         ("version", Str(env!("CARGO_PKG_VERSION").to_string())),
     ]
 }

@@ -411,6 +411,9 @@ pub struct RrsStats {
     /// The share of camera samples rendered with the learnt method (the rest: the plain loop,
     /// see [`choice`]); the two figures above are those of these samples.
     pub learnt_share: f64,
+    /// Memory the learnt roulette holds at the end, in bytes: its cache and its per-pixel
+    /// estimates (the image it smooths and, for EARS, the camera hits' sums and estimates).
+    pub memory_bytes: u64,
 }
 
 impl RrsState {
@@ -579,10 +582,14 @@ impl RrsState {
     pub fn stats(&self) -> RrsStats {
         let n = self.samples.max(1) as f64;
         let all = (self.samples + self.plain_samples).max(1) as f64;
+        let pixels = self.pixels.as_ref().map_or(0, |p| p.data.capacity() * std::mem::size_of::<Rgb>());
+        let primary = self.primary_sums.capacity() * std::mem::size_of::<Sums>()
+            + self.primary.capacity() * std::mem::size_of::<Estimate>();
         RrsStats {
             paths_per_sample: self.paths as f64 / n,
             rays_per_sample: self.rays as f64 / n,
             learnt_share: self.samples as f64 / all,
+            memory_bytes: (self.cache.memory_bytes() + pixels + primary) as u64,
         }
     }
 }
