@@ -28,6 +28,8 @@ fn a_render_that_falls_back_keeps_its_expectation() {
         .collect();
     let mut opts = opts;
     opts.push(("fallback".into(), "true".into()));
+    // The guided fallback alone (with its time budget `rrs=auto` would split as well).
+    opts.push(("rrs".into(), "throughput".into()));
     let integrator = Integrator::new("guided", Some(props), &opts).unwrap();
     let settings = integrator.guided().unwrap();
     let rs = RenderSettings { time_budget: Some(6.0), seed: 11, ..Default::default() };

@@ -185,6 +185,24 @@ fn the_choice_against_throughput_roulette_keeps_the_expectation() {
 }
 
 #[test]
+fn auto_splits_with_a_time_budget_and_renders_as_throughput_roulette_without_one() {
+    // `guided`'s default, `rrs=auto`: with a sample count the same image as throughput
+    // roulette, bit for bit; with a time budget EARS with its choice, and the expectation kept.
+    let s = scene(LIT_BOX);
+    let auto = render(&s, "guided", &[], 8, 2, 2);
+    let throughput = render(&s, "guided", &[("rrs", "throughput")], 8, 2, 2);
+    assert!(auto.image.data == throughput.image.data && auto.splitting.is_none());
+    let explicit = render(&s, "path", &[("rrs", "auto")], 8, 2, 2);
+    assert!(explicit.image.data == render(&s, "path", &[], 8, 2, 2).image.data);
+    let pm = mean_se(&render(&s, "path", &[], 128, 1, 2));
+    let settings = RenderSettings { time_budget: Some(3.0), seed: 7, ..Default::default() };
+    let timed = render_with(&s, "guided", &[], &settings, 2);
+    assert_mean_matches("guided, rrs=auto, 3 s", &timed, &pm);
+    let stats = timed.splitting.expect("EARS ran with a time budget");
+    assert!(stats.learnt_share > 0.0, "{stats:?}");
+}
+
+#[test]
 fn same_seed_gives_the_same_image_at_any_thread_count() {
     let s = scene(LIT_BOX);
     for (integrator, rrs) in [("path", "adrrs"), ("path", "ears"), ("guided", "ears")] {

@@ -425,7 +425,7 @@ pub fn render_observed(
         integrator.entry().require_cache("--save-guiding and --load-guiding need")?;
     }
     if settings.first_sample != 0 {
-        refuse_learnt_rrs(integrator)?;
+        refuse_learnt_rrs(integrator, settings.time_budget.is_some())?;
     }
     if let Integrator::Ppg(p) = integrator {
         if settings.first_sample != 0 {
@@ -484,10 +484,10 @@ pub fn render_observed(
         if settings.time_budget.is_some() && settings.spp_per_pass == 0 { 1 } else { pass_spp(settings) };
     // ADRRS and EARS: a cache learnt over the passes (see `rrs`), and with a time budget the
     // choice between them and throughput roulette (see `rrs::choice`).
-    let mut rrs_state = integrator.rrs().filter(|r| r.learns()).map(|r| rrs::RrsState::new(scene, *r));
-    let mut choice = rrs::choice::Choice::new(
-        settings.time_budget.is_some() && integrator.rrs().is_some_and(|r| r.learns() && r.fallback),
-    );
+    let budget = settings.time_budget.is_some();
+    let mut rrs_state = integrator.rrs().filter(|r| r.active(budget)).map(|r| rrs::RrsState::new(scene, *r));
+    let mut choice =
+        rrs::choice::Choice::new(budget && integrator.rrs().is_some_and(|r| r.active(budget) && r.fallback));
     let pixels = scene.film.width as u64 * scene.film.height as u64;
     loop {
         let kind = if rrs_state.is_some() { choice.next() } else { rrs::choice::PassKind::Plain };
@@ -593,10 +593,11 @@ pub fn render_observed(
     })
 }
 
-/// ADRRS and EARS learn over the passes of one render: its samples cannot be rendered apart.
-fn refuse_learnt_rrs(integrator: &Integrator) -> Result<()> {
+/// ADRRS and EARS learn over the passes of one render: its samples cannot be rendered apart
+/// (`rrs=auto` without a time budget renders with throughput roulette: it can).
+fn refuse_learnt_rrs(integrator: &Integrator, time_budget: bool) -> Result<()> {
     match integrator.rrs() {
-        Some(r) if r.learns() => Err(Error::msg(
+        Some(r) if r.active(time_budget) => Err(Error::msg(
             "rrs=adrrs and rrs=ears learn over the passes of one render: its samples cannot be rendered apart",
         )),
         _ => Ok(()),
@@ -624,7 +625,7 @@ pub fn sample_passes(scene: &Scene, integrator: &Integrator, settings: &RenderSe
     if settings.spp == 0 {
         return Err(Error::msg("spp must be at least 1"));
     }
-    refuse_learnt_rrs(integrator)?;
+    refuse_learnt_rrs(integrator, false)?;
     let step = match integrator {
         Integrator::Ppg(_) => {
             return Err(Error::msg("ppg learns while it renders: its samples cannot be rendered apart"));

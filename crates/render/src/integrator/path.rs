@@ -77,8 +77,8 @@ impl PathSettings {
 
     /// These settings with the roulette and splitting options read too (`rrs`, ...; see
     /// [`crate::integrator::rrs`]), for the integrators that support them.
-    pub fn with_rrs(mut self, props: &Properties) -> Result<PathSettings> {
-        self.rrs = RrsSettings::from_props(props)?;
+    pub fn with_rrs(mut self, props: &Properties, default: &str) -> Result<PathSettings> {
+        self.rrs = RrsSettings::from_props(props, default)?;
         Ok(self)
     }
 }

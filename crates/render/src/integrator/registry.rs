@@ -91,8 +91,8 @@ pub const REGISTRY: &[IntegratorEntry] = &[
         learning: Learning::Nothing,
         inspectable: false,
         benched_by_default: true,
-        option_groups: &[path::OPTIONS, rrs::OPTIONS],
-        build: |p| Ok(Integrator::Path(PathSettings::from_props(p)?.with_rrs(p)?)),
+        option_groups: &[path::OPTIONS, rrs::METHOD_OPTION, rrs::OPTIONS],
+        build: |p| Ok(Integrator::Path(PathSettings::from_props(p)?.with_rrs(p, "throughput")?)),
     },
     IntegratorEntry {
         name: "vorba",
@@ -100,7 +100,13 @@ pub const REGISTRY: &[IntegratorEntry] = &[
         learning: Learning::Cache,
         inspectable: true,
         benched_by_default: true,
-        option_groups: &[path::OPTIONS, rrs::OPTIONS, guided::SHARED_OPTIONS, guided::TRAINED_OPTIONS],
+        option_groups: &[
+            path::OPTIONS,
+            rrs::METHOD_OPTION,
+            rrs::OPTIONS,
+            guided::SHARED_OPTIONS,
+            guided::TRAINED_OPTIONS,
+        ],
         build: |p| Ok(Integrator::Guided(GuidedSettings::from_props(GuideKind::Vorba, p)?)),
     },
     IntegratorEntry {
@@ -109,7 +115,13 @@ pub const REGISTRY: &[IntegratorEntry] = &[
         learning: Learning::Cache,
         inspectable: true,
         benched_by_default: true,
-        option_groups: &[path::OPTIONS, rrs::OPTIONS, guided::SHARED_OPTIONS, guided::TRAINED_OPTIONS],
+        option_groups: &[
+            path::OPTIONS,
+            rrs::METHOD_OPTION,
+            rrs::OPTIONS,
+            guided::SHARED_OPTIONS,
+            guided::TRAINED_OPTIONS,
+        ],
         build: |p| Ok(Integrator::Guided(GuidedSettings::from_props(GuideKind::Product, p)?)),
     },
     IntegratorEntry {
@@ -118,7 +130,13 @@ pub const REGISTRY: &[IntegratorEntry] = &[
         learning: Learning::Cache,
         inspectable: true,
         benched_by_default: false,
-        option_groups: &[path::OPTIONS, rrs::OPTIONS, guided::SHARED_OPTIONS, guided::ONLINE_OPTIONS],
+        option_groups: &[
+            path::OPTIONS,
+            rrs::GUIDED_METHOD_OPTION,
+            rrs::OPTIONS,
+            guided::SHARED_OPTIONS,
+            guided::ONLINE_OPTIONS,
+        ],
         build: |p| Ok(Integrator::Guided(GuidedSettings::from_props(GuideKind::Guided, p)?)),
     },
     IntegratorEntry {

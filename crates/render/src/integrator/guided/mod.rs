@@ -55,6 +55,7 @@
 //! | `min_record_radius` | 0.01 | camera-path samples are dense where the camera looks: records there take the radius of their `knn` nearest samples down to 1/100 of the unit (4e−4 of the scene's diagonal) instead of 1/10, so the scene's bounds (a large floor) no longer set the smallest record. Measured (with `knn` 250 and `record_size` 0.02, before those defaults changed): the same fields on cbox-glossy and living-room (no record reached either floor); on scenes/rings (a 40 × 40 floor, diagonal 57) 7 % more records and the same error (trimmed, noise-corrected relMSE at 64 spp over seeds 0–2: 3.65e−2 vs 3.67e−2 with 0.1). The floor record beside the gold ring has radius 0.21 (`product`'s photon-trained one: 0.45) |
 //! | `parallax` | false | as for `vorba`: measured, compensation gave `guided` no lower error and costs learning time. On scenes/rings, at the floor pixel (105, 85) beside the gold ring, it raised the learnt radiance's correlation with the brute-force indirect light from 0.03 to 0.23 (`pathguide inspect`, 64 spp): the records near the rings see the rings' reflected light where it is instead of smeared over the directions it spans across the record. But the image error did not move: trimmed, noise-corrected relMSE at 64 spp over seeds 0–2, 3.67e−2 off vs 3.69e−2 on (rings), 7.49e−3 vs 7.50e−3 (cbox-glossy); and on living-room at 60 s learning took 3.91 s instead of 3.51 s, for 151 spp instead of 155 (3.84e−2 vs 3.82e−2). Compensation at the record's centre only moves the error to the query points away from it; Open PGL and Ruppert et al. 2020 also warp the mixture to each query point, which is not built |
 //! | `selection` | `learnt` | `learnt`: the probability of BSDF sampling is learnt per record (Adam on the KL divergence, Müller et al. 2019), starting from `bsdf_fraction`; `fixed`: `bsdf_fraction` everywhere |
+//! | `rrs` | `auto` | Russian roulette and splitting ([`crate::integrator::rrs`]): `auto` is EARS in the passes that record no training samples when there is a time budget, measured once against throughput roulette (`rrs_fallback`), and throughput roulette with a sample count. Measured (`pathguide bench SCENES --integrators guided --time T --threads 2 [--opt rrs=ears]`, seven shared scenes, one run each, trimmed noise-corrected relMSE): EARS with the choice over throughput roulette, geometric mean 1.11 at 30 s and 1.18 at 60 s, worst 0.95× and 0.90× (cbox, fallen back), best 1.38× and 1.78× (lamp-room); against `path` at 60 s the geometric mean went from 0.88 to 1.04 |
 //! | `fallback` | false | with `--time`: compare guided and unguided sampling at equal time while training, and render the rest of the budget unguided where guiding is less efficient. Off: the low-spp estimate falls back on cbox-glossy and living-room, where guiding wins (measurements in [`online`]) |
 //!
 //! For `guided`, `max_training_fraction` bounds the time spent learning (not the rendering of its
@@ -62,7 +63,8 @@
 //! `photons` > 0.
 //!
 //! `PATHGUIDE_DEBUG=1` in the environment prints the time and record count of every training
-//! pass on stderr.
+//! pass on stderr (`guided`: also the records' learnt BSDF probabilities, counted in tenths,
+//! at every freeze).
 //!
 //! The rendered image is unbiased for any trained field: the guide only changes the sampling
 //! density, and the estimator divides by the exact density of the procedure it runs.
@@ -346,7 +348,9 @@ impl GuidedSettings {
     pub fn from_props(kind: GuideKind, props: &Properties) -> Result<GuidedSettings> {
         // Roulette and splitting by the cache (`guided`: in the passes that record no training
         // samples, see `online`).
-        let path = PathSettings::from_props(props)?.with_rrs(props)?;
+        // `guided`: EARS where a time budget lets it be measured against throughput roulette.
+        let rrs_default = if kind == GuideKind::Guided { "auto" } else { "throughput" };
+        let path = PathSettings::from_props(props)?.with_rrs(props, rrs_default)?;
         let int_in = |name: &str, default: i64, lo: i64, hi: i64| -> Result<i64> {
             let v = props.int(name, default)?;
             if !(lo..=hi).contains(&v) {

@@ -122,9 +122,10 @@
 //! unbounded where the other one misses. Vertices where the BSDF samples the product better
 //! than the guide learn a c near 0.9.
 //!
-//! # Russian roulette and splitting (`rrs=adrrs|ears`)
+//! # Russian roulette and splitting (`rrs=adrrs|ears|auto`)
 //!
-//! The passes that record no training samples (the rest of every training iteration, and the
+//! By default (`rrs=auto`) EARS with a time budget, throughput roulette with a sample count (see
+//! the parameter table of [`super`]). The passes that record no training samples (the rest of every training iteration, and the
 //! whole last one) trace their camera paths with the splitting tracer of
 //! [`crate::integrator::rrs`], each vertex guided as above; the training passes keep throughput
 //! roulette, since a training sample is the radiance one linear path brings back. The pixel
@@ -523,6 +524,14 @@ fn freeze(field: &GuidingField, lobes: MaterialLobes, adam: &[Adam], settings: &
     } else {
         Vec::new()
     };
+    if std::env::var_os("PATHGUIDE_DEBUG").is_some() && !fractions.is_empty() {
+        // Records by their learnt probability of BSDF sampling, in tenths.
+        let mut counts = [0usize; 10];
+        for &f in &fractions {
+            counts[((f * 10.0) as usize).min(9)] += 1;
+        }
+        eprintln!("selection: records by BSDF probability in tenths 0.0..1.0: {counts:?}");
+    }
     Frozen { state, fractions }
 }
 
@@ -792,10 +801,11 @@ pub fn render(
     // ADRRS and EARS (see `integrator::rrs`): the passes that record no training samples split
     // and roulette by what the passes before learnt; the pixel estimate is the image of every
     // pass so far, each sample weighted alike.
-    let mut rrs = settings.path.rrs.learns().then(|| (RrsState::new(scene, settings.path.rrs), Film::new(&scene.film)));
+    let rrs_active = settings.path.rrs.active(rs.time_budget.is_some());
+    let mut rrs = rrs_active.then(|| (RrsState::new(scene, settings.path.rrs), Film::new(&scene.film)));
     // With a time budget: the learnt roulette measured once against throughput roulette (see
     // `rrs::choice`); its probe is one pass that records no training samples.
-    let mut choice = Choice::new(rs.time_budget.is_some() && settings.path.rrs.learns() && settings.path.rrs.fallback);
+    let mut choice = Choice::new(rs.time_budget.is_some() && rrs_active && settings.path.rrs.fallback);
     loop {
         let iteration_start = clock.seconds();
         let (mut planned, mut last) = match (phase, &schedule) {

@@ -91,6 +91,14 @@
 //! the worst ratio to throughput roulette from 0.81× (cbox) to 0.91×, and left EARS's
 //! geometric-mean speed-up at 1.11 (it falls back on caustic-glass, where EARS wins).
 //!
+//! **`rrs=auto`**, `guided`'s default (the others keep `throughput`): EARS with a time budget,
+//! where the choice above can fall back; throughput roulette with a sample count (bit for bit
+//! the image of `rrs=throughput`), where nothing is measured and EARS alone lost up to 0.82× on
+//! the boxes. `guided`'s speed-up with EARS and the choice over throughput roulette, one run
+//! each, 2 threads, trimmed noise-corrected relMSE (docs/RESULTS.md): at 30 s geometric mean
+//! 1.11 over the seven shared scenes (0.95–1.38×), at 60 s 1.18 (0.90× on cbox, where it fell
+//! back, to 1.78× on lamp-room and 1.40× on veach-mis).
+//!
 //! Determinism: branch streams are derived from the parent's stream; statistics are gathered per
 //! tile and merged in tile order between passes: the same seed gives the same image at any
 //! thread count.
@@ -144,24 +152,46 @@ pub struct RrsSettings {
     /// With a time budget: measure throughput roulette once against the learnt method and
     /// render on with the more efficient (see [`choice`]).
     pub fallback: bool,
+    /// `rrs=auto`: the method (EARS) runs only with a time budget, where the choice can measure
+    /// it against throughput roulette; with a sample count, throughput roulette.
+    pub auto: bool,
 }
 
 impl Default for RrsSettings {
     fn default() -> Self {
-        RrsSettings { method: Rrs::Throughput, min: 0.05, max: 20.0, depth: 1, max_branches: 1000, fallback: true }
+        RrsSettings {
+            method: Rrs::Throughput,
+            min: 0.05,
+            max: 20.0,
+            depth: 1,
+            max_branches: 1000,
+            fallback: true,
+            auto: false,
+        }
     }
 }
 
 /// Depth from which throughput roulette applies as well (see the module docs).
 pub const ROULETTE_ALWAYS_DEPTH: i32 = 64;
 
-/// The options of [`RrsSettings`] (see [`super::registry`]).
+/// The method's option with its default for `path`, `vorba` and `product` (see
+/// [`super::registry`]).
+pub const METHOD_OPTION: &[OptionSpec] = &[OptionSpec {
+    name: "rrs",
+    default: OptionDefault::Value("throughput"),
+    doc: "Russian roulette and splitting: throughput (Mitsuba's roulette), adrrs or ears (learnt, with splitting), auto (ears with a time budget, else throughput)",
+}];
+
+/// The method's option with its default for `guided`: EARS where a time budget lets the render
+/// measure it against throughput roulette (see [`choice`]).
+pub const GUIDED_METHOD_OPTION: &[OptionSpec] = &[OptionSpec {
+    name: "rrs",
+    default: OptionDefault::Value("auto"),
+    doc: "Russian roulette and splitting: throughput (Mitsuba's roulette), adrrs or ears (learnt, with splitting), auto (ears with a time budget, else throughput)",
+}];
+
+/// The options of [`RrsSettings`] but the method (see [`super::registry`]).
 pub const OPTIONS: &[OptionSpec] = &[
-    OptionSpec {
-        name: "rrs",
-        default: OptionDefault::Value("throughput"),
-        doc: "Russian roulette and splitting: throughput (Mitsuba's roulette), adrrs or ears (learnt, with splitting)",
-    },
     OptionSpec {
         name: "rrs_min",
         default: OptionDefault::Value("0.05"),
@@ -186,13 +216,15 @@ pub const OPTIONS: &[OptionSpec] = &[
 ];
 
 impl RrsSettings {
-    /// Read `rrs`, `rrs_min`, `rrs_max`, `rrs_depth`, `rrs_max_branches` and `rrs_fallback`.
-    pub fn from_props(props: &Properties) -> Result<RrsSettings> {
-        let method = match props.string("rrs", "throughput")?.as_str() {
-            "throughput" => Rrs::Throughput,
-            "adrrs" => Rrs::Adrrs,
-            "ears" => Rrs::Ears,
-            other => return Err(props.error("rrs", format!("'{other}' is not one of throughput, adrrs, ears"))),
+    /// Read `rrs` (default `default`: `throughput` or `auto`), `rrs_min`, `rrs_max`,
+    /// `rrs_depth`, `rrs_max_branches` and `rrs_fallback`.
+    pub fn from_props(props: &Properties, default: &str) -> Result<RrsSettings> {
+        let (method, auto) = match props.string("rrs", default)?.as_str() {
+            "throughput" => (Rrs::Throughput, false),
+            "adrrs" => (Rrs::Adrrs, false),
+            "ears" => (Rrs::Ears, false),
+            "auto" => (Rrs::Ears, true),
+            other => return Err(props.error("rrs", format!("'{other}' is not one of throughput, adrrs, ears, auto"))),
         };
         let min = props.float("rrs_min", 0.05)?;
         if !(min > 0.0 && min <= 1.0) {
@@ -211,12 +243,18 @@ impl RrsSettings {
             return Err(props.error("rrs_max_branches", "must be between 1 and 16777216"));
         }
         let fallback = props.bool("rrs_fallback", true)?;
-        Ok(RrsSettings { method, min, max, depth: depth as i32, max_branches: max_branches as u32, fallback })
+        Ok(RrsSettings { method, min, max, depth: depth as i32, max_branches: max_branches as u32, fallback, auto })
     }
 
-    /// Whether a learnt method is on (else the plain render loop runs).
+    /// Whether a learnt method is chosen (it runs when [`RrsSettings::active`]).
     pub fn learns(&self) -> bool {
         self.method != Rrs::Throughput
+    }
+
+    /// Whether the learnt method runs in a render with (`time_budget`) or without a time
+    /// budget: `rrs=auto` runs it only with one (else the plain render loop runs).
+    pub fn active(&self, time_budget: bool) -> bool {
+        self.learns() && (time_budget || !self.auto)
     }
 
     /// `q` clamped to [min, max].
