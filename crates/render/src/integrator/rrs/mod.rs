@@ -174,21 +174,18 @@ impl Default for RrsSettings {
 /// Depth from which throughput roulette applies as well (see the module docs).
 pub const ROULETTE_ALWAYS_DEPTH: i32 = 64;
 
+/// What the method's option means.
+const METHOD_DOC: &str = "Russian roulette and splitting: throughput (Mitsuba's roulette), adrrs or ears (learnt, with splitting), auto (ears with a time budget, else throughput)";
+
 /// The method's option with its default for `path`, `vorba` and `product` (see
 /// [`super::registry`]).
-pub const METHOD_OPTION: &[OptionSpec] = &[OptionSpec {
-    name: "rrs",
-    default: OptionDefault::Value("throughput"),
-    doc: "Russian roulette and splitting: throughput (Mitsuba's roulette), adrrs or ears (learnt, with splitting), auto (ears with a time budget, else throughput)",
-}];
+pub const METHOD_OPTION: &[OptionSpec] =
+    &[OptionSpec { name: "rrs", default: OptionDefault::Value("throughput"), doc: METHOD_DOC }];
 
 /// The method's option with its default for `guided`: EARS where a time budget lets the render
 /// measure it against throughput roulette (see [`choice`]).
-pub const GUIDED_METHOD_OPTION: &[OptionSpec] = &[OptionSpec {
-    name: "rrs",
-    default: OptionDefault::Value("auto"),
-    doc: "Russian roulette and splitting: throughput (Mitsuba's roulette), adrrs or ears (learnt, with splitting), auto (ears with a time budget, else throughput)",
-}];
+pub const GUIDED_METHOD_OPTION: &[OptionSpec] =
+    &[OptionSpec { name: "rrs", default: OptionDefault::Value("auto"), doc: METHOD_DOC }];
 
 /// The options of [`RrsSettings`] but the method (see [`super::registry`]).
 pub const OPTIONS: &[OptionSpec] = &[
