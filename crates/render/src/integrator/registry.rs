@@ -84,6 +84,10 @@ pub struct IntegratorEntry {
 pub const BASELINE: &str = "path";
 
 /// Every integrator, in the order front ends list them.
+/// The option groups of `vorba` and `product`, the photon-trained guides.
+const TRAINED_GUIDE_OPTIONS: &[&[OptionSpec]] =
+    &[path::OPTIONS, rrs::METHOD_OPTION, rrs::OPTIONS, guided::SHARED_OPTIONS, guided::TRAINED_OPTIONS];
+
 pub const REGISTRY: &[IntegratorEntry] = &[
     IntegratorEntry {
         name: "path",
@@ -100,13 +104,7 @@ pub const REGISTRY: &[IntegratorEntry] = &[
         learning: Learning::Cache,
         inspectable: true,
         benched_by_default: true,
-        option_groups: &[
-            path::OPTIONS,
-            rrs::METHOD_OPTION,
-            rrs::OPTIONS,
-            guided::SHARED_OPTIONS,
-            guided::TRAINED_OPTIONS,
-        ],
+        option_groups: TRAINED_GUIDE_OPTIONS,
         build: |p| Ok(Integrator::Guided(GuidedSettings::from_props(GuideKind::Vorba, p)?)),
     },
     IntegratorEntry {
@@ -115,13 +113,7 @@ pub const REGISTRY: &[IntegratorEntry] = &[
         learning: Learning::Cache,
         inspectable: true,
         benched_by_default: true,
-        option_groups: &[
-            path::OPTIONS,
-            rrs::METHOD_OPTION,
-            rrs::OPTIONS,
-            guided::SHARED_OPTIONS,
-            guided::TRAINED_OPTIONS,
-        ],
+        option_groups: TRAINED_GUIDE_OPTIONS,
         build: |p| Ok(Integrator::Guided(GuidedSettings::from_props(GuideKind::Product, p)?)),
     },
     IntegratorEntry {

@@ -243,15 +243,10 @@ impl RrsSettings {
         Ok(RrsSettings { method, min, max, depth: depth as i32, max_branches: max_branches as u32, fallback, auto })
     }
 
-    /// Whether a learnt method is chosen (it runs when [`RrsSettings::active`]).
-    pub fn learns(&self) -> bool {
-        self.method != Rrs::Throughput
-    }
-
-    /// Whether the learnt method runs in a render with (`time_budget`) or without a time
-    /// budget: `rrs=auto` runs it only with one (else the plain render loop runs).
+    /// Whether a learnt method runs in a render with (`time_budget`) or without a time budget:
+    /// `rrs=auto` runs it only with one (else the plain render loop runs).
     pub fn active(&self, time_budget: bool) -> bool {
-        self.learns() && (time_budget || !self.auto)
+        self.method != Rrs::Throughput && (time_budget || !self.auto)
     }
 
     /// `q` clamped to [min, max].
