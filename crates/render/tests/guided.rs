@@ -303,3 +303,26 @@ fn glossy_box_untrained_and_trained_match_path() {
         }
     }
 }
+
+/// `guide_depth`: vertices after that many scattering events sample the BSDF alone. The guide
+/// then shapes only the first bounces, and the image keeps its expectation, for every guided
+/// integrator: 0 (no vertex guided), 1 (where the camera rays hit) and 2, on the hidden-emitter
+/// box, whose light arrives only by reflection, against `path`.
+#[test]
+fn a_guide_depth_keeps_the_expectation() {
+    let s = scene(&hidden_emitter_scene(48));
+    let path = render(&s, "path", &[], 32, 1);
+    for depth in ["0", "1", "2"] {
+        for g in GUIDED {
+            let out = render(&s, g, &[("guide_depth", depth)], 32, 2);
+            assert_same_mean(&format!("hidden emitter, guide_depth {depth} [{g}]"), &out, &path);
+        }
+        // `guided` learns from its camera paths (its own training, not the photon passes above).
+        let o = opts(&[("guide_depth", depth), ("rrs", "throughput")]);
+        let integrator = Integrator::new("guided", Some(&s.integrator.props), &o).unwrap_or_else(|e| panic!("{e}"));
+        let settings = RenderSettings { spp: 32, seed: 2, ..Default::default() };
+        let out = integrator::render(&s, &integrator, &settings, &|_| {}).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(out.nonfinite_samples, 0);
+        assert_same_mean(&format!("hidden emitter, guide_depth {depth} [guided]"), &out, &path);
+    }
+}

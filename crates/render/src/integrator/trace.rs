@@ -82,7 +82,8 @@ pub trait Strategy {
 
     /// Called after the light sample is drawn and before its shadow ray is traced: what the
     /// routine will read, found now so that what it fetches arrives during the shadow ray.
-    fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf) -> Self::Located<'a>;
+    /// `depth` is the number of scattering events before this vertex (0 where a camera ray hits).
+    fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf, depth: i32) -> Self::Located<'a>;
 
     /// The routine at `si`, whose material is `bsdf` (index `bsdf_index`), with what
     /// [`Strategy::locate`] found there.
@@ -205,7 +206,7 @@ pub fn trace<S: Strategy, T: Tally<S::Note>>(
         // Next-event estimation, MIS against the vertex's own sampling: the light sample and its
         // shadow ray first, while what the vertex reads is fetched.
         let light = if camera { draw_light(scene, &si, smooth, sampler) } else { None };
-        let located = strategy.locate(&si, bsdf);
+        let located = strategy.locate(&si, bsdf, depth);
         let light = light.filter(|es| unoccluded(scene, &si, es));
         let vertex = strategy.vertex(&si, bsdf, bsdf_index, located, scratch);
         if let Some(es) = light {
@@ -253,7 +254,7 @@ impl Strategy for BsdfSampling {
     type Located<'a> = ();
 
     #[inline(always)]
-    fn locate(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf) {}
+    fn locate(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf, _depth: i32) {}
 
     #[inline(always)]
     fn vertex<'a>(

@@ -29,6 +29,7 @@
 //! | `reduction_bound` | 0.001 | Runnalls KL bound below which components are merged further |
 //! | `bsdf_components` | 2 | most components per BSDF lobe mixture (1..=8; a table bin keeps the fewest within 0.01 nats of the best fit). On cbox-glossy 2 gave the same relMSE as 4 or 8 (5.46e−3, 5.49e−3, 5.61e−3 trimmed, 64 spp) for 70 % of the render time of 8: the product costs K_light × K_bsdf pairs per vertex |
 //! | `near_delta_roughness` | 0.05 | purely specular lobes smoother than this use BSDF sampling alone |
+//! | `guide_depth` | -1 | camera-path vertices after this many scattering events use BSDF sampling alone (1: only where camera rays hit; -1: every vertex is guided). A guided vertex costs about the same at any depth, but on five of the seven shared scenes almost all of the per-sample gain comes from the first one or two (docs/RESULTS.md, "Guiding the first bounces only"). At 60 s with `guided` (EARS by default) 2 lifted the geometric mean over `path` from 1.04 to 1.07 and cbox from 0.73× to 0.96×, but lamp-room fell from 2.79× to 1.90× (EARS split the unguided deeper vertices more: 21 rays per sample instead of 10), so every vertex stays guided by default |
 //! | `training_seed` | 0 | seed of the training passes (independent of the render seed) |
 //! | `guide_direct` | false | the radiance field learns direct light too (photons deposit at their first hit); by default it learns the light NEE does not sample (see `train`) |
 //! | `record_size` | 0.02 | the unit of validity radii as a fraction of the scene's bounding-box diagonal (Vorba's `globalSizeMult`, 0.01 in his code); radii range over [0.1, 1] of it. With 1e5 photons per pass, 0.01 gave records of ~50 particles (undersampled) and 3.5× the records of 0.02; 0.02 gave lower relMSE (cbox-glossy vorba 6.29e−3 vs 6.90e−3 trimmed, 64 spp), a third of the memory and faster lookups |
@@ -161,6 +162,11 @@ pub const SHARED_OPTIONS: &[OptionSpec] = &[
         name: "near_delta_roughness",
         default: OptionDefault::Value("0.05"),
         doc: "purely specular lobes smoother than this use BSDF sampling alone",
+    },
+    OptionSpec {
+        name: "guide_depth",
+        default: OptionDefault::Value("-1"),
+        doc: "camera-path vertices after this many scattering events use BSDF sampling alone (-1: every vertex is guided)",
     },
     OptionSpec {
         name: "training_seed",
@@ -309,6 +315,8 @@ pub struct GuidedSettings {
     pub bsdf_components: usize,
     /// Specular lobes smoother than this are not guided.
     pub near_delta_roughness: f32,
+    /// Camera-path vertices after this many scattering events are not guided (-1: all are).
+    pub guide_depth: i32,
     /// Seed of the training passes.
     pub training_seed: u64,
     /// With a time budget, the share of it after which training stops.
@@ -410,6 +418,10 @@ impl GuidedSettings {
         if !(near_delta_roughness >= 0.0 && near_delta_roughness.is_finite()) {
             return Err(props.error("near_delta_roughness", "must be finite and non-negative"));
         }
+        let guide_depth = props.int("guide_depth", -1)?;
+        if guide_depth < -1 {
+            return Err(props.error("guide_depth", "must be -1 (every vertex) or at least 0"));
+        }
         Ok(GuidedSettings {
             kind,
             path,
@@ -422,6 +434,7 @@ impl GuidedSettings {
             reduction_bound,
             bsdf_components,
             near_delta_roughness,
+            guide_depth: guide_depth.min(i32::MAX as i64) as i32,
             training_seed,
             max_training_fraction,
             fit_sweeps,
@@ -473,6 +486,12 @@ impl GuidedSettings {
         f & flags::SMOOTH != 0
             && f & (flags::GLOSSY_TRANSMISSION | flags::DIFFUSE_TRANSMISSION) == 0
             && lobes::specular_roughness(bsdf, uv, wi) >= self.near_delta_roughness
+    }
+
+    /// Whether a camera-path vertex after `depth` scattering events is guided (`guide_depth`).
+    #[inline(always)]
+    pub fn guides_depth(&self, depth: i32) -> bool {
+        self.guide_depth < 0 || depth < self.guide_depth
     }
 
     /// The training's time limit under a render's time budget: `max_training_fraction` of it.

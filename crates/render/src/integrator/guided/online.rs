@@ -256,10 +256,10 @@ impl Strategy for OnlineGuide<'_> {
         Self: 'a;
 
     #[inline(always)]
-    fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf) -> Located<'a> {
+    fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf, depth: i32) -> Located<'a> {
         match self.frozen {
-            Some(f) => locate(self.settings, &f.state, si, bsdf),
-            None => Located::None,
+            Some(f) if self.settings.guides_depth(depth) => locate(self.settings, &f.state, si, bsdf),
+            _ => Located::None,
         }
     }
 

@@ -111,7 +111,10 @@ impl Strategy for FrozenGuide<'_> {
         Self: 'a;
 
     #[inline(always)]
-    fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf) -> Located<'a> {
+    fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf, depth: i32) -> Located<'a> {
+        if !self.settings.guides_depth(depth) {
+            return Located::None;
+        }
         locate(self.settings, self.state, si, bsdf)
     }
 

@@ -1082,3 +1082,21 @@ fn blend_and_normalmap_answer_the_guiding() {
     assert!(lobes.lobe(0, UV, &shading, wi, &record).is_some());
     assert!(lobes.lobe(2, UV, &shading, wi, &record).is_none());
 }
+
+#[test]
+fn guide_depth_limits_the_guided_vertices() {
+    let build = |v: &str| {
+        let opts = [("guide_depth".to_string(), v.to_string())].into_iter().collect();
+        crate::integrator::Integrator::new("guided", None, &opts)
+    };
+    let every = build("-1").unwrap();
+    let every = every.guided().unwrap();
+    assert!((0..100).all(|d| every.guides_depth(d)));
+    let two = build("2").unwrap();
+    let two = two.guided().unwrap();
+    assert!(two.guides_depth(0) && two.guides_depth(1) && !two.guides_depth(2) && !two.guides_depth(7));
+    let none = build("0").unwrap();
+    assert!(!none.guided().unwrap().guides_depth(0));
+    let err = build("-2").unwrap_err().to_string();
+    assert!(err.contains("guide_depth"), "{err}");
+}

@@ -251,7 +251,7 @@ impl Strategy for TrainingGuide<'_> {
         Self: 'a;
 
     #[inline(always)]
-    fn locate(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf) {}
+    fn locate(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf, _depth: i32) {}
 
     #[inline(always)]
     fn vertex<'a>(

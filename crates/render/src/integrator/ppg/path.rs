@@ -84,7 +84,7 @@ impl Strategy for TreeGuide<'_> {
         Self: 'a;
 
     #[inline(always)]
-    fn locate(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf) {}
+    fn locate(&self, _si: &SurfaceInteraction, _bsdf: &Bsdf, _depth: i32) {}
 
     #[inline(always)]
     fn vertex<'a>(

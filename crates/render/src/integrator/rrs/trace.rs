@@ -136,7 +136,7 @@ fn vertex<S: Strategy>(
     // Next-event estimation, once per vertex; the branches count q times in its MIS weight.
     let mut rays = 0u64;
     let light = draw_light(scene, &si, smooth, sampler);
-    let located = strategy.locate(&si, bsdf);
+    let located = strategy.locate(&si, bsdf, depth);
     if light.is_some() {
         rays += 1;
     }
