@@ -315,6 +315,7 @@ fn a_guide_depth_keeps_the_expectation() {
     for depth in ["0", "1", "2"] {
         for g in GUIDED {
             let out = render(&s, g, &[("guide_depth", depth)], 32, 2);
+            assert!(out.cache_records > 0, "{g}, guide_depth {depth}: training created no records");
             assert_same_mean(&format!("hidden emitter, guide_depth {depth} [{g}]"), &out, &path);
         }
         // `guided` learns from its camera paths (its own training, not the photon passes above).
@@ -323,6 +324,7 @@ fn a_guide_depth_keeps_the_expectation() {
         let settings = RenderSettings { spp: 32, seed: 2, ..Default::default() };
         let out = integrator::render(&s, &integrator, &settings, &|_| {}).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(out.nonfinite_samples, 0);
+        assert!(out.cache_records > 0, "guided, guide_depth {depth}: training created no records");
         assert_same_mean(&format!("hidden emitter, guide_depth {depth} [guided]"), &out, &path);
     }
 }
