@@ -83,11 +83,11 @@ pub struct IntegratorEntry {
 /// The integrator every comparison is made against (`bench`'s speed-ups, the report's ratios).
 pub const BASELINE: &str = "path";
 
-/// Every integrator, in the order front ends list them.
 /// The option groups of `vorba` and `product`, the photon-trained guides.
 const TRAINED_GUIDE_OPTIONS: &[&[OptionSpec]] =
     &[path::OPTIONS, rrs::METHOD_OPTION, rrs::OPTIONS, guided::SHARED_OPTIONS, guided::TRAINED_OPTIONS];
 
+/// Every integrator, in the order front ends list them.
 pub const REGISTRY: &[IntegratorEntry] = &[
     IntegratorEntry {
         name: "path",
