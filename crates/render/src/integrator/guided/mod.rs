@@ -29,7 +29,7 @@
 //! | `reduction_bound` | 0.001 | Runnalls KL bound below which components are merged further |
 //! | `bsdf_components` | 2 | most components per BSDF lobe mixture (1..=8; a table bin keeps the fewest within 0.01 nats of the best fit). On cbox-glossy 2 gave the same relMSE as 4 or 8 (5.46e−3, 5.49e−3, 5.61e−3 trimmed, 64 spp) for 70 % of the render time of 8: the product costs K_light × K_bsdf pairs per vertex |
 //! | `near_delta_roughness` | 0.05 | purely specular lobes smoother than this use BSDF sampling alone |
-//! | `guide_depth` | -1 | camera-path vertices after this many scattering events use BSDF sampling alone (1: only where camera rays hit; -1: every vertex is guided). A guided vertex costs about the same at any depth, but on five of the seven shared scenes almost all of the per-sample gain comes from the first one or two (docs/RESULTS.md, "Guiding the first bounces only"). At 60 s with `guided` (EARS by default) 2 lifted the geometric mean over `path` from 1.04 to 1.07 and cbox from 0.73× to 0.96×, but lamp-room fell from 2.79× to 1.90× (EARS split the unguided deeper vertices more: 21 rays per sample instead of 10), so every vertex stays guided by default |
+//! | `guide_depth` | -1 | camera-path vertices after this many scattering events use BSDF sampling alone (1: only where camera rays hit; 0: none is guided; -1: every vertex is guided; `auto` is accepted and means -1 here, only `guided` chooses). A guided vertex costs about the same at any depth, but on five of the seven shared scenes almost all of the per-sample gain comes from the first one or two (docs/RESULTS.md, "Guiding the first bounces only") |
 //! | `training_seed` | 0 | seed of the training passes (independent of the render seed) |
 //! | `guide_direct` | false | the radiance field learns direct light too (photons deposit at their first hit); by default it learns the light NEE does not sample (see `train`) |
 //! | `record_size` | 0.02 | the unit of validity radii as a fraction of the scene's bounding-box diagonal (Vorba's `globalSizeMult`, 0.01 in his code); radii range over [0.1, 1] of it. With 1e5 photons per pass, 0.01 gave records of ~50 particles (undersampled) and 3.5× the records of 0.02; 0.02 gave lower relMSE (cbox-glossy vorba 6.29e−3 vs 6.90e−3 trimmed, 64 spp), a third of the memory and faster lookups |
@@ -58,6 +58,7 @@
 //! | `selection` | `learnt` | `learnt`: the probability of BSDF sampling is learnt per record (Adam on the KL divergence, Müller et al. 2019), starting from `bsdf_fraction`; `fixed`: `bsdf_fraction` everywhere |
 //! | `rrs` | `auto` | Russian roulette and splitting ([`crate::integrator::rrs`]): `auto` is EARS in the passes that record no training samples when there is a time budget, measured once against throughput roulette (`rrs_fallback`), and throughput roulette with a sample count. Measured (`pathguide bench SCENES --integrators guided --time T --threads 2 [--opt rrs=ears]`, seven shared scenes, one run each, trimmed noise-corrected relMSE): EARS with the choice over throughput roulette, geometric mean 1.11 at 30 s and 1.18 at 60 s, worst 0.95× and 0.90× (cbox, fallen back), best 1.38× and 1.78× (lamp-room); against `path` at 60 s the geometric mean went from 0.88 to 1.04 |
 //! | `fallback` | false | with `--time`: compare guided and unguided sampling at equal time while training, and render the rest of the budget unguided where guiding is less efficient. Off: the low-spp estimate falls back on cbox-glossy and living-room, where guiding wins (measurements in [`online`]) |
+//! | `guide_depth` | `auto` | with `--time`, how many bounces are guided (none, 1, 2, 3 or all) is chosen per render from a per-depth measure of what guiding removes from the training paths' variance and the render's own timing of a guided vertex against an unguided probe (see [`online`] and [`depth`]); with `--spp` or a loaded field every vertex is guided. At 60 s on the seven shared scenes it lifted the geometric mean of the equal-time speed-up over `path` from 1.10 (every vertex) to 1.24, the worst scene from 0.71× to 0.90× (caustic-glass), choosing no guiding on veach-mis, caustic-glass and rings, K = 2 on cbox and every depth elsewhere (docs/RESULTS.md, "Choosing the guide depth per render") |
 //!
 //! For `guided`, `max_training_fraction` bounds the time spent learning (not the rendering of its
 //! training iterations, whose samples are kept; see [`online`]), and the seeding passes with
@@ -70,6 +71,7 @@
 //! The rendered image is unbiased for any trained field: the guide only changes the sampling
 //! density, and the estimator divides by the exact density of the procedure it runs.
 
+pub mod depth;
 pub mod inspect;
 pub mod lobes;
 pub mod online;
@@ -164,11 +166,6 @@ pub const SHARED_OPTIONS: &[OptionSpec] = &[
         doc: "purely specular lobes smoother than this use BSDF sampling alone",
     },
     OptionSpec {
-        name: "guide_depth",
-        default: OptionDefault::Value("-1"),
-        doc: "camera-path vertices after this many scattering events use BSDF sampling alone (-1: every vertex is guided)",
-    },
-    OptionSpec {
         name: "training_seed",
         default: OptionDefault::Value("0"),
         doc: "seed of the training (independent of the render seed)",
@@ -234,6 +231,11 @@ pub const TRAINED_OPTIONS: &[OptionSpec] = &[
         default: OptionDefault::Value("0.1"),
         doc: "smallest validity radius, as a fraction of the unit `record_size`",
     },
+    OptionSpec {
+        name: "guide_depth",
+        default: OptionDefault::Value("-1"),
+        doc: "camera-path vertices after this many scattering events use BSDF sampling alone (-1: every vertex is guided; auto: as -1)",
+    },
 ];
 
 /// Parameters of the camera-path-trained `guided`, with its defaults.
@@ -288,7 +290,36 @@ pub const ONLINE_OPTIONS: &[OptionSpec] = &[
         default: OptionDefault::Value("false"),
         doc: "with --time: render unguided where guiding measures less efficient",
     },
+    OptionSpec {
+        name: "guide_depth",
+        default: OptionDefault::Value("auto"),
+        doc: "camera-path vertices after this many scattering events use BSDF sampling alone (-1: every vertex is guided; auto: chosen per render with --time, else -1)",
+    },
 ];
+
+/// Which camera-path vertices a guide samples (`guide_depth`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GuideDepth {
+    /// Every vertex (`-1`).
+    Every,
+    /// The vertices after fewer than this many scattering events (`0`: none, `1`: where camera
+    /// rays hit).
+    Below(i32),
+    /// `guided` with a time budget chooses the depth per render ([`depth`]); elsewhere (`vorba`,
+    /// `product`, a sample count, a loaded field) every vertex is guided.
+    Auto,
+}
+
+impl GuideDepth {
+    /// Whether a vertex after `depth` scattering events is guided.
+    #[inline(always)]
+    pub fn guides(self, depth: i32) -> bool {
+        match self {
+            GuideDepth::Every | GuideDepth::Auto => true,
+            GuideDepth::Below(k) => depth < k,
+        }
+    }
+}
 
 /// Settings of the guided integrators.
 #[derive(Clone, Debug, PartialEq)]
@@ -315,8 +346,8 @@ pub struct GuidedSettings {
     pub bsdf_components: usize,
     /// Specular lobes smoother than this are not guided.
     pub near_delta_roughness: f32,
-    /// Camera-path vertices after this many scattering events are not guided (-1: all are).
-    pub guide_depth: i32,
+    /// Which camera-path vertices are guided.
+    pub guide_depth: GuideDepth,
     /// Seed of the training passes.
     pub training_seed: u64,
     /// With a time budget, the share of it after which training stops.
@@ -418,10 +449,17 @@ impl GuidedSettings {
         if !(near_delta_roughness >= 0.0 && near_delta_roughness.is_finite()) {
             return Err(props.error("near_delta_roughness", "must be finite and non-negative"));
         }
-        let guide_depth = props.int("guide_depth", -1)?;
-        if guide_depth < -1 {
-            return Err(props.error("guide_depth", "must be -1 (every vertex) or at least 0"));
-        }
+        let guide_depth = match props.string_opt("guide_depth") {
+            Ok(Some(s)) if s == "auto" => GuideDepth::Auto,
+            Ok(Some(s)) => return Err(props.error("guide_depth", format!("'{s}' is not auto, -1 or a depth"))),
+            // Not a string: a number.
+            _ if online && !props.has("guide_depth") => GuideDepth::Auto,
+            _ => match props.int("guide_depth", -1)? {
+                -1 => GuideDepth::Every,
+                k if k >= 0 => GuideDepth::Below(k.min(i32::MAX as i64) as i32),
+                _ => return Err(props.error("guide_depth", "must be auto, -1 (every vertex) or at least 0")),
+            },
+        };
         Ok(GuidedSettings {
             kind,
             path,
@@ -434,7 +472,7 @@ impl GuidedSettings {
             reduction_bound,
             bsdf_components,
             near_delta_roughness,
-            guide_depth: guide_depth.min(i32::MAX as i64) as i32,
+            guide_depth,
             training_seed,
             max_training_fraction,
             fit_sweeps,
@@ -488,10 +526,11 @@ impl GuidedSettings {
             && lobes::specular_roughness(bsdf, uv, wi) >= self.near_delta_roughness
     }
 
-    /// Whether a camera-path vertex after `depth` scattering events is guided (`guide_depth`).
+    /// Whether a camera-path vertex after `depth` scattering events is guided (`guide_depth`;
+    /// `auto` guides every depth here, see [`GuideDepth::Auto`]).
     #[inline(always)]
     pub fn guides_depth(&self, depth: i32) -> bool {
-        self.guide_depth < 0 || depth < self.guide_depth
+        self.guide_depth.guides(depth)
     }
 
     /// The training's time limit under a render's time budget: `max_training_fraction` of it.

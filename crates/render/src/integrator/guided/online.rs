@@ -74,6 +74,33 @@
 //! bias this can cause is far below the noise, and the reference-image tests (mean within 3
 //! standard errors, block z-test, convergence as 1/spp) check that it stays undetectable.
 //!
+//! # How deep to guide (`guide_depth=auto`, the default)
+//!
+//! A guided vertex costs about the same at any depth, but what guiding it gains depends on the
+//! scene and mostly falls with depth: on veach-mis, rings and caustic-glass the guide adds
+//! little to the BSDF's own sampling beyond the first vertex, if anything; on cbox-glossy and
+//! lamp-room every bounce up to the third adds. With a time budget `guided` chooses per render
+//! how many bounces to guide, none included ([`super::depth`]). The training passes guide every
+//! depth and measure, per depth, the second moment guiding removes. After the first guided
+//! iteration with passes that record no training samples comes an unguided probe (2 to 4 spp;
+//! it splits by the roulette's cache but does not teach it, nor stand in for the roulette's own
+//! probe), whose time per sample against the guided iteration's gives the cost of a guided
+//! vertex. After every later training iteration, the passes that record no samples guide the
+//! depths below the K of largest gain / cost (K = 0, 1, 2, 3 or every depth). When two choices in
+//! a row found no depth worth guiding and the best gain / cost of guiding grew by less than 10 %
+//! between them, training stops: the rest of the budget renders unguided. The choices depend only
+//! on earlier samples, so each iteration stays unbiased (tested on veach-mis, where it stops
+//! guiding, and cbox-glossy, where it guides). Without a time budget, or with a loaded field,
+//! every vertex is guided and the image is reproducible bit for bit. Measured with `pathguide
+//! bench scenes/{cbox,cbox-glossy,living-room,lamp-room,veach-mis,caustic-glass,rings}/scene.xml
+//! --integrators guided --time 60 --threads 2 [--opt guide_depth=-1]` (one run each, equal-time
+//! speed-up over `path`, trimmed relMSE with the reference noise removed; every vertex in
+//! brackets): cbox 0.96× (0.79×, chose K = 2), cbox-glossy 1.12× (1.19×), living-room 1.67×
+//! (1.78×), lamp-room 2.84× (2.85×; these three chose every depth), veach-mis 0.95× (0.75×),
+//! caustic-glass 0.90× (0.71×), rings 1.01× (0.78×; these three chose none); geometric mean 1.24
+//! against 1.10 (docs/RESULTS.md, "Choosing the guide depth per render"). Where every depth was
+//! kept, the differences are run-to-run noise and the roulette's own choice.
+//!
 //! # Falling back where guiding does not pay (`fallback`, off by default)
 //!
 //! A guided sample costs more than an unguided one (the record lookup, the product, two
@@ -144,10 +171,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use guiding::sdtree::Adam;
 use guiding::{FrozenMixture, GuidingField, Particle, ProductTerms};
 
+use super::depth::{self, DepthModel, PathTerms, DEPTH_BINS};
 use super::lobes::MaterialLobes;
 use super::path::{guide_at, locate, Located};
 use super::vertex::{Guide, GuidedBsdf};
-use super::{train, Combine, GuidedSettings, GuidingState};
+use super::{train, Combine, GuideDepth, GuidedSettings, GuidingState};
 use crate::bsdf::{Bsdf, TransportMode};
 use crate::error::{Error, Result};
 use crate::film::{Film, Image};
@@ -206,6 +234,9 @@ pub struct IterationSummary {
     /// It was rendered with a guide (else by BSDF sampling alone: the first iteration without
     /// a field, the unguided probe, and the rest of a render that fell back).
     pub guided: bool,
+    /// The vertices its passes that recorded no training samples guided (`Below(0)` when
+    /// unguided; with `guide_depth=auto`, what was chosen before it).
+    pub depth: GuideDepth,
 }
 
 /// What rendering reads in an iteration: the frozen field and lobes, and the learnt BSDF
@@ -223,6 +254,10 @@ struct OnlineGuide<'s> {
     frozen: Option<&'s Frozen>,
     /// The live field, while training.
     field: Option<&'s GuidingField>,
+    /// The vertices guided (`guide_depth`, or what `auto` chose).
+    depth: GuideDepth,
+    /// Training paths measure what guiding removes per depth ([`super::depth`]).
+    measure_depths: bool,
 }
 
 /// What a `guided` vertex tells its [`Samples`] about the direction it sampled.
@@ -230,8 +265,10 @@ struct OnlineGuide<'s> {
 struct VertexNote {
     /// The vertex is guidable (it gives a training sample).
     guidable: bool,
+    /// A guide sampled it, and the depth measure wants its densities.
+    measured: bool,
     /// The record that guided it, while the selection is learnt (else `u32::MAX`), with the
-    /// BSDF's and the guide's densities of the sampled direction.
+    /// BSDF's and the guide's densities of the sampled direction (also when `measured`).
     record: u32,
     bsdf_pdf: f32,
     guide_pdf: f32,
@@ -258,7 +295,7 @@ impl Strategy for OnlineGuide<'_> {
     #[inline(always)]
     fn locate<'a>(&'a self, si: &SurfaceInteraction, bsdf: &'a Bsdf, depth: i32) -> Located<'a> {
         match self.frozen {
-            Some(f) if self.settings.guides_depth(depth) => locate(self.settings, &f.state, si, bsdf),
+            Some(f) if self.depth.guides(depth) => locate(self.settings, &f.state, si, bsdf),
             _ => Located::None,
         }
     }
@@ -297,6 +334,7 @@ impl Strategy for OnlineGuide<'_> {
         let learning = self.field.is_some() && settings.learn_selection && guide.is_some();
         let note = VertexNote {
             guidable,
+            measured: self.measure_depths && self.field.is_some() && guide.is_some(),
             record: if learning { record.unwrap_or(u32::MAX) } else { u32::MAX },
             ..VertexNote::default()
         };
@@ -317,8 +355,9 @@ impl Scatter for OnlineVertex<'_> {
     fn sample(&self, si: &SurfaceInteraction, sampler: &mut Sampler) -> Option<(ScatterSample, VertexNote)> {
         let (s, ()) = Scatter::sample(&self.gb, si, sampler)?;
         let mut note = self.note;
-        if note.record != u32::MAX && !s.delta {
-            // The two densities the selection's gradient needs (training only).
+        if (note.record != u32::MAX || note.measured) && !s.delta {
+            // The two densities the selection's gradient and the depth measure need (training
+            // only).
             let gb = &self.gb;
             note.bsdf_pdf = gb.bsdf.pdf(gb.mode, gb.uv, gb.wi, s.wo);
             note.guide_pdf = gb.guide.pdf(s.d);
@@ -343,6 +382,8 @@ struct Vertex {
     radiance: Rgb,
     /// Length of the segment the direction started (infinite until the next hit is known).
     distance: f32,
+    /// [`depth::bin`] of its depth.
+    depth_bin: u8,
     note: VertexNote,
 }
 
@@ -364,6 +405,9 @@ struct TileSamples {
     particles: Vec<Particle>,
     selection: Vec<SelectionSample>,
     path: Vec<Vertex>,
+    /// The current path's terms of the depth measure, and the measure of the tile's paths.
+    path_terms: PathTerms,
+    depths: DepthModel,
 }
 
 /// The training side of a `guided` camera path (see the module docs).
@@ -373,6 +417,8 @@ struct Samples<'o> {
     /// The last vertex of the path was remembered (the next emission found is its direct light,
     /// the next hit ends its segment).
     last_remembered: bool,
+    /// Scattering events so far.
+    depth: u32,
     out: &'o mut TileSamples,
 }
 
@@ -405,6 +451,11 @@ impl Tally<VertexNote> for Samples<'_> {
         note: VertexNote,
         throughput: Rgb,
     ) {
+        let bin = depth::bin(self.depth);
+        self.depth += 1;
+        if note.measured {
+            self.out.path_terms.guided(bin);
+        }
         let path = &mut self.out.path;
         if self.last_remembered {
             if let Some(v) = path.last_mut() {
@@ -423,6 +474,7 @@ impl Tally<VertexNote> for Samples<'_> {
                 pdf: s.pdf,
                 radiance: Rgb::ZERO,
                 distance: f32::INFINITY,
+                depth_bin: bin as u8,
                 note,
             });
         }
@@ -436,6 +488,10 @@ impl Tally<VertexNote> for Samples<'_> {
             let Some(incident) = incident_radiance(v) else { continue };
             if let Some(p) = training_sample(v, incident) {
                 out.particles.push(p);
+            }
+            if v.note.measured {
+                // What the path found after the vertex is what its direction brought.
+                out.path_terms.removed(v.depth_bin as usize, v.pdf, v.note.bsdf_pdf, v.radiance.to_array());
             }
             if v.note.record != u32::MAX {
                 let product = incident * v.f;
@@ -482,29 +538,28 @@ fn training_sample(v: &Vertex, incident: Rgb) -> Option<Particle> {
 
 /// Radiance along a camera ray of `guided`; while training, the path's samples are appended to
 /// `out`.
-#[allow(clippy::too_many_arguments)] // each is a distinct role
 fn radiance(
     scene: &Scene,
-    settings: &GuidedSettings,
-    frozen: Option<&Frozen>,
-    field: Option<&GuidingField>,
+    strategy: &OnlineGuide,
     ray: Ray,
     sampler: &mut Sampler,
     scratch: &mut ProductTerms,
     out: &mut TileSamples,
 ) -> Rgb {
-    let strategy = OnlineGuide { settings, frozen, field };
-    if field.is_none() {
-        return trace(scene, &settings.path, &strategy, scratch, &mut NoTally, ray, Rgb::ONE, sampler);
+    let settings = strategy.settings;
+    if strategy.field.is_none() {
+        return trace(scene, &settings.path, strategy, scratch, &mut NoTally, ray, Rgb::ONE, sampler);
     }
     out.path.clear();
+    out.path_terms = PathTerms::default();
     let mut tally = Samples {
         guide_direct: settings.guide_direct,
         guide_environment: settings.guide_direct || settings.guide_environment,
         last_remembered: false,
+        depth: 0,
         out,
     };
-    trace(scene, &settings.path, &strategy, scratch, &mut tally, ray, Rgb::ONE, sampler)
+    trace(scene, &settings.path, strategy, scratch, &mut tally, ray, Rgb::ONE, sampler)
 }
 
 /// The learnt fraction's range at render time: the guide and the BSDF both keep some samples, so
@@ -545,8 +600,25 @@ struct Iteration {
     cost: Option<f64>,
     /// Samples per pixel of those passes.
     unrecorded_spp: u32,
+    /// Seconds per sample per pixel of those passes, apart by their roulette: throughput
+    /// roulette and the learnt one.
+    plain_cost: Option<f64>,
+    learnt_cost: Option<f64>,
     /// It was rendered with a guide.
     guided: bool,
+    /// The vertices its passes that recorded no training samples guided.
+    depth: GuideDepth,
+}
+
+impl Iteration {
+    /// Seconds per sample of this iteration and `other` over passes with the same roulette
+    /// (the learnt one where both have it).
+    fn costs_alike(&self, other: &Iteration) -> Option<(f64, f64)> {
+        match (self.learnt_cost, other.learnt_cost) {
+            (Some(a), Some(b)) => Some((a, b)),
+            _ => Some((self.plain_cost?, other.plain_cost?)),
+        }
+    }
 }
 
 /// What the next iteration renders.
@@ -717,6 +789,13 @@ fn combine(iterations: &[Iteration], w: &[f64]) -> (Image, Image) {
     (image, variance)
 }
 
+/// The index in `image` of the pixel at film position `pos`.
+fn pixel_of(image: &Image, pos: crate::math::Vec2) -> usize {
+    let x = (pos.x.max(0.0) as usize).min(image.width.max(1) as usize - 1);
+    let y = (pos.y.max(0.0) as usize).min(image.height.max(1) as usize - 1);
+    y * image.width as usize + x
+}
+
 /// Samples per pixel of a render pass: `rs.spp_per_pass` when set, else about
 /// [`PATHS_PER_PASS`] camera paths (1 to 64 per pixel).
 pub(crate) fn pass_spp(scene: &Scene, rs: &RenderSettings) -> u32 {
@@ -792,6 +871,19 @@ pub fn render(
     let mut next_is_last = false;
     // The equal-time comparison of guided and unguided sampling (see the module docs).
     let compare = learning && settings.fallback && rs.time_budget.is_some();
+    // `guide_depth=auto` (see `super::depth`): the training passes guide every depth and
+    // measure what each gains; the other passes guide the depths chosen after the probe.
+    let auto_depth = learning && rs.time_budget.is_some() && settings.guide_depth == GuideDepth::Auto;
+    let training_depth = match settings.guide_depth {
+        GuideDepth::Auto => GuideDepth::Every,
+        d => d,
+    };
+    let mut render_depth = training_depth;
+    // The latest training iteration's per-depth gains and guided vertices per path.
+    let mut depth_measure: Option<([f64; DEPTH_BINS + 1], [f64; DEPTH_BINS + 1])> = None;
+    let mut vertex_cost: Option<f64> = None;
+    // The previous choice, and the best efficiency of guiding (any depth) it saw.
+    let mut previous_choice: Option<(GuideDepth, f64)> = None;
     let mut phase = Phase::Guided;
     // The index of the unguided probe iteration.
     let mut probe: Option<usize> = None;
@@ -819,6 +911,15 @@ pub fn render(
             phase = Phase::Trial(COMPARISON_SPP);
             (planned, last) = (COMPARISON_SPP, false);
         }
+        if auto_depth && last && phase == Phase::Guided && probe.is_none() {
+            // A short budget: the unguided probe before the last iteration, so that the depth
+            // is still chosen.
+            if let Some(latest) = iterations.last().filter(|it| it.guided && it.cost.is_some() && it.spp >= 2) {
+                let spp = latest.unrecorded_spp.clamp(2, COMPARISON_SPP);
+                phase = Phase::Probe(spp);
+                (planned, last) = (spp, false);
+            }
+        }
         let guided = matches!(phase, Phase::Guided | Phase::Trial(_));
         // With a time budget: the budget ends within this iteration.
         let mut done = false;
@@ -828,7 +929,12 @@ pub fn render(
         let mut spp = 0u32;
         // Time and samples per pixel of the passes that did not record training samples.
         let (mut unrecorded_seconds, mut unrecorded_spp) = (0.0f64, 0u32);
+        let (mut plain_seconds, mut plain_spp, mut learnt_seconds, mut learnt_spp) = (0.0f64, 0u32, 0.0f64, 0u32);
         let guide = if guided { state.as_ref() } else { None };
+        // The depth measure weighs each training path by its pixel's estimate so far.
+        let reference = (auto_depth && training && guide.is_some() && !iterations.is_empty())
+            .then(|| combine(&iterations, &weights(&iterations, Combine::InverseVariance)).0);
+        let mut depth_model = DepthModel::default();
         snapshots.restart();
         loop {
             // The iteration's first `train_spp` samples per pixel train the field.
@@ -844,7 +950,15 @@ pub fn render(
             }
             let pass_start = clock.seconds();
             let live = pass_trains.then_some(&field);
-            let kind = if rrs.is_some() && !pass_trains { choice.next() } else { PassKind::Plain };
+            // The unguided probe splits as the guided passes do, by the roulette's cache, but
+            // does not teach it (unguided paths' statistics would stay in the cache and make it
+            // split the guided ones more) nor stand in for the roulette's own probe.
+            let unguided_probe = matches!(phase, Phase::Probe(_));
+            let kind = match choice.next() {
+                _ if rrs.is_none() || pass_trains => PassKind::Plain,
+                PassKind::Probe if unguided_probe => PassKind::Learnt,
+                kind => kind,
+            };
             let samples = sample_index..sample_index + this as u64;
             let buffers = match (rrs.as_mut(), kind) {
                 (Some((learnt, all)), PassKind::Learnt) => {
@@ -857,21 +971,41 @@ pub fn render(
                         &nonfinite,
                         || (Box::<ProductTerms>::default(), RrsTile::default()),
                         |pos, sampler, (scratch, tile): &mut (Box<ProductTerms>, RrsTile)| {
-                            let strategy = OnlineGuide { settings, frozen: guide, field: None };
+                            let strategy = OnlineGuide {
+                                settings,
+                                frozen: guide,
+                                field: None,
+                                depth: render_depth,
+                                measure_depths: false,
+                            };
                             let ray = camera_ray(scene, pos);
                             state.sample(scene, &settings.path, &strategy, scratch, ray, pos, sampler, tile)
                         },
                     );
                     check_cancel(&cancel)?;
                     merge_pass_film(&mut film, Some(all), &buffers);
-                    let error = learnt.learn(buffers.iter().map(|(_, (_, t))| t), all.develop(), spp_done + this);
-                    let seconds_per_spp = (clock.seconds() - pass_start) / this as f64;
-                    choice.learnt_pass(error.map(|error| PassMeasure { error, seconds_per_spp }));
+                    // The rendering alone (the probe skips the learning that follows).
+                    learnt_seconds += clock.seconds() - pass_start;
+                    learnt_spp += this;
+                    if !unguided_probe {
+                        let tiles = buffers.iter().map(|(_, (_, t))| t);
+                        let error = learnt.learn(tiles, all.develop(), spp_done + this);
+                        let seconds_per_spp = (clock.seconds() - pass_start) / this as f64;
+                        choice.learnt_pass(error.map(|error| PassMeasure { error, seconds_per_spp }));
+                    }
                     None
                 }
                 _ => {
                     // The probe measures each sample's error against the pixel estimate.
                     let probe = rrs.as_ref().filter(|_| kind == PassKind::Probe).map(|(learnt, _)| learnt);
+                    let strategy = OnlineGuide {
+                        settings,
+                        frozen: guide,
+                        field: live,
+                        depth: if pass_trains { training_depth } else { render_depth },
+                        measure_depths: pass_trains && reference.is_some(),
+                    };
+                    let reference = reference.as_ref().filter(|_| pass_trains);
                     let buffers = render_pass(
                         scene,
                         &tiles,
@@ -880,8 +1014,14 @@ pub fn render(
                         &nonfinite,
                         || (Box::<ProductTerms>::default(), TileSamples::default(), RrsTile::default()),
                         |pos, sampler, (scratch, out, tile): &mut (Box<ProductTerms>, TileSamples, RrsTile)| {
-                            let l =
-                                radiance(scene, settings, guide, live, camera_ray(scene, pos), sampler, scratch, out);
+                            let l = radiance(scene, &strategy, camera_ray(scene, pos), sampler, scratch, out);
+                            if let Some(r) = reference {
+                                out.depths.close_path(
+                                    &out.path_terms,
+                                    l.to_array(),
+                                    r.data[pixel_of(r, pos)].to_array(),
+                                );
+                            }
                             if let Some(learnt) = probe {
                                 learnt.observe(l, pos, tile);
                             }
@@ -902,6 +1042,10 @@ pub fn render(
                         }
                         _ => {}
                     }
+                    if kind == PassKind::Plain && !pass_trains {
+                        plain_seconds += clock.seconds() - pass_start;
+                        plain_spp += this;
+                    }
                     Some(buffers)
                 }
             };
@@ -916,6 +1060,7 @@ pub fn render(
             if let Some(buffers) = buffers.filter(|_| pass_trains) {
                 for (_, (_, samples, _)) in &buffers {
                     field.add_particles(&samples.particles);
+                    depth_model.merge(&samples.depths);
                 }
                 // Selection samples in tile order: the same steps at any thread count.
                 for (_, (_, samples, _)) in &buffers {
@@ -981,13 +1126,21 @@ pub fn render(
             }
         }
         let cost = (unrecorded_spp > 0).then(|| unrecorded_seconds / unrecorded_spp as f64);
+        let per_spp = |seconds: f64, spp: u32| (spp > 0).then(|| seconds / spp as f64);
+        if let Some(gains) = depth_model.gains() {
+            depth_measure = Some((gains, depth_model.guided_per_path()));
+        }
+        drop(depth_model);
         iterations.push(Iteration {
             image: film.develop(),
             variance: film.develop_variance(),
             spp,
             cost,
             unrecorded_spp,
+            plain_cost: per_spp(plain_seconds, plain_spp),
+            learnt_cost: per_spp(learnt_seconds, learnt_spp),
             guided: guide.is_some(),
+            depth: if guide.is_some() { render_depth } else { GuideDepth::Below(0) },
         });
         if done || (rs.time_budget.is_none() && last) {
             break;
@@ -1007,7 +1160,40 @@ pub fn render(
             Phase::Guided => k += 1,
             Phase::Unguided => {}
         }
-        if compare && !last {
+        if auto_depth && !last {
+            if let (Some(p), Some((gains, per_path))) = (probe, &depth_measure) {
+                // A guided vertex's cost, measured once: the guided iteration just before the
+                // probe against the probe. Later iterations split by a riper roulette cache,
+                // which changes their cost whatever they guide.
+                if vertex_cost.is_none() {
+                    vertex_cost = iterations[..p].iter().rev().find(|it| it.guided).and_then(|it| {
+                        let (t, t0) = it.costs_alike(&iterations[p])?;
+                        depth::vertex_cost(t, t0, per_path[depth::candidate_index(it.depth)])
+                    });
+                }
+                if let Some(cost) = vertex_cost {
+                    let (chosen, efficiency) = depth::choose(gains, per_path, cost);
+                    render_depth = chosen;
+                    // Training stops once guiding lost twice and did not gain on it since: what
+                    // is left of its budget renders unguided at once.
+                    let best_guided = efficiency[1..].iter().copied().fold(0.0, f64::max);
+                    if chosen == GuideDepth::Below(0)
+                        && previous_choice
+                            .is_some_and(|(c, best)| c == GuideDepth::Below(0) && best_guided < LEARNING_GAIN * best)
+                    {
+                        next_is_last = true;
+                    }
+                    previous_choice = Some((chosen, best_guided));
+                    if std::env::var_os("PATHGUIDE_DEBUG").is_some() {
+                        eprintln!(
+                            "iteration {}: guide depth {chosen:?}; per-sample gains {gains:.2?}, guided vertices per path {per_path:.2?}, guided vertex cost {cost:.3}, efficiencies over unguided {efficiency:.2?}",
+                            iterations.len() - 1
+                        );
+                    }
+                }
+            }
+        }
+        if (compare || auto_depth) && !last {
             // The latest guided iteration, against the probe.
             let latest = iterations.len() - 1 - matches!(finished, Phase::Probe(_)) as usize;
             let measured = iterations[latest].cost.is_some() && iterations[latest].spp >= 2;
@@ -1015,7 +1201,7 @@ pub fn render(
                 None if measured => {
                     phase = Phase::Probe(iterations[latest].unrecorded_spp.clamp(2, COMPARISON_SPP));
                 }
-                Some(probe) if measured => {
+                Some(probe) if measured && compare => {
                     let Some((g, p)) = efficiencies(&iterations, latest, probe) else { continue };
                     // After the trial the guide is final; before it, training may still pay.
                     let keep = keep_guiding(g, p, tried, previous_gain);
@@ -1062,7 +1248,7 @@ pub fn render(
     let iterations = iterations
         .iter()
         .zip(&w)
-        .map(|(it, &weight)| IterationSummary { spp: it.spp, weight, guided: it.guided })
+        .map(|(it, &weight)| IterationSummary { spp: it.spp, weight, guided: it.guided, depth: it.depth })
         .collect();
     let fractions = adam.iter().map(|a| a.fraction()).collect();
     Ok((out, Learnt { field, iterations, fractions }))
@@ -1077,7 +1263,22 @@ mod tests {
         let mut variance = Image::new(4, 4);
         image.data.iter_mut().for_each(|v| *v = Rgb::splat(value));
         variance.data.iter_mut().for_each(|v| *v = Rgb::splat(var));
-        Iteration { image, variance, spp, cost: None, unrecorded_spp: 0, guided: true }
+        iteration(image, variance, spp)
+    }
+
+    /// A guided iteration of `spp` samples per pixel with no cost measured.
+    fn iteration(image: Image, variance: Image, spp: u32) -> Iteration {
+        Iteration {
+            image,
+            variance,
+            spp,
+            cost: None,
+            unrecorded_spp: 0,
+            plain_cost: None,
+            learnt_cost: None,
+            guided: true,
+            depth: GuideDepth::Every,
+        }
     }
 
     #[test]
@@ -1134,7 +1335,7 @@ mod tests {
                         *v = Rgb::splat(m as f32);
                         *var = Rgb::splat((((s2 / n as f64) - m * m).max(0.0) / n as f64) as f32);
                     }
-                    Iteration { image, variance, spp: n, cost: None, unrecorded_spp: 0, guided: true }
+                    iteration(image, variance, n)
                 })
                 .collect();
             let w = weights(&its, Combine::InverseVariance);

@@ -26,6 +26,7 @@ use guiding::{reduce, Chart, Component, Gmm, GuideMixture, LambertDisk, LobeMixt
 
 use super::lobes::{roughness_rows, LobeConfig, MaterialLobes, MAX_ROUGHNESS_ROWS, ROW_RATIO};
 use super::vertex::{Guide, GuidedBsdf};
+use super::GuideDepth;
 use crate::bsdf::{flags, Bsdf, TransportMode};
 use crate::error::Location;
 use crate::integrator::trace::ScatterSample as GuidedSample;
@@ -1099,4 +1100,17 @@ fn guide_depth_limits_the_guided_vertices() {
     assert!(!none.guided().unwrap().guides_depth(0));
     let err = build("-2").unwrap_err().to_string();
     assert!(err.contains("guide_depth"), "{err}");
+    let err = build("deep").unwrap_err().to_string();
+    assert!(err.contains("guide_depth") && err.contains("deep"), "{err}");
+    // `auto` is `guided`'s default; `vorba` and `product` guide every vertex unless told.
+    assert_eq!(build("auto").unwrap().guided().unwrap().guide_depth, GuideDepth::Auto);
+    let default = |name: &str| {
+        let i = crate::integrator::Integrator::new(name, None, &Default::default()).unwrap();
+        i.guided().unwrap().guide_depth
+    };
+    assert_eq!(default("guided"), GuideDepth::Auto);
+    assert_eq!(default("vorba"), GuideDepth::Every);
+    assert_eq!(default("product"), GuideDepth::Every);
+    // Where `auto` does not choose, it guides every vertex.
+    assert!((0..100).all(|d| GuideDepth::Auto.guides(d)));
 }
