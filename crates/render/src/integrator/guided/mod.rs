@@ -66,7 +66,8 @@
 //!
 //! `PATHGUIDE_DEBUG=1` in the environment prints the time and record count of every training
 //! pass on stderr (`guided`: also the records' learnt BSDF probabilities, counted in tenths,
-//! at every freeze).
+//! at every freeze, and each choice of `guide_depth=auto` with the gains, guided vertices and
+//! efficiencies it was made from).
 //!
 //! The rendered image is unbiased for any trained field: the guide only changes the sampling
 //! density, and the estimator divides by the exact density of the procedure it runs.
@@ -452,8 +453,9 @@ impl GuidedSettings {
         let guide_depth = match props.string_opt("guide_depth") {
             Ok(Some(s)) if s == "auto" => GuideDepth::Auto,
             Ok(Some(s)) => return Err(props.error("guide_depth", format!("'{s}' is not auto, -1 or a depth"))),
-            // Not a string: a number.
+            // Not given: `guided` chooses, the others guide every vertex.
             _ if online && !props.has("guide_depth") => GuideDepth::Auto,
+            // Given, not a string: a number.
             _ => match props.int("guide_depth", -1)? {
                 -1 => GuideDepth::Every,
                 k if k >= 0 => GuideDepth::Below(k.min(i32::MAX as i64) as i32),
