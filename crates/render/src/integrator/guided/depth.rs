@@ -27,6 +27,7 @@
 //! guided K only when it is estimated [`GUIDING_MARGIN`] times as efficient as none.
 
 use super::GuideDepth;
+use crate::metrics::trimmed_count;
 
 /// Depths the measure tells apart: 0, 1, 2, and every deeper one in the last bin.
 pub const DEPTH_BINS: usize = 4;
@@ -117,11 +118,6 @@ impl DepthModel {
         }
     }
 
-    /// Paths measured.
-    pub fn paths(&self) -> usize {
-        self.paths.len()
-    }
-
     /// Guided vertices per path at depths below each candidate of [`CANDIDATES`].
     pub fn guided_per_path(&self) -> [f64; DEPTH_BINS + 1] {
         let n = self.paths.len().max(1) as f64;
@@ -134,7 +130,7 @@ impl DepthModel {
     pub fn gains(&self) -> Option<[f64; DEPTH_BINS + 1]> {
         let size = |e: &[f32; DEPTH_BINS + 1]| e[0] as f64 + e[1..].iter().map(|&x| (x as f64).max(0.0)).sum::<f64>();
         let mut order: Vec<(f64, usize)> = self.paths.iter().enumerate().map(|(i, e)| (size(e), i)).collect();
-        let keep = order.len() - order.len() / 1000;
+        let keep = order.len() - trimmed_count(order.len());
         if keep < order.len() {
             order.select_nth_unstable_by(keep, |a, b| a.0.total_cmp(&b.0));
         }

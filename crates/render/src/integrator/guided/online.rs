@@ -716,7 +716,7 @@ fn efficiencies(iterations: &[Iteration], i: usize, j: usize) -> Option<(Efficie
 /// The mean of `values` without their largest 0.1 % (the trimmed relMSE's rule: a few
 /// fireflies would decide the comparison otherwise).
 fn trimmed_mean(values: &mut [f64]) -> f64 {
-    let keep = values.len() - values.len() / 1000;
+    let keep = values.len() - crate::metrics::trimmed_count(values.len());
     if keep == 0 {
         return 0.0;
     }
