@@ -486,8 +486,10 @@ pub fn render_observed(
     // choice between them and throughput roulette (see `rrs::choice`).
     let budget = settings.time_budget.is_some();
     let mut rrs_state = integrator.rrs().filter(|r| r.active(budget)).map(|r| rrs::RrsState::new(scene, *r));
-    let mut choice =
-        rrs::choice::Choice::new(budget && integrator.rrs().is_some_and(|r| r.active(budget) && r.fallback));
+    let mut choice = rrs::choice::Choice::new(
+        budget && integrator.rrs().is_some_and(|r| r.active(budget) && r.fallback),
+        rrs::choice::LONG_PASSES,
+    );
     let pixels = scene.film.width as u64 * scene.film.height as u64;
     loop {
         let kind = if rrs_state.is_some() { choice.next() } else { rrs::choice::PassKind::Plain };
@@ -533,7 +535,8 @@ pub fn render_observed(
                 } else {
                     let error = rrs.learn(pass_tiles, film.develop(), spp);
                     let seconds_per_spp = per_spp(&clock);
-                    choice.learnt_pass(error.map(|error| rrs::choice::PassMeasure { error, seconds_per_spp }));
+                    choice
+                        .learnt_pass(error.map(|error| rrs::choice::PassMeasure { error, seconds_per_spp }), this_pass);
                 }
             }
             (rrs, _) => {

@@ -158,8 +158,8 @@
 //! roulette, since a training sample is the radiance one linear path brings back. The pixel
 //! estimate is the image of every pass so far, each sample weighted alike; the cache of the
 //! roulette learns from the splitting passes only. With a time budget (and `rrs_fallback`, on
-//! by default) one pass that records no training samples, after two learnt ones, is a probe
-//! with throughput roulette, and the rest of the render keeps the more efficient of the two
+//! by default) one pass that records no training samples, once learnt ones have rendered two
+//! passes and 20 samples per pixel, is a probe with throughput roulette, and the rest of the render keeps the more efficient of the two
 //! (see [`crate::integrator::rrs::choice`]).
 //!
 //! The training time the render reports is the time of learning alone (the field's pass ends,
@@ -181,7 +181,7 @@ use crate::error::{Error, Result};
 use crate::film::{Film, Image};
 use crate::geometry::{Ray, SurfaceInteraction};
 use crate::integrator::ppg::spp_schedule;
-use crate::integrator::rrs::choice::{Choice, PassKind, PassMeasure};
+use crate::integrator::rrs::choice::{Choice, PassKind, PassMeasure, SHORT_PASSES};
 use crate::integrator::rrs::{RrsState, RrsTile};
 use crate::integrator::trace::{trace, Found, NoTally, Scatter, ScatterSample, Strategy, Tally};
 use crate::integrator::{
@@ -897,7 +897,7 @@ pub fn render(
     let mut rrs = rrs_active.then(|| (RrsState::new(scene, settings.path.rrs), Film::new(&scene.film)));
     // With a time budget: the learnt roulette measured once against throughput roulette (see
     // `rrs::choice`); its probe is one pass that records no training samples.
-    let mut choice = Choice::new(rs.time_budget.is_some() && rrs_active && settings.path.rrs.fallback);
+    let mut choice = Choice::new(rs.time_budget.is_some() && rrs_active && settings.path.rrs.fallback, SHORT_PASSES);
     loop {
         let iteration_start = clock.seconds();
         let (mut planned, mut last) = match (phase, &schedule) {
@@ -991,7 +991,7 @@ pub fn render(
                         let tiles = buffers.iter().map(|(_, (_, t))| t);
                         let error = learnt.learn(tiles, all.develop(), spp_done + this);
                         let seconds_per_spp = (clock.seconds() - pass_start) / this as f64;
-                        choice.learnt_pass(error.map(|error| PassMeasure { error, seconds_per_spp }));
+                        choice.learnt_pass(error.map(|error| PassMeasure { error, seconds_per_spp }), this);
                     }
                     None
                 }
