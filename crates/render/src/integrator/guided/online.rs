@@ -158,9 +158,10 @@
 //! roulette, since a training sample is the radiance one linear path brings back. The pixel
 //! estimate is the image of every pass so far, each sample weighted alike; the cache of the
 //! roulette learns from the splitting passes only. With a time budget (and `rrs_fallback`, on
-//! by default) one pass that records no training samples, once learnt ones have rendered two
-//! passes and 20 samples per pixel, is a probe with throughput roulette, and the rest of the render keeps the more efficient of the two
-//! (see [`crate::integrator::rrs::choice`]).
+//! by default), once the learnt passes have rendered two passes and 20 samples per pixel, three
+//! passes that record no training samples are probes with throughput roulette, a learnt pass
+//! after each but the last, and the rest of the render keeps the side of the more efficient
+//! median pass (see [`crate::integrator::rrs::choice`]).
 //!
 //! The training time the render reports is the time of learning alone (the field's pass ends,
 //! freezing, the lobe tables, photon seeding); the samples of the training iterations count as
@@ -896,7 +897,7 @@ pub fn render(
     let rrs_active = settings.path.rrs.active(rs.time_budget.is_some());
     let mut rrs = rrs_active.then(|| (RrsState::new(scene, settings.path.rrs), Film::new(&scene.film)));
     // With a time budget: the learnt roulette measured once against throughput roulette (see
-    // `rrs::choice`); its probe is one pass that records no training samples.
+    // `rrs::choice`); its probes are passes that record no training samples.
     let mut choice = Choice::new(rs.time_budget.is_some() && rrs_active && settings.path.rrs.fallback, SHORT_PASSES);
     loop {
         let iteration_start = clock.seconds();
