@@ -128,7 +128,7 @@ impl Measures {
         }
     }
 
-    /// The measure of median error × time (for two, the first of the two; none when empty).
+    /// The measure of median error × time (of two, the smaller; none when empty).
     fn median(&self) -> Option<PassMeasure> {
         let mut m = self.m;
         let m = &mut m[..self.n];
