@@ -205,36 +205,31 @@ impl Choice {
     /// smaller median error × time renders on (a probe that measured nothing keeps the learnt
     /// method). Returns whether the learnt method goes on.
     pub fn probe_pass(&mut self, measure: Option<PassMeasure>) -> bool {
-        let Stage::Probing { learnt, probes } = &mut self.stage else { return self.next() != PassKind::Plain };
+        self.record_probe(measure);
+        self.next() != PassKind::Plain
+    }
+
+    /// [`Choice::probe_pass`]'s work: records the probe, decides after the schedule's last one,
+    /// and returns both sides' medians with the probes so far (none when nothing was measured).
+    fn record_probe(&mut self, measure: Option<PassMeasure>) -> Option<((PassMeasure, PassMeasure), usize)> {
+        let Stage::Probing { learnt, probes } = &mut self.stage else { return None };
         let Some(p) = measure else {
             self.stage = Stage::Decided(true);
-            return true;
+            return None;
         };
         probes.push(p);
-        if (probes.n as u32) < self.schedule.probes {
-            return true;
+        let (medians, n) = (learnt.median().zip(probes.median()), probes.n);
+        if n as u32 >= self.schedule.probes {
+            self.stage = Stage::Decided(medians.is_none_or(|(l, p)| l.error_time() <= p.error_time()));
         }
-        let keep = match (learnt.median(), probes.median()) {
-            (Some(l), Some(p)) => l.error_time() <= p.error_time(),
-            _ => true,
-        };
-        self.stage = Stage::Decided(keep);
-        keep
+        medians.map(|m| (m, n))
     }
 
     /// [`Choice::probe_pass`] for a render at `spp` samples per pixel after the probe; with
     /// `PATHGUIDE_DEBUG` set, one line says what was measured and, after the last probe, decided.
     pub fn decide(&mut self, probe: Option<PassMeasure>, spp: u32) -> bool {
-        let medians = match self.stage {
-            Stage::Probing { learnt, mut probes } => {
-                if let Some(p) = probe {
-                    probes.push(p);
-                }
-                learnt.median().zip(probes.median()).map(|m| (m, probes.n))
-            }
-            _ => None,
-        };
-        let keep = self.probe_pass(probe);
+        let medians = self.record_probe(probe);
+        let keep = self.next() != PassKind::Plain;
         if let (Some(((l, p), n)), Some(_)) = (medians, std::env::var_os("PATHGUIDE_DEBUG")) {
             eprintln!(
                 "rrs after {spp} spp, probe {n} of {}: learnt: V {:.3e} × {:.3e} s/spp; throughput probe: V {:.3e} × {:.3e} s/spp (medians); efficiency ratio {:.3}; {}",
